@@ -1,0 +1,81 @@
+"""Controllers for usvopt and their registry.
+
+``controllers.make(name, model, dt, **params)`` builds a registered controller by its stable
+name, or a user's plug-in given as ``"module:Class"``. The registry maps names to
+``"module:Class"`` strings and imports lazily, so a sliding-mode run never imports the NLP
+stack. ``controllers.check_controller`` is the conformance check.
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import MappingProxyType
+
+__all__ = ["REGISTRY", "make", "resolve", "names", "check_controller"]
+
+#: Stable controller names -> "module:Class".
+REGISTRY: MappingProxyType[str, str] = MappingProxyType({
+    "ctpd": "controllers.ctpd:CTPD",
+})
+
+
+def names() -> list[str]:
+    """Registered controller names."""
+    return sorted(REGISTRY)
+
+
+def resolve(name: str) -> type:
+    """The class for a registered name or a ``"module:Class"`` path.
+
+    Raises
+    ------
+    ValueError
+        Unknown name (the message lists the registered ones) or unimportable path.
+    """
+    if not isinstance(name, str):
+        raise ValueError(f"controller must be a name or 'module:Class'; got {name!r}")
+    path = REGISTRY.get(name)
+    if path is None:
+        if ":" not in name:
+            raise ValueError(
+                f"unknown controller {name!r}; registered: {', '.join(names())} "
+                "(or give a plug-in as 'module:Class')"
+            )
+        path = name
+    mod_name, _, attr = path.partition(":")
+    try:
+        mod = importlib.import_module(mod_name)
+    except ImportError as exc:
+        raise ValueError(f"cannot import controller module {mod_name!r}: {exc}") from None
+    obj = mod
+    for part in attr.split("."):
+        obj = getattr(obj, part, None)
+        if obj is None:
+            raise ValueError(f"module {mod_name!r} has no attribute {attr!r}")
+    if not callable(obj):
+        raise ValueError(f"{path!r} is not a class")
+    return obj
+
+
+def make(name: str, model, dt: float, **params):
+    """Build a controller: ``resolve(name)(model, dt, **params)``.
+
+    Parameters
+    ----------
+    name : str
+        Registered name or ``"module:Class"``.
+    model : usvopt.model.VesselModel
+        Nominal model.
+    dt : float
+        Scenario base period [s].
+    **params
+        The controller's parameters.
+    """
+    return resolve(name)(model, dt, **params)
+
+
+def check_controller(controller, **kwargs):
+    """Conformance check; see :func:`controllers.base.check_controller`."""
+    from .base import check_controller as _check
+
+    return _check(controller, **kwargs)

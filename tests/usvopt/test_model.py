@@ -1,0 +1,142 @@
+"""Vessel model: known answers, structure, and CasADi against an independent NumPy model."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from usvopt.model import VesselModel, plant_step_function
+from usvopt.params import SET_A, SET_B, VesselParams
+
+
+def numpy_xdot(p: VesselParams, x, tau, delta=np.zeros(3)):
+    """Independent NumPy transcription of reference/cybership2.md."""
+    psi, u, v, r = x[2], x[3], x[4], x[5]
+    m11 = p.m - p.X_udot
+    m22 = p.m - p.Y_vdot
+    m23 = p.m * p.xg - p.Y_rdot
+    m32 = p.m * p.xg - p.N_vdot
+    m33 = p.Iz - p.N_rdot
+    M = np.array([[m11, 0, 0], [0, m22, m23], [0, m32, m33]])
+    c13 = -m22 * v - (m23 + m32) / 2 * r
+    c23 = m11 * u
+    C = np.array([[0, 0, c13], [0, 0, c23], [-c13, -c23, 0]])
+    D = np.array([
+        [-p.X_u - p.X_uu * abs(u) - p.X_uuu * u * u, 0, 0],
+        [0, -p.Y_v - p.Y_vv * abs(v) - p.Y_rv * abs(r), -p.Y_r - p.Y_vr * abs(v) - p.Y_rr * abs(r)],
+        [0, -p.N_v - p.N_vv * abs(v) - p.N_rv * abs(r), -p.N_r - p.N_vr * abs(v) - p.N_rr * abs(r)],
+    ])
+    nu = np.array([u, v, r])
+    R = np.array([[np.cos(psi), -np.sin(psi), 0], [np.sin(psi), np.cos(psi), 0], [0, 0, 1]])
+    nu_dot = np.linalg.solve(M, tau + delta - C @ nu - D @ nu)
+    return np.concatenate([R @ nu, nu_dot])
+
+
+@pytest.mark.parametrize("params", [SET_B, SET_A], ids=["setB", "setA"])
+def test_casadi_matches_numpy_at_random_states(params):
+    model = VesselModel(params)
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        x = rng.uniform([-5, -5, -4, -0.8, -0.5, -0.6], [5, 5, 4, 0.8, 0.5, 0.6])
+        tau = rng.uniform(-2, 2, 3)
+        delta = rng.uniform(-0.5, 0.5, 3)
+        got = np.asarray(model.f(x, tau, delta)).ravel()
+        np.testing.assert_allclose(got, numpy_xdot(params, x, tau, delta), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("thrust, speed", [(0.5, 0.302), (1.0, 0.426), (2.0, 0.579)])
+def test_steady_surge_speed(thrust, speed):
+    """Known answers from reference/cybership2.md: d11(u) u = tau_u at v = r = 0."""
+    model = VesselModel()
+    step = model.rk4_step(0.1, 2)
+    x = np.zeros(6)
+    for _ in range(3000):
+        x = np.asarray(step(x, [thrust, 0, 0], [0, 0, 0], [0, 0])).ravel()
+    assert x[3] == pytest.approx(speed, abs=5e-4)
+    assert abs(x[4]) < 1e-12 and abs(x[5]) < 1e-12
+
+
+def test_mass_matrix_symmetric_positive_definite():
+    for p in (SET_A, SET_B):
+        M = VesselModel(p).M_num
+        np.testing.assert_allclose(M, M.T)
+        assert np.all(np.linalg.eigvalsh(M) > 0)
+        np.testing.assert_allclose(M, [[25.8, 0, 0], [0, 33.8, 1.0948], [0, 1.0948, 2.76]])
+    np.testing.assert_allclose(np.asarray(VesselModel().M()["M"]), SET_B.mass_matrix())
+
+
+def test_coriolis_is_skew_symmetric_power_balance():
+    """nu^T C(nu) nu = 0: Coriolis forces do no work (Fossen Property 6.2)."""
+    model = VesselModel()
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        nu = rng.uniform(-1, 1, 3)
+        C = np.asarray(model.C(nu))
+        np.testing.assert_allclose(C, -C.T, atol=1e-14)
+        assert abs(nu @ C @ nu) < 1e-12
+
+
+def test_unforced_vessel_loses_energy():
+    """Damping is dissipative: kinetic energy 1/2 nu^T M nu decreases with tau = 0."""
+    model = VesselModel()
+    step = model.rk4_step(0.1)
+    x = np.array([0, 0, 0, 0.5, 0.2, 0.3])
+    energy = []
+    for _ in range(100):
+        nu = x[3:]
+        energy.append(0.5 * nu @ model.M_num @ nu)
+        x = np.asarray(step(x, [0, 0, 0], [0, 0, 0], [0, 0])).ravel()
+    assert np.all(np.diff(energy) < 0)
+
+
+def test_rk4_matches_adaptive_integrator():
+    model = VesselModel()
+    step = model.rk4_step(0.05, 2)
+    x0 = np.array([1.0, -2.0, 0.4, 0.3, 0.1, -0.2])
+    tau = np.array([1.0, 0.5, -0.3])
+    x = x0.copy()
+    for _ in range(200):
+        x = np.asarray(step(x, tau, [0, 0, 0], [0, 0])).ravel()
+    ref = solve_ivp(lambda t, z: numpy_xdot(SET_B, z, tau), (0, 10), x0, rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(x, ref.y[:, -1], atol=1e-6)
+
+
+def test_vessel_drifts_with_current():
+    """With tau = 0 and nu = nu_c, the relative velocity is zero: the vessel drifts with the
+    current at constant NED velocity."""
+    model = VesselModel()
+    vc = np.array([0.05, -0.03])
+    psi = 0.7
+    nu_c = np.array([np.cos(psi) * vc[0] + np.sin(psi) * vc[1], -np.sin(psi) * vc[0] + np.cos(psi) * vc[1], 0])
+    x = np.concatenate([[0, 0, psi], nu_c])
+    step = model.rk4_step(0.1)
+    for _ in range(100):
+        x = np.asarray(step(x, [0, 0, 0], [0, 0, 0], vc)).ravel()
+    np.testing.assert_allclose(x[:2], vc * 10.0, atol=1e-9)
+    np.testing.assert_allclose(x[2], psi, atol=1e-12)
+
+
+def test_plant_hold_equals_repeated_steps():
+    """The simulator's mapaccum plant equals n_hold single RK4 steps with rotated NED force."""
+    p = SET_B
+    F5 = plant_step_function(p, 0.01, 2, 5)
+    step = VesselModel(p).rk4_step(0.01, 2)
+    rng = np.random.default_rng(3)
+    x0 = rng.uniform(-0.5, 0.5, 6)
+    tau = np.array([0.5, -0.2, 0.1])
+    W = rng.uniform(-0.3, 0.3, (8, 5))
+    X = np.asarray(F5(x0, tau, W))
+    x = x0
+    for k in range(5):
+        c, s = np.cos(x[2]), np.sin(x[2])
+        delta = W[0:3, k] + np.array([c * W[3, k] + s * W[4, k], -s * W[3, k] + c * W[4, k], W[5, k]])
+        x = np.asarray(step(x, tau, delta, W[6:8, k])).ravel()
+        np.testing.assert_allclose(X[:, k], x, atol=1e-13)
+
+
+def test_bad_model_input():
+    with pytest.raises(ValueError, match="VesselModel.params must be a VesselParams"):
+        VesselModel({"m": 23.8})
+    with pytest.raises(ValueError, match=r"VesselModel.rk4_step.dt must be in \(0, inf\); got -0.1"):
+        VesselModel().rk4_step(-0.1)
+    with pytest.raises(ValueError, match=r"n_sub must be an integer"):
+        VesselModel().rk4_step(0.1, 0)

@@ -1,0 +1,203 @@
+"""The CyberShip II vessel model: one CasADi definition shared by plant and controllers.
+
+State ``x = [x, y, psi, u, v, r]`` (NED position [m], heading [rad], body velocities
+[m/s, m/s, rad/s]); input ``tau = [tau_u, tau_v, tau_r]`` [N, N, N m].
+
+    eta_dot = R(psi) nu
+    M nu_dot + C(nu_r) nu_r + D(nu_r) nu_r = tau + delta,      nu_r = nu - nu_c
+
+(Fossen 2021, eq. 6.3 and 10.1). With no current ``nu_r = nu`` and this is the model of the
+article's eq. (3).
+
+References
+----------
+Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed., 2021,
+eq. (6.3), (10.1). Skjetne, Smogeli & Fossen (2004), MIC 25(1).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from ._validation import check_int, check_range
+from .params import VesselParams
+
+__all__ = ["VesselModel", "W_SIZE", "plant_step_function"]
+
+#: Layout of the plant's exogenous input w per base step:
+#: ``[f_body (3) [N, N, N m], f_ned (3) [N, N, N m], v_c (2) NED current [m/s]]``.
+#: Body-frame forces enter as they are; NED forces are rotated into the body frame by the
+#: plant (their yaw moment passes through); the current enters the kinetics through nu_r.
+W_SIZE = 8
+
+
+class VesselModel:
+    """Symbolic CyberShip II model with named CasADi Functions, built once.
+
+    Parameters
+    ----------
+    params : VesselParams, optional
+        Vessel parameters; Set B (:data:`usvopt.params.SET_B`) when None.
+
+    Attributes
+    ----------
+    params : VesselParams
+    M_num, Minv_num : ndarray (3, 3)
+        Inertia matrix and its inverse (constant).
+    M : casadi.Function ``() -> M``
+    R : casadi.Function ``psi -> R(psi)``
+    C : casadi.Function ``nu -> C(nu)`` (Coriolis-centripetal, rigid body + added mass)
+    D : casadi.Function ``nu -> D(nu)`` (damping)
+    f : casadi.Function ``(x, tau, delta) -> x_dot`` (no current)
+    f_current : casadi.Function ``(x, tau, delta, v_c) -> x_dot`` (current through nu_r)
+    """
+
+    def __init__(self, params: VesselParams | None = None):
+        if params is None:
+            params = VesselParams()
+        if not isinstance(params, VesselParams):
+            raise ValueError(f"VesselModel.params must be a VesselParams; got {type(params).__name__}")
+        self.params = params
+        p = params
+        self.M_num = p.mass_matrix()
+        self.Minv_num = np.linalg.inv(self.M_num)
+        self.tau_max = p.tau_max_array
+
+        psi = ca.SX.sym("psi")
+        nu = ca.SX.sym("nu", 3)
+        self.R = ca.Function("R", [psi], [self.R_expr(psi)], ["psi"], ["R"])
+        self.M = ca.Function("M", [], [ca.DM(self.M_num)], [], ["M"])
+        self.C = ca.Function("C", [nu], [self.C_expr(nu)], ["nu"], ["C"])
+        self.D = ca.Function("D", [nu], [self.D_expr(nu)], ["nu"], ["D"])
+
+        x = ca.SX.sym("x", 6)
+        tau = ca.SX.sym("tau", 3)
+        delta = ca.SX.sym("delta", 3)
+        v_c = ca.SX.sym("v_c", 2)
+        self.f_current = ca.Function(
+            "f_current", [x, tau, delta, v_c], [self.f_expr(x, tau, delta, v_c)],
+            ["x", "tau", "delta", "v_c"], ["x_dot"],
+        )
+        self.f = ca.Function(
+            "f", [x, tau, delta], [self.f_expr(x, tau, delta)], ["x", "tau", "delta"], ["x_dot"]
+        )
+
+    # ------------------------------------------------------------------ expressions
+    @staticmethod
+    def R_expr(psi):
+        """Rotation body -> NED about z, R(psi) (Fossen eq. 2.18)."""
+        c, s = ca.cos(psi), ca.sin(psi)
+        return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
+
+    def C_expr(self, nu):
+        """C(nu) = C_RB(nu) + C_A(nu), skew-symmetric (cybership2.md)."""
+        M = self.M_num
+        u, v, r = nu[0], nu[1], nu[2]
+        c13 = -M[1, 1] * v - 0.5 * (M[1, 2] + M[2, 1]) * r
+        c23 = M[0, 0] * u
+        return ca.vertcat(
+            ca.horzcat(0, 0, c13), ca.horzcat(0, 0, c23), ca.horzcat(-c13, -c23, 0)
+        )
+
+    def D_expr(self, nu):
+        """D(nu) = D_L + D_NL(nu) (cybership2.md, Skjetne et al. 2004 eq. 13)."""
+        p = self.params
+        u, v, r = nu[0], nu[1], nu[2]
+        au, av, ar = ca.fabs(u), ca.fabs(v), ca.fabs(r)
+        d11 = -p.X_u - p.X_uu * au - p.X_uuu * u**2
+        d22 = -p.Y_v - p.Y_vv * av - p.Y_rv * ar
+        d23 = -p.Y_r - p.Y_vr * av - p.Y_rr * ar
+        d32 = -p.N_v - p.N_vv * av - p.N_rv * ar
+        d33 = -p.N_r - p.N_vr * av - p.N_rr * ar
+        return ca.vertcat(
+            ca.horzcat(d11, 0, 0), ca.horzcat(0, d22, d23), ca.horzcat(0, d32, d33)
+        )
+
+    def nu_dot_expr(self, nu, tau, delta, nu_r=None):
+        """Body acceleration M^-1 (tau + delta - C(nu_r) nu_r - D(nu_r) nu_r)."""
+        if nu_r is None:
+            nu_r = nu
+        rhs = tau + delta - ca.mtimes(self.C_expr(nu_r), nu_r) - ca.mtimes(self.D_expr(nu_r), nu_r)
+        return ca.mtimes(ca.DM(self.Minv_num), rhs)
+
+    def f_expr(self, x, tau, delta=None, v_c=None):
+        """State derivative x_dot for state x, force tau, disturbance delta, NED current v_c."""
+        if delta is None:
+            delta = ca.DM.zeros(3)
+        psi, nu = x[2], x[3:6]
+        eta_dot = ca.mtimes(self.R_expr(psi), nu)
+        if v_c is None:
+            return ca.vertcat(eta_dot, self.nu_dot_expr(nu, tau, delta))
+        c, s = ca.cos(psi), ca.sin(psi)
+        # Current velocity in the body frame, nu_c = R(psi)^T [v_c; 0]; for a current that is
+        # constant in NED, nu_c_dot = [r nu_c,v, -r nu_c,u, 0] (Fossen 2021, eq. 10.7).
+        ncu = c * v_c[0] + s * v_c[1]
+        ncv = -s * v_c[0] + c * v_c[1]
+        nu_c = ca.vertcat(ncu, ncv, 0)
+        nu_c_dot = ca.vertcat(x[5] * ncv, -x[5] * ncu, 0)
+        nu_r_dot = self.nu_dot_expr(nu, tau, delta, nu - nu_c)
+        return ca.vertcat(eta_dot, nu_r_dot + nu_c_dot)
+
+    # ------------------------------------------------------------------ integrators
+    def rk4_step(self, dt: float, n_sub: int = 1) -> ca.Function:
+        """Fixed-step RK4 over one period ``dt`` with ``n_sub`` sub-steps, inputs held.
+
+        Returns a Function ``(x, tau, delta, v_c) -> x_next``.
+        """
+        return _rk4(self, float(check_range("VesselModel.rk4_step", "dt", dt, low=0.0, low_open=True)),
+                    check_int("VesselModel.rk4_step", "n_sub", n_sub, low=1))
+
+    def rk4_expr(self, x, tau, h: float, *, n_sub: int = 1, delta=None, v_c=None):
+        """Symbolic RK4 over a period ``h`` with ``n_sub`` sub-steps (for OCPs and plants).
+
+        Works on SX and MX; tau, delta and v_c are held over the period.
+        """
+        hs = h / n_sub
+        for _ in range(n_sub):
+            k1 = self.f_expr(x, tau, delta, v_c)
+            k2 = self.f_expr(x + hs / 2 * k1, tau, delta, v_c)
+            k3 = self.f_expr(x + hs / 2 * k2, tau, delta, v_c)
+            k4 = self.f_expr(x + hs * k3, tau, delta, v_c)
+            x = x + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        return x
+
+
+def _rk4(model: VesselModel, dt: float, n_sub: int) -> ca.Function:
+    x = ca.SX.sym("x", 6)
+    tau = ca.SX.sym("tau", 3)
+    delta = ca.SX.sym("delta", 3)
+    v_c = ca.SX.sym("v_c", 2)
+    return ca.Function(
+        "rk4", [x, tau, delta, v_c], [model.rk4_expr(x, tau, dt, n_sub=n_sub, delta=delta, v_c=v_c)],
+        ["x", "tau", "delta", "v_c"], ["x_next"],
+    )
+
+
+@lru_cache(maxsize=64)
+def plant_step_function(params: VesselParams, dt: float, n_sub: int, n_hold: int) -> ca.Function:
+    """The simulator's plant: ``n_hold`` base periods of RK4 with tau held (zero-order hold).
+
+    Returns a Function ``(x0[6], tau[3], W[8 x n_hold]) -> X[6 x n_hold]``, X[:, k] the state
+    after base step k. Column k of W is the exogenous input of base step k (see :data:`W_SIZE`):
+    body-frame force, NED-frame force (rotated into the body frame at the current heading) and
+    NED current. Cached per (params, dt, n_sub, n_hold), so each worker builds it once.
+    """
+    model = VesselModel(params)
+    x = ca.SX.sym("x", 6)
+    tau = ca.SX.sym("tau", 3)
+    w = ca.SX.sym("w", W_SIZE)
+    c, s = ca.cos(x[2]), ca.sin(x[2])
+    delta = w[0:3] + ca.vertcat(c * w[3] + s * w[4], -s * w[3] + c * w[4], w[5])
+    # The NED force is rotated at the start of the period: its heading changes by < 1e-2 rad
+    # within a base period, well below the disturbance model's own accuracy.
+    x_next = model.rk4_expr(x, tau, dt, n_sub=n_sub, delta=delta, v_c=w[6:8])
+    one = ca.Function("plant_step", [x, tau, w], [x_next], ["x", "tau", "w"], ["x_next"])
+    acc = one.mapaccum("plant_hold", n_hold, [0], [0])
+    X0 = ca.SX.sym("x0", 6)
+    W = ca.SX.sym("W", W_SIZE, n_hold)
+    return ca.Function(
+        "plant", [X0, tau, W], [acc(X0, ca.repmat(tau, 1, n_hold), W)], ["x0", "tau", "W"], ["X"]
+    ).expand()

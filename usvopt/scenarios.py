@@ -1,0 +1,544 @@
+"""Versioned scenarios and their Monte Carlo sampler (DESIGN.md section 8).
+
+A :class:`Scenario` is a frozen definition: reference, disturbance, sensor noise, actuator
+saturation, initial-error distribution, plant uncertainty, obstacle layout, safety distance and
+metric settings. ``scenarios.make(id, **overrides)`` builds a registered one; ``sc.draw(seed,
+index)`` draws trial ``index`` of a Monte Carlo run as :class:`Trial`, from
+``numpy.random.SeedSequence(seed).spawn(n)[index]``, so trial i is the same draw for every
+controller (paired trials). Changing a scenario's semantics bumps its version.
+
+Registered ids
+--------------
+``wave-v1``
+    The article's wave path under the constant complex disturbance (Fig. 3-5); deterministic.
+``complex-v1``
+    High-curvature figure-eight under a time-varying sinusoidal disturbance (Fig. 6-8).
+``sports-boundary-v1``
+    The Table 5 boundary patrol: a buoy-marked closed course, JONSWAP waves, Gauss-Markov bias,
+    ocean current, sensor noise, perturbed plant, static and moving obstacles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass, fields
+from functools import cached_property
+from types import MappingProxyType
+from typing import Any, Callable
+
+import numpy as np
+
+from ._validation import check_int, check_range, check_vector
+from .disturbance import (
+    Composite, GaussMarkovBias, JonswapWaves, OceanCurrent, SensorNoise, constant_complex,
+    time_varying,
+)
+from .obstacles import MovingObstacle, ObstacleTrajectories, StaticObstacle, trajectories
+from .params import ADDED_MASS_FIELDS, DAMPING_FIELDS, VesselParams
+from .reference import BoundaryCourse, FigureEightPath, Reference, RefSample, WavePath
+
+__all__ = [
+    "Scenario", "Trial", "InitialError", "PlantUncertainty", "ObstacleLayout", "make", "ids",
+    "trial_seed", "course_point", "crossing",
+]
+
+
+@dataclass(frozen=True, kw_only=True)
+class InitialError:
+    """Initial tracking error: a fixed offset plus a uniform random part.
+
+    The initial pose is eta_d(0) + [dx, dy, dpsi]: a fixed offset ``position`` plus a random
+    offset of magnitude uniform in ``position_radius`` in a uniform direction, and heading
+    ``heading`` plus uniform in +-``heading_range``. The initial body velocity is the
+    reference's, R(psi_d)^T eta_d_dot(0), plus uniform in +-``velocity_range`` on u and v.
+
+    Attributes
+    ----------
+    position : tuple of 2 float
+        [m].
+    heading : float
+        [rad].
+    position_radius : tuple of 2 float
+        [m].
+    heading_range : float
+        [rad].
+    velocity_range : float
+        [m/s].
+    """
+
+    position: tuple[float, float] = (0.0, 0.0)
+    heading: float = 0.0
+    position_radius: tuple[float, float] = (0.0, 0.0)
+    heading_range: float = 0.0
+    velocity_range: float = 0.0
+
+    def __post_init__(self):
+        check_vector(self, "position", size=2)
+        check_range(self, "heading", low=-np.pi, high=np.pi)
+        lo, hi = check_vector(self, "position_radius", size=2, low=0.0)
+        if lo > hi:
+            raise ValueError(
+                f"InitialError.position_radius must have low <= high; got {self.position_radius!r}"
+            )
+        check_range(self, "heading_range", low=0.0, high=np.pi)
+        check_range(self, "velocity_range", low=0.0)
+
+    def realize(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """(pose offset (3,), body-velocity offset (3,))."""
+        rad = rng.uniform(*self.position_radius)
+        ang = rng.uniform(-np.pi, np.pi)
+        d_eta = np.array([
+            self.position[0] + rad * np.cos(ang),
+            self.position[1] + rad * np.sin(ang),
+            self.heading + rng.uniform(-self.heading_range, self.heading_range),
+        ])
+        d_nu = np.array([
+            rng.uniform(-self.velocity_range, self.velocity_range),
+            rng.uniform(-self.velocity_range, self.velocity_range),
+            0.0,
+        ])
+        return d_eta, d_nu
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlantUncertainty:
+    """Multiplicative perturbation of the plant's hydrodynamic coefficients.
+
+    Each damping derivative is scaled by 1 + U(-damping, damping), each added-mass derivative by
+    1 + U(-added_mass, added_mass), independently. Controllers keep the nominal model.
+
+    Attributes
+    ----------
+    damping, added_mass : float
+        Relative half-widths in [0, 0.9].
+    """
+
+    damping: float = 0.2
+    added_mass: float = 0.1
+
+    def __post_init__(self):
+        check_range(self, "damping", low=0.0, high=0.9)
+        check_range(self, "added_mass", low=0.0, high=0.9)
+
+    def realize(self, params: VesselParams, rng: np.random.Generator) -> VesselParams:
+        f = {k: 1 + rng.uniform(-self.damping, self.damping) for k in DAMPING_FIELDS}
+        f.update({k: 1 + rng.uniform(-self.added_mass, self.added_mass) for k in ADDED_MASS_FIELDS})
+        return params.scaled(f)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ObstacleLayout:
+    """Nominal obstacles plus the ranges the Monte Carlo sampler varies them in.
+
+    Static centres move by a random offset of magnitude up to ``position_jitter`` (uniform in
+    the disc); each moving obstacle's whole path shifts the same way, its speed scales by
+    1 + U(-speed_jitter, speed_jitter) and its start time shifts by U(-time_jitter,
+    time_jitter).
+
+    Attributes
+    ----------
+    static : tuple of StaticObstacle
+    moving : tuple of MovingObstacle
+    position_jitter : float
+        [m].
+    speed_jitter : float
+        [-], in [0, 0.9].
+    time_jitter : float
+        [s].
+    """
+
+    static: tuple[StaticObstacle, ...] = ()
+    moving: tuple[MovingObstacle, ...] = ()
+    position_jitter: float = 0.0
+    speed_jitter: float = 0.0
+    time_jitter: float = 0.0
+
+    def __post_init__(self):
+        check_range(self, "position_jitter", low=0.0)
+        check_range(self, "speed_jitter", low=0.0, high=0.9)
+        check_range(self, "time_jitter", low=0.0)
+
+    @staticmethod
+    def _disc(rng, radius):
+        r = radius * np.sqrt(rng.uniform())
+        a = rng.uniform(-np.pi, np.pi)
+        return np.array([r * np.cos(a), r * np.sin(a)])
+
+    def realize(self, rng: np.random.Generator) -> list:
+        """The obstacles of one trial."""
+        out = []
+        for ob in self.static:
+            d = self._disc(rng, self.position_jitter)
+            out.append(dataclasses.replace(ob, position=tuple(np.asarray(ob.position) + d)))
+        for ob in self.moving:
+            d = self._disc(rng, self.position_jitter)
+            out.append(dataclasses.replace(
+                ob,
+                waypoints=tuple(tuple(np.asarray(w) + d) for w in ob.waypoints),
+                speed=ob.speed * (1 + rng.uniform(-self.speed_jitter, self.speed_jitter)),
+                t_start=max(0.0, ob.t_start + rng.uniform(-self.time_jitter, self.time_jitter)),
+            ))
+        return out
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One Monte Carlo draw of a scenario: everything random in a closed-loop run.
+
+    Attributes
+    ----------
+    scenario_id : str
+    seed : int
+        The run's root seed.
+    index : int
+        Trial index i (the draw is ``SeedSequence(seed).spawn(n)[i]``).
+    x0 : ndarray (6,)
+        Initial true state.
+    W : ndarray (n_steps, 8)
+        Exogenous plant input per base step (disturbance forces and current).
+    noise : ndarray (n_steps + 1, 6)
+        Sensor noise per grid point.
+    obstacles : ObstacleTrajectories
+        On the grid (n_steps + 1 points).
+    plant_params : VesselParams
+        The true plant of this trial.
+    controller_seed : int
+        Seed handed to ``controller.reset``.
+    """
+
+    scenario_id: str
+    seed: int
+    index: int
+    x0: np.ndarray
+    W: np.ndarray
+    noise: np.ndarray
+    obstacles: ObstacleTrajectories
+    plant_params: VesselParams
+    controller_seed: int
+
+
+def trial_seed(seed: int, index: int) -> np.random.SeedSequence:
+    """``SeedSequence(seed).spawn(n)[index]``, built directly (no need to know n)."""
+    return np.random.SeedSequence(seed, spawn_key=(index,))
+
+
+def _json(obj: Any) -> Any:
+    """A JSON-able description of a scenario component (for config.json and hashing)."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        d = {"type": type(obj).__name__}
+        for f in fields(obj):
+            d[f.name] = _json(getattr(obj, f.name))
+        return d
+    if isinstance(obj, (list, tuple)):
+        return [_json(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    return obj
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    """A closed-loop test case.
+
+    Attributes
+    ----------
+    id : str
+        Versioned id, e.g. ``"sports-boundary-v1"``.
+    version : int
+    description : str
+    dt : float
+        Base period [s]: plant step, sensor rate, and the fastest control period.
+    duration : float
+        [s]; a multiple of dt.
+    reference : Reference
+    disturbance : disturbance model or None
+    noise : SensorNoise or None
+    saturation : bool
+        Whether the plant saturates tau at the plant's ``tau_max`` (False reproduces the
+        article's unsaturated assumption).
+    initial_error : InitialError
+    plant : VesselParams
+        The true plant's nominal parameters (Set B unless overridden).
+    uncertainty : PlantUncertainty or None
+    obstacles : ObstacleLayout or None
+    d_safe : float
+        Safety distance on the clearance (centre distance minus both radii) [m].
+    usv_radius : float
+        Radius of the disc that bounds the USV [m].
+    settling_band : float
+        Position-error band of the practical settling time T_s [m].
+    divergence_limit : float
+        Position error [m] beyond which a run is stopped and marked failed.
+    n_sub : int
+        RK4 sub-steps of the plant per base period.
+    """
+
+    id: str
+    version: int
+    description: str = ""
+    dt: float = 0.01
+    duration: float
+    reference: Reference
+    disturbance: Any = None
+    noise: SensorNoise | None = None
+    saturation: bool = True
+    initial_error: InitialError = InitialError()
+    plant: VesselParams = VesselParams()
+    uncertainty: PlantUncertainty | None = None
+    obstacles: ObstacleLayout | None = None
+    d_safe: float = 0.5
+    usv_radius: float = 0.35
+    settling_band: float = 0.1
+    divergence_limit: float = 20.0
+    n_sub: int = 1
+
+    def __post_init__(self):
+        check_int(self, "version", low=1)
+        check_range(self, "dt", low=0.0, low_open=True, high=1.0)
+        check_range(self, "duration", low=0.0, low_open=True)
+        n = self.duration / self.dt
+        if abs(n - round(n)) > 1e-9 * max(1.0, n):
+            raise ValueError(
+                f"Scenario.duration must be a multiple of dt = {self.dt:g}; got {self.duration!r}"
+            )
+        if not isinstance(self.reference, Reference):
+            raise ValueError(f"Scenario.reference must be a Reference; got {self.reference!r}")
+        if self.disturbance is not None and not hasattr(self.disturbance, "realize"):
+            raise ValueError(f"Scenario.disturbance must be a disturbance model or None; got {self.disturbance!r}")
+        if not isinstance(self.saturation, bool):
+            raise ValueError(f"Scenario.saturation must be True or False; got {self.saturation!r}")
+        check_range(self, "d_safe", low=0.0)
+        check_range(self, "usv_radius", low=0.0)
+        check_range(self, "settling_band", low=0.0, low_open=True)
+        check_range(self, "divergence_limit", low=0.0, low_open=True)
+        check_int(self, "n_sub", low=1, high=100)
+
+    # ------------------------------------------------------------------ grid and reference
+    @property
+    def n_steps(self) -> int:
+        """Number of base steps."""
+        return int(round(self.duration / self.dt))
+
+    @cached_property
+    def t(self) -> np.ndarray:
+        """Time grid (n_steps + 1,) [s]."""
+        return np.arange(self.n_steps + 1) * self.dt
+
+    @cached_property
+    def ref(self) -> RefSample:
+        """The reference sampled on the grid (deterministic, so computed once)."""
+        return self.reference.sample(self.t)
+
+    @property
+    def tau_max(self) -> np.ndarray:
+        """Limits the plant applies (inf when unsaturated) [N, N, N m]."""
+        return self.plant.tau_max_array if self.saturation else np.full(3, np.inf)
+
+    # ------------------------------------------------------------------ sampling
+    def draw(self, seed: int | np.random.SeedSequence = 0, index: int = 0) -> Trial:
+        """Draw trial ``index`` of a run with root ``seed``.
+
+        Independent child streams (initial error, disturbance, noise, obstacles, plant,
+        controller) make each part of the draw independent of the others' settings.
+        """
+        if isinstance(seed, np.random.SeedSequence):
+            ss, root = seed, int(np.asarray(seed.entropy).ravel()[0]) if seed.entropy is not None else 0
+        else:
+            root = check_int("Scenario.draw", "seed", seed, low=0)
+            ss = trial_seed(root, check_int("Scenario.draw", "index", index, low=0))
+        kids = [np.random.SeedSequence(ss.entropy, spawn_key=tuple(ss.spawn_key) + (j,)) for j in range(6)]
+        r_init, r_dist, r_noise, r_obs, r_plant, r_ctrl = (np.random.default_rng(k) for k in kids)
+
+        ref0 = self.ref
+        d_eta, d_nu = self.initial_error.realize(r_init)
+        psi_d, c, s = ref0.eta[0, 2], np.cos(ref0.eta[0, 2]), np.sin(ref0.eta[0, 2])
+        vx, vy, r = ref0.eta_dot[0]
+        nu_d = np.array([c * vx + s * vy, -s * vx + c * vy, r])
+        x0 = np.concatenate([ref0.eta[0] + d_eta, nu_d + d_nu])
+        x0[2] = psi_d + d_eta[2]
+
+        t_steps = self.t[:-1]
+        W = (self.disturbance.realize(t_steps, r_dist) if self.disturbance is not None
+             else np.zeros((self.n_steps, 8)))
+        noise = (self.noise.realize(self.n_steps + 1, r_noise) if self.noise is not None
+                 else np.zeros((self.n_steps + 1, 6)))
+        obs = self.obstacles.realize(r_obs) if self.obstacles is not None else []
+        plant = self.uncertainty.realize(self.plant, r_plant) if self.uncertainty else self.plant
+        return Trial(
+            scenario_id=self.id, seed=root, index=int(index), x0=x0, W=W, noise=noise,
+            obstacles=trajectories(obs, self.t), plant_params=plant,
+            controller_seed=int(r_ctrl.integers(0, 2**31 - 1)),
+        )
+
+    # ------------------------------------------------------------------ description
+    def to_dict(self) -> dict:
+        """JSON-able definition (for config.json)."""
+        return _json(self)
+
+    def fingerprint(self) -> str:
+        """Short hash of the full definition: results of different definitions never mix."""
+        blob = json.dumps(self.to_dict(), sort_keys=True, default=repr).encode()
+        return hashlib.sha256(blob).hexdigest()[:12]
+
+    def replace(self, **overrides) -> "Scenario":
+        """Copy with fields overridden (see :func:`make`)."""
+        return _apply_overrides(self, overrides)
+
+
+# ---------------------------------------------------------------------- the registry
+_OVERRIDABLE = (
+    "dt", "duration", "reference", "disturbance", "noise", "saturation", "initial_error",
+    "plant", "uncertainty", "obstacles", "d_safe", "usv_radius", "settling_band",
+    "divergence_limit", "n_sub", "description",
+)
+
+
+def _apply_overrides(sc: Scenario, overrides: dict) -> Scenario:
+    bad = sorted(set(overrides) - set(_OVERRIDABLE))
+    if bad:
+        raise ValueError(
+            f"scenarios.make: unknown override {bad[0]!r}; valid overrides: {', '.join(_OVERRIDABLE)}"
+        )
+    changes = {}
+    for k, v in overrides.items():
+        cur = getattr(sc, k)
+        if isinstance(v, dict):
+            if not dataclasses.is_dataclass(cur):
+                raise ValueError(f"scenarios.make: override {k!r} takes a value, not a dict, here")
+            names = {f.name for f in fields(cur)}
+            unknown = sorted(set(v) - names)
+            if unknown:
+                raise ValueError(
+                    f"scenarios.make: {type(cur).__name__} has no field {unknown[0]!r}; "
+                    f"fields: {', '.join(sorted(names))}"
+                )
+            v = dataclasses.replace(cur, **v)
+        changes[k] = v
+    return dataclasses.replace(sc, **changes)
+
+
+def _wave_v1() -> Scenario:
+    return Scenario(
+        id="wave-v1", version=1,
+        description="Wave-shaped path, constant complex disturbance (article Fig. 3-5).",
+        duration=80.0,
+        reference=WavePath(speed=0.3, amplitude=2.0, wavelength=15.0),
+        disturbance=constant_complex(0.1),
+        initial_error=InitialError(position=(-0.5, 0.6), heading=0.3),
+    )
+
+
+def _complex_v1() -> Scenario:
+    return Scenario(
+        id="complex-v1", version=1,
+        description="High-curvature figure-eight, time-varying disturbance (article Fig. 6-8).",
+        duration=105.0,
+        reference=FigureEightPath(a=6.0, b=2.0, omega=0.06),
+        disturbance=time_varying(1.0),
+        initial_error=InitialError(position=(0.6, -0.5), heading=-0.3),
+    )
+
+
+def course_point(course: Reference, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Position [m] and unit left normal of the reference at time t [s]."""
+    s = course.sample(t)
+    p = s.eta[0, :2]
+    v = s.eta_dot[0, :2]
+    n = np.array([-v[1], v[0]]) / np.hypot(*v)
+    return p, n
+
+
+def crossing(course: Reference, t_cross: float, *, speed: float, angle: float = np.pi / 2,
+             lead: float = 20.0, radius: float = 0.4, kind: str = "support-boat",
+             offset: float = 0.0) -> MovingObstacle:
+    """A boat that crosses the course where the reference is at ``t_cross``, at that time.
+
+    It moves on a straight line at ``angle`` from the course tangent (pi/2: perpendicular,
+    from the right side to the left), passing ``offset`` [m] along the tangent from the
+    reference point, and starts ``lead`` seconds before the crossing.
+    """
+    s = course.sample(t_cross)
+    p = s.eta[0, :2]
+    v = s.eta_dot[0, :2]
+    tang = v / np.hypot(*v)
+    c, sn = np.cos(angle), np.sin(angle)
+    d = np.array([c * tang[0] - sn * tang[1], sn * tang[0] + c * tang[1]])
+    centre = p + offset * tang
+    start = centre - d * speed * lead
+    end = centre + d * speed * lead
+    return MovingObstacle(waypoints=(tuple(start), tuple(end)), speed=speed, radius=radius,
+                          t_start=max(0.0, t_cross - lead), kind=kind)
+
+
+def _sports_boundary_v1() -> Scenario:
+    course = BoundaryCourse(a=6.5, b=4.0, n=4, speed=0.3)
+    static = []
+    for t_k, off, rad, kind in [(18.0, 0.25, 0.2, "buoy"), (47.0, -0.3, 0.3, "barrier"),
+                                (78.0, 0.1, 0.2, "marker"), (104.0, -0.2, 0.25, "buoy")]:
+        p, n = course_point(course, t_k)
+        static.append(StaticObstacle(position=tuple(p + off * n), radius=rad, kind=kind))
+    moving = [
+        crossing(course, 33.0, speed=0.2, angle=np.pi / 2, lead=20.0, radius=0.4,
+                 kind="instructor-boat"),
+        crossing(course, 62.0, speed=0.15, angle=-np.pi / 2, lead=25.0, radius=0.45,
+                 kind="support-vessel"),
+        crossing(course, 91.0, speed=0.25, angle=2 * np.pi / 3, lead=16.0, radius=0.4,
+                 kind="instructor-boat"),
+    ]
+    return Scenario(
+        id="sports-boundary-v1", version=1,
+        description=("Maritime-sports boundary patrol (Table 5): buoy-marked closed course, "
+                     "JONSWAP waves, Gauss-Markov bias, current, sensor noise, perturbed plant, "
+                     "static buoys/barriers/markers and crossing support boats."),
+        duration=120.0,
+        reference=course,
+        disturbance=Composite(parts=(JonswapWaves(), GaussMarkovBias(), OceanCurrent())),
+        noise=SensorNoise(),
+        initial_error=InitialError(position_radius=(0.2, 0.6), heading_range=0.3,
+                                   velocity_range=0.05),
+        uncertainty=PlantUncertainty(damping=0.2, added_mass=0.1),
+        obstacles=ObstacleLayout(static=tuple(static), moving=tuple(moving),
+                                 position_jitter=0.3, speed_jitter=0.2, time_jitter=3.0),
+        d_safe=0.5, usv_radius=0.35, settling_band=0.1,
+    )
+
+
+_REGISTRY: MappingProxyType[str, Callable[[], Scenario]] = MappingProxyType({
+    "wave-v1": _wave_v1,
+    "complex-v1": _complex_v1,
+    "sports-boundary-v1": _sports_boundary_v1,
+})
+
+
+def ids() -> list[str]:
+    """Registered scenario ids."""
+    return sorted(_REGISTRY)
+
+
+def make(id: str, **overrides) -> Scenario:
+    """Build a registered scenario, optionally overriding fields.
+
+    Parameters
+    ----------
+    id : str
+        A registered id (:func:`ids`).
+    **overrides
+        Scenario fields to replace: ``disturbance``, ``noise`` (None disables), ``saturation``
+        (False: unsaturated, the article's assumption), ``initial_error``, ``duration``,
+        ``plant`` (true-plant parameters), ``uncertainty``, ``obstacles``, ``dt``, ... A dict
+        value updates the fields of the current component, e.g.
+        ``make("sports-boundary-v1", initial_error={"heading_range": 0.5})``.
+
+    Raises
+    ------
+    ValueError
+        Unknown id (the message lists the valid ones) or invalid override.
+    """
+    if id not in _REGISTRY:
+        raise ValueError(f"unknown scenario {id!r}; valid ids: {', '.join(ids())}")
+    sc = _REGISTRY[id]()
+    return _apply_overrides(sc, overrides) if overrides else sc
