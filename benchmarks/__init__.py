@@ -1,0 +1,1 @@
+"""Benchmarks of usvopt: Table 5, Table 4, figures, tuning and training commands."""
