@@ -88,11 +88,40 @@ class SimResult:
         """Euclidean distance to the nominal reference (n + 1,) [m]."""
         return np.hypot(self.x[:, 0] - self.eta_d[:, 0], self.x[:, 1] - self.eta_d[:, 1])
 
+    def save(self, path) -> None:
+        """Write the run to ``path`` (.npz of plain arrays + a JSON header; no pickles)."""
+        import json
+
+        arrays = {k: getattr(self, k) for k in _ARRAY_FIELDS}
+        arrays.update({f"obs_{k}": getattr(self.obstacles, k) for k in ("p", "v", "radius", "moving")})
+        arrays.update({f"tel_{k}": v for k, v in self.telemetry.items()})
+        header = {k: getattr(self, k) for k in _SCALAR_FIELDS}
+        header["obstacle_kind"] = list(self.obstacles.kind)
+        header["telemetry"] = list(self.telemetry)
+        np.savez_compressed(path, header=np.array(json.dumps(header)), **arrays)
+
+    @classmethod
+    def load(cls, path) -> "SimResult":
+        """Read a run written by :meth:`save`."""
+        import json
+
+        with np.load(path, allow_pickle=False) as z:
+            header = json.loads(str(z["header"]))
+            obstacles = ObstacleTrajectories(z["obs_p"], z["obs_v"], z["obs_radius"],
+                                             tuple(header.pop("obstacle_kind")), z["obs_moving"])
+            telemetry = {k: z[f"tel_{k}"] for k in header.pop("telemetry")}
+            arrays = {k: z[k] for k in _ARRAY_FIELDS}
+        return cls(**header, **arrays, obstacles=obstacles, telemetry=telemetry)
+
     def plot(self, **kwargs):
         """Trajectory, errors and forces; returns the matplotlib Figure (see usvopt.plotting)."""
         from .plotting import plot_result
 
         return plot_result(self, **kwargs)
+
+
+_ARRAY_FIELDS = ("t", "x", "eta_d", "eta_d_dot", "tau_cmd", "tau", "t_ctrl", "compute_time")
+_SCALAR_FIELDS = ("scenario_id", "controller", "seed", "index", "dt", "period_steps", "status")
 
 
 def _controller_name(controller) -> str:

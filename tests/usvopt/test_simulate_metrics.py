@@ -149,3 +149,21 @@ def test_evaluate_uses_apf_activation_for_settling(sc):
     assert np.isnan(m["dmin"]) and m["violation"] == 0.0
     res.telemetry[metrics.APF_ACTIVE_KEY] = (res.t_ctrl > 1.0).astype(float)
     assert metrics.first_activation(res) == pytest.approx(1.01)
+
+
+def test_save_and_load_roundtrip(tmp_path):
+    import controllers
+    from usvopt.simulate import SimResult
+
+    sc = scenarios.make("sports-boundary-v1", duration=2.0)
+    res = simulate(sc, controllers.make("ctpd", VesselModel(), sc.dt), seed=2)
+    res.telemetry["gain"] = np.arange(len(res.t_ctrl), dtype=float)
+    res.save(tmp_path / "run.npz")
+    back = SimResult.load(tmp_path / "run.npz")
+    for k in ("t", "x", "tau", "tau_cmd", "compute_time", "eta_d"):
+        np.testing.assert_array_equal(getattr(back, k), getattr(res, k))
+    np.testing.assert_array_equal(back.obstacles.p, res.obstacles.p)
+    assert back.obstacles.kind == res.obstacles.kind
+    np.testing.assert_array_equal(back.telemetry["gain"], res.telemetry["gain"])
+    assert (back.status, back.seed, back.period_steps) == (res.status, res.seed, res.period_steps)
+    assert metrics.evaluate(back, sc) == metrics.evaluate(res, sc)
