@@ -166,4 +166,4 @@ def test_save_and_load_roundtrip(tmp_path):
     assert back.obstacles.kind == res.obstacles.kind
     np.testing.assert_array_equal(back.telemetry["gain"], res.telemetry["gain"])
     assert (back.status, back.seed, back.period_steps) == (res.status, res.seed, res.period_steps)
-    assert metrics.evaluate(back, sc) == metrics.evaluate(res, sc)
+    np.testing.assert_equal(metrics.evaluate(back, sc), metrics.evaluate(res, sc))  # NaN-aware
