@@ -128,6 +128,119 @@ def _controller_name(controller) -> str:
     return getattr(controller, "name", None) or f"{type(controller).__module__}:{type(controller).__qualname__}"
 
 
+class _Loop:
+    """The closed loop of one vessel, advanced in chunks (shared by :func:`simulate` and
+    :func:`usvopt.fleet.simulate_fleet`).
+
+    ``control(obstacles)`` calls the controller at the current base index ``i`` on the
+    measurement there; ``advance(hold)`` integrates the plant ``hold`` base steps under the
+    held command. Each returns False once the run has failed (``status`` says why).
+    """
+
+    def __init__(self, scenario: Scenario, controller, trial: Trial):
+        self.k = check_int(type(controller).__name__, "period_steps",
+                           getattr(controller, "period_steps", 1), low=1)
+        self.scenario, self.controller, self.trial = scenario, controller, trial
+        n = self.n = scenario.n_steps
+        self.ref = scenario.ref
+        self.tau_max = scenario.tau_max
+        self.x = np.empty((n + 1, 6))
+        self.x[0] = trial.x0
+        self.tau_cmd = np.zeros((n, 3))
+        self.tau_app = np.zeros((n, 3))
+        self.m = -(-n // self.k)
+        self.t_ctrl = np.zeros(self.m)
+        self.compute = np.zeros(self.m)
+        self.info_log: dict[str, np.ndarray] = {}
+        self.plants: dict[int, FastFunction] = {}
+        self.status = "ok"
+        self.last_tau = np.zeros(3)
+        self.applied = np.zeros(3)
+        self.i = 0
+        self.j = 0
+        controller.reset(seed=trial.controller_seed)
+
+    def measured(self) -> np.ndarray:
+        """The measured state at the current index (noisy, heading wrapped)."""
+        meas = self.x[self.i] + self.trial.noise[self.i]
+        meas[2] = wrap(meas[2])
+        return meas
+
+    def control(self, obstacles) -> bool:
+        """Call the controller at the current index with these measured obstacles."""
+        i, j, sc, ref = self.i, self.j, self.scenario, self.ref
+        obs = Observation(
+            t=float(sc.t[i]), x=self.measured(), eta_d=ref.eta[i], eta_d_dot=ref.eta_dot[i],
+            eta_d_ddot=ref.eta_ddot[i], reference=sc.reference, obstacles=obstacles,
+            tau_applied=self.last_tau.copy(), tau_max=self.tau_max,
+        )
+        try:
+            t0 = time.perf_counter()
+            out = self.controller.step(obs)
+            self.compute[j] = time.perf_counter() - t0
+            cmd = as_command(out)
+            tau = np.asarray(cmd.tau, dtype=float).reshape(-1)
+        except Exception as exc:  # noqa: BLE001 - a failing controller is a failed trial
+            self.status = f"failed: controller raised {type(exc).__name__}: {exc}"
+            return False
+        self.t_ctrl[j] = sc.t[i]
+        if tau.shape != (3,) or not np.all(np.isfinite(tau)):
+            self.status = f"failed: controller returned tau {np.array2string(tau, precision=3)} (need 3 finite values)"
+            return False
+        for key, val in cmd.info.items():
+            arr = self.info_log.get(key)
+            if arr is None:
+                arr = self.info_log[key] = np.full(self.m, np.nan)
+            try:
+                arr[j] = float(val)
+            except (TypeError, ValueError):
+                pass
+        self.tau = tau
+        self.applied = np.clip(tau, -self.tau_max, self.tau_max)
+        self.j += 1
+        return True
+
+    def advance(self, hold: int) -> bool:
+        """Integrate ``hold`` base steps under the last command."""
+        i, sc = self.i, self.scenario
+        plant = self.plants.get(hold)
+        if plant is None:
+            plant = self.plants[hold] = FastFunction(
+                plant_step_function(self.trial.plant_params, sc.dt, sc.n_sub, hold)
+            )
+        X = plant(self.x[i], self.applied, self.trial.W[i:i + hold].T)
+        self.x[i + 1:i + 1 + hold] = X.T if X.ndim == 2 else X.reshape(1, -1)
+        self.tau_cmd[i:i + hold] = self.tau
+        self.tau_app[i:i + hold] = self.applied
+        self.last_tau = self.applied
+        i = self.i = i + hold
+        end = self.x[i]
+        if not np.all(np.isfinite(end)):
+            self.status = f"failed: state became non-finite at t = {sc.t[i]:.2f} s"
+            return False
+        err = np.hypot(end[0] - self.ref.eta[i, 0], end[1] - self.ref.eta[i, 1])
+        if err > sc.divergence_limit:
+            self.status = (f"failed: diverged (position error {err:.1f} m > {sc.divergence_limit:g} m) "
+                           f"at t = {sc.t[i]:.2f} s")
+            return False
+        return True
+
+    def result(self, obstacles: ObstacleTrajectories) -> SimResult:
+        """The run so far as a SimResult (truncated to what was simulated if it failed)."""
+        sc, ref = self.scenario, self.ref
+        # A failed run keeps what was simulated: i base steps and j controller calls.
+        n_done, m_done = (self.n, self.m) if self.status == "ok" else (self.i, self.j)
+        return SimResult(
+            scenario_id=sc.id, controller=_controller_name(self.controller), seed=self.trial.seed,
+            index=self.trial.index, dt=sc.dt, period_steps=self.k,
+            t=sc.t[:n_done + 1].copy(), x=self.x[:n_done + 1], eta_d=ref.eta[:n_done + 1].copy(),
+            eta_d_dot=ref.eta_dot[:n_done + 1].copy(), tau_cmd=self.tau_cmd[:n_done],
+            tau=self.tau_app[:n_done], obstacles=obstacles.truncated(n_done + 1),
+            t_ctrl=self.t_ctrl[:m_done], compute_time=self.compute[:m_done],
+            telemetry={key: v[:m_done] for key, v in self.info_log.items()}, status=self.status,
+        )
+
+
 def simulate(scenario: Scenario, controller, seed: int = 0, *, index: int = 0,
              trial: Trial | None = None) -> SimResult:
     """Run one closed-loop trial.
@@ -135,6 +248,8 @@ def simulate(scenario: Scenario, controller, seed: int = 0, *, index: int = 0,
     Parameters
     ----------
     scenario : Scenario
+        A single-vessel scenario (a fleet scenario runs with
+        :func:`usvopt.fleet.simulate_fleet`).
     controller : Controller
         Built for ``scenario.dt`` (see :mod:`usvopt.interface`); reset here with the trial's
         controller seed.
@@ -149,93 +264,17 @@ def simulate(scenario: Scenario, controller, seed: int = 0, *, index: int = 0,
     """
     if not isinstance(scenario, Scenario):
         raise ValueError(f"simulate: scenario must be a Scenario; got {type(scenario).__name__}")
-    k = check_int(type(controller).__name__, "period_steps", getattr(controller, "period_steps", 1), low=1)
+    if getattr(scenario, "escorts", ()):
+        raise ValueError(f"simulate: {scenario.id} has {1 + len(scenario.escorts)} vessels; "
+                         "run it with usvopt.fleet.simulate_fleet")
+    check_int(type(controller).__name__, "period_steps", getattr(controller, "period_steps", 1), low=1)
     if trial is None:
         trial = scenario.draw(seed, index)
+    loop = _Loop(scenario, controller, trial)
     n = scenario.n_steps
-    dt = scenario.dt
-    ref = scenario.ref
-    tau_max = scenario.tau_max
-
-    x = np.empty((n + 1, 6))
-    x[0] = trial.x0
-    tau_cmd = np.zeros((n, 3))
-    tau_app = np.zeros((n, 3))
-    m = -(-n // k)
-    t_ctrl = np.zeros(m)
-    compute = np.zeros(m)
-    info_log: dict[str, np.ndarray] = {}
-    plants: dict[int, FastFunction] = {}
-    W = trial.W
-    status = "ok"
-    last_tau = np.zeros(3)
-    limit = scenario.divergence_limit
-
-    controller.reset(seed=trial.controller_seed)
-    j = 0
-    i = 0
-    while i < n:
-        hold = min(k, n - i)
-        meas = x[i] + trial.noise[i]
-        meas[2] = wrap(meas[2])
-        obs = Observation(
-            t=float(scenario.t[i]), x=meas, eta_d=ref.eta[i], eta_d_dot=ref.eta_dot[i],
-            eta_d_ddot=ref.eta_ddot[i], reference=scenario.reference,
-            obstacles=trial.obstacles.snapshot(i), tau_applied=last_tau.copy(), tau_max=tau_max,
-        )
-        try:
-            t0 = time.perf_counter()
-            out = controller.step(obs)
-            compute[j] = time.perf_counter() - t0
-            cmd = as_command(out)
-            tau = np.asarray(cmd.tau, dtype=float).reshape(-1)
-        except Exception as exc:  # noqa: BLE001 - a failing controller is a failed trial
-            status = f"failed: controller raised {type(exc).__name__}: {exc}"
+    while loop.i < n:
+        if not loop.control(trial.obstacles.snapshot(loop.i)):
             break
-        t_ctrl[j] = scenario.t[i]
-        if tau.shape != (3,) or not np.all(np.isfinite(tau)):
-            status = f"failed: controller returned tau {np.array2string(tau, precision=3)} (need 3 finite values)"
+        if not loop.advance(min(loop.k, n - loop.i)):
             break
-        for key, val in cmd.info.items():
-            arr = info_log.get(key)
-            if arr is None:
-                arr = info_log[key] = np.full(m, np.nan)
-            try:
-                arr[j] = float(val)
-            except (TypeError, ValueError):
-                pass
-        applied = np.clip(tau, -tau_max, tau_max)
-        plant = plants.get(hold)
-        if plant is None:
-            plant = plants[hold] = FastFunction(
-                plant_step_function(trial.plant_params, dt, scenario.n_sub, hold)
-            )
-        X = plant(x[i], applied, W[i:i + hold].T)
-        x[i + 1:i + 1 + hold] = X.T if X.ndim == 2 else X.reshape(1, -1)
-        tau_cmd[i:i + hold] = tau
-        tau_app[i:i + hold] = applied
-        last_tau = applied
-        j += 1
-        i += hold
-        end = x[i]
-        if not np.all(np.isfinite(end)):
-            status = f"failed: state became non-finite at t = {scenario.t[i]:.2f} s"
-            break
-        err = np.hypot(end[0] - ref.eta[i, 0], end[1] - ref.eta[i, 1])
-        if err > limit:
-            status = f"failed: diverged (position error {err:.1f} m > {limit:g} m) at t = {scenario.t[i]:.2f} s"
-            break
-
-    if status == "ok":
-        n_done, m_done = n, m
-    else:
-        # Keep what was simulated: i base steps and j controller calls completed.
-        n_done, m_done = i, j
-    return SimResult(
-        scenario_id=scenario.id, controller=_controller_name(controller), seed=trial.seed,
-        index=trial.index, dt=dt, period_steps=k, t=scenario.t[:n_done + 1].copy(),
-        x=x[:n_done + 1], eta_d=ref.eta[:n_done + 1].copy(), eta_d_dot=ref.eta_dot[:n_done + 1].copy(),
-        tau_cmd=tau_cmd[:n_done], tau=tau_app[:n_done], obstacles=trial.obstacles.truncated(n_done + 1),
-        t_ctrl=t_ctrl[:m_done], compute_time=compute[:m_done],
-        telemetry={key: v[:m_done] for key, v in info_log.items()}, status=status,
-    )
+    return loop.result(trial.obstacles)
