@@ -1,0 +1,610 @@
+"""Velocity-modulated artificial potential field (APF) avoidance layer (article Section 3.2).
+
+A reactive layer in front of any tracking controller: it corrects the reference the controller
+tracks, eta_d,corr = eta_d + [delta; psi_off], and returns the corrected reference with
+continuous first and second derivatives (the sliding-mode laws need eta_d_ddot).
+
+Potentials (DESIGN.md section 5; CasADi SX expressions, forces by AD)
+---------------------------------------------------------------------
+With q the evaluation point and v its velocity (by default the corrected reference point
+p_d + delta and its velocity; ``evaluate_at = "usv"``: the USV's measured position and
+velocity), p_t the attraction target (the nominal reference point p_d(t), the article's moving
+virtual target, so U_att = 1/2 k_a |delta|^2; with ``"usv"``, p - delta, which again acts on
+the correction alone) and rho_i the clearance to obstacle i (centre distance minus the
+obstacle's radius, the USV's radius and the ``inflation``, so one influence radius serves a
+0.1 m marker and a 0.7 m boat and rho = 0 is the safety boundary; zero radii and inflation
+give the article's centre distance)::
+
+    U_att        = 1/2 k_a |q - p_t|^2
+    U_rep,i      = 1/2 k_r  (1/rho_i - 1/R_i)^2               rho_i <= R_i  (static)
+    U_rep,i      = 1/2 k_rd (1/rho_i - 1/R_i)^2 psi_i          rho_i <= R_i  (moving)
+    psi_i        = exp(-gamma (eta_rel . v_rel) / (|eta_rel| |v_rel| + eps))
+    eta_rel      = q - p_i (+ T_la v_rel),  v_rel = v - v_i
+                   (approaching: eta_rel . v_rel < 0, psi > 1; receding: psi < 1)
+    F            = -grad_q (U_att + sum_i on_i U_rep,i)        (exact, by CasADi AD)
+
+so the force of a moving obstacle includes the gradient of psi with respect to q, which the
+article leaves to "the chain rule". ``gamma = 0`` gives psi = 1: the classical APF. An obstacle
+counts as moving when its measured speed is at least ``v_dynamic``. Units: U [m^2], F [m],
+k_a [-], k_r and k_rd [m^4]; the velocity command is F / tau_APF [m/s]. Two additions of ours,
+each a parameter that 0 switches off: the look-ahead T_la (``look_ahead``: the relative
+position T_la seconds ahead, at constant relative velocity, enters the repulsion; it is what
+lets this sluggish vessel start in time, see README) and the ``starboard_bias`` (a virtual
+disc grown to the port side, COLREG-style passing; off by default, it did not help here).
+
+Event-triggered decision logic (per obstacle, every control step)
+-----------------------------------------------------------------
+* detection: rho <= rho_detect; beyond it an obstacle is ignored (padded slots are masked);
+* prediction (constant relative velocity): TCPA = -(eta_rel . v_rel) / |v_rel|^2 and DCPA,
+  the clearance at max(TCPA, 0) (the current clearance once past the CPA);
+* threat level theta = clip(1 - DCPA+ / threat_distance, 0, 1) * clip(1 - TCPA+ / horizon,
+  0, 1) in [0, 1] (x+ = max(x, 0)), non-increasing in both; 0 for undetected obstacles;
+* activation: mode 1 ("proximity") when rho <= rho0; mode 2 ("predicted") when it is predicted
+  to violate the margin, DCPA < margin with 0 < TCPA <= horizon. A mode-1 obstacle repels with
+  the influence radius R = rho0 (the article's potential); a mode-2 obstacle with
+  R = rho0_pred >= rho0. This is our reading of the article's "the repulsive term is
+  activated" when the predicted separation is too small: with the article's potential, which
+  vanishes beyond rho0, an activation by prediction alone would not change the force at all
+  (``rho0_pred = rho0`` restores that literal reading);
+* hysteresis: a proximity activation holds until rho > rho_clear > rho0 (the article's
+  hysteresis); a predicted one until its DCPA exceeds margin_clear > margin (so a threat that
+  the correction has already resolved stops pushing: no "herding" by a boat that passes
+  astern);
+* recovery: while no obstacle is active the correction returns to zero, the velocity command
+  being -delta / recovery_time (the recovery factor ramps the correction down exponentially
+  with time constant recovery_time, through the smoothing filter below);
+* saturation: the velocity command is saturated in norm, |w| <= v_max (the article's bounded
+  correction of Remark 2).
+
+Correction dynamics (why eta_d_ddot exists and is continuous)
+-------------------------------------------------------------
+The article integrates v_APF directly (eta_d,corr = eta_d + int v_APF dt), which makes the
+corrected reference velocity jump whenever an obstacle is activated or released and gives no
+second derivative. Here the saturated velocity command w (piecewise constant over a control
+period) drives a critically damped second-order filter whose output is the correction
+velocity::
+
+    delta_dot = v_f,   v_f_ddot + 2 omega_f v_f_dot + omega_f^2 v_f = omega_f^2 w
+
+so delta, delta_dot = v_f and delta_ddot = v_f_dot are states of a linear filter driven by a
+bounded input: all three are continuous in time. The filter's impulse response is
+non-negative with unit integral, so |delta_dot| <= v_max, and |delta_ddot| <= 2 omega_f
+v_max / e (omega_f v_max / e for a single step of w); the defaults (omega_f = 0.7 rad/s,
+v_max = 0.2 m/s) keep the correction within what CyberShip II's thrusters can follow. The
+filter is integrated exactly (matrix exponential, input held over the period). With
+``heading = "course"`` (default) the heading reference is turned by the angle between the
+nominal and the corrected path velocity, filtered by a critically damped third-order filter
+(triple pole omega_h), so psi_off and its first two derivatives are states too: the vessel
+turns into its avoidance instead of swaying (its sway force, 1.5 N, allows about 0.04 m/s^2).
+``heading = "nominal"`` is the article's position-only correction.
+
+References
+----------
+Xie, Liu & Li, Drones 2026, 10(6):441, Section 3.2 (U_att, U_rep static/dynamic, psi(v_rel),
+v_APF = F_APF / tau_APF, decision logic, Remark 2 on the bounded correction).
+Khatib (1986), Int. J. Robotics Research 5(1) (the classical APF).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import NamedTuple
+
+import casadi as ca
+import numpy as np
+from scipy.linalg import expm
+
+from ._validation import check_choice, check_int, check_range
+from .angles import wrap
+from .fastcall import FastFunction
+from .obstacles import ObstacleSnapshot
+
+__all__ = [
+    "APFParams", "APFLayer", "APFOutput", "potential_expr", "assessment_expr", "MODE_OFF",
+    "MODE_PROXIMITY", "MODE_PREDICTED",
+]
+
+#: Obstacle modes of the decision logic.
+MODE_OFF, MODE_PROXIMITY, MODE_PREDICTED = 0, 1, 2
+
+#: Where padded (absent) obstacles sit [m]: beyond every radius, masked anyway.
+_FAR = 1.0e6
+
+
+@dataclass(frozen=True, kw_only=True)
+class APFParams:
+    """Parameters of the velocity-modulated APF layer (every threshold is one of them).
+
+    Attributes
+    ----------
+    gamma : float
+        Velocity-modulation factor of psi(v_rel) [-]; 0 is the classical APF.
+    eps : float
+        Regulariser of psi's denominator [m^2/s].
+    k_a : float
+        Attractive gain [-].
+    k_r, k_rd : float
+        Repulsive gains of static and moving obstacles [m^4].
+    tau_apf : float
+        Time constant of the force-to-velocity map v_APF = F / tau_APF [s].
+    v_max : float
+        Saturation of the velocity correction |w| [m/s].
+    rho0 : float
+        Influence radius (clearance) of an obstacle activated by proximity [m].
+    rho0_pred : float
+        Influence radius of an obstacle activated by prediction [m], >= rho0.
+    rho_clear : float
+        Release clearance of the proximity hysteresis [m], > rho0.
+    rho_detect : float
+        Detection clearance [m], >= rho_clear and rho0_pred.
+    rho_min : float
+        Below this clearance 1/rho is taken of a smooth positive extension
+        rho_min exp((rho - rho_min) / rho_min) (finite, still repulsive, inside contact) [m].
+    margin : float
+        Predicted minimum clearance (DCPA) below which an obstacle is activated [m].
+    margin_clear : float
+        Release margin [m], > margin: a predicted threat stays active until its DCPA (the
+        current clearance once past the CPA) exceeds it.
+    horizon : float
+        Prediction horizon on TCPA [s]; also the TCPA scale of the threat level.
+    threat_distance : float
+        DCPA at which the threat level falls to zero [m].
+    v_dynamic : float
+        Measured speed from which an obstacle is treated as moving (U_rep,dynamic) [m/s].
+    usv_radius : float
+        Radius of the disc bounding the USV [m].
+    inflation : float
+        Every obstacle is grown by this much [m] before the clearance rho is measured
+        (obstacle inflation): rho = 0 is the boundary the layer keeps out of, e.g. the
+        scenario's safety distance d_safe, so that the potential's singularity sits there and
+        not at contact. Every radius below (rho0, rho_clear, ...) and the margin are measured
+        from the inflated disc.
+    starboard_bias : float
+        Our addition (not in the article), 0 disables it: each obstacle's repulsion acts as a
+        disc enlarged by this much [m] towards the port side of the nominal path, which
+        contains the real disc, so the USV passes obstacles on its port side (COLREG-style)
+        and an obstacle dead ahead does not leave it braking in a local minimum.
+    look_ahead : float
+        Our addition (not in the article), 0 disables it: the repulsive potentials are
+        evaluated on the relative position this far ahead [s] at constant relative velocity,
+        eta_rel + look_ahead v_rel, so that a slow vessel starts avoiding in time.
+    filter_omega : float
+        Bandwidth of the critically damped correction filter [rad/s].
+    recovery_time : float
+        Time constant of the return of the correction to zero once clear [s];
+        at least 2 / filter_omega (keeps the return loop well damped).
+    recover_tol : float
+        Correction size [m] below which the layer reports itself inactive after recovery.
+    heading : {"nominal", "course"}
+        Keep the nominal heading reference, or turn it with the corrected path velocity.
+    heading_omega : float
+        Bandwidth of the heading-offset filter (``heading = "course"``) [rad/s].
+    evaluate_at : {"usv", "reference"}
+        Evaluate the field at the USV's measured position and velocity, or at the corrected
+        reference point and velocity (independent of the tracker's error).
+    max_obstacles : int
+        Obstacles the compiled function takes (padded and masked beyond those present).
+    """
+
+    gamma: float = 1.0
+    eps: float = 1e-3
+    k_a: float = 1.0
+    k_r: float = 1.0
+    k_rd: float = 1.0
+    tau_apf: float = 1.0
+    v_max: float = 0.2
+    rho0: float = 1.0
+    rho0_pred: float = 3.0
+    rho_clear: float = 2.0
+    rho_detect: float = 6.0
+    rho_min: float = 0.1
+    margin: float = 0.3
+    margin_clear: float = 0.6
+    horizon: float = 15.0
+    threat_distance: float = 2.0
+    v_dynamic: float = 0.02
+    usv_radius: float = 0.65
+    inflation: float = 0.5
+    starboard_bias: float = 0.0
+    look_ahead: float = 6.0
+    filter_omega: float = 0.7
+    recovery_time: float = 4.0
+    recover_tol: float = 0.005
+    heading: str = "course"
+    heading_omega: float = 0.7
+    evaluate_at: str = "reference"
+    max_obstacles: int = 16
+
+    def __post_init__(self):
+        pos = dict(low=0.0, low_open=True)
+        check_range(self, "gamma", low=0.0, high=20.0)
+        check_range(self, "eps", **pos)
+        check_range(self, "k_a", **pos)
+        check_range(self, "k_r", low=0.0)
+        check_range(self, "k_rd", low=0.0)
+        check_range(self, "tau_apf", **pos)
+        check_range(self, "v_max", **pos)
+        check_range(self, "rho_min", **pos)
+        check_range(self, "rho0", low=self.rho_min, low_open=True)
+        check_range(self, "rho0_pred", low=self.rho0)
+        check_range(self, "rho_clear", low=self.rho0, low_open=True)
+        check_range(self, "rho_detect", low=max(self.rho_clear, self.rho0_pred))
+        check_range(self, "margin", low=0.0, high=self.rho_detect, low_open=True)
+        check_range(self, "margin_clear", low=self.margin, low_open=True)
+        check_range(self, "horizon", **pos)
+        check_range(self, "threat_distance", **pos)
+        check_range(self, "v_dynamic", low=0.0)
+        check_range(self, "usv_radius", low=0.0)
+        check_range(self, "inflation", low=0.0)
+        check_range(self, "starboard_bias", low=0.0)
+        check_range(self, "look_ahead", low=0.0, high=30.0)
+        check_range(self, "filter_omega", **pos)
+        check_range(self, "recovery_time", low=2.0 / self.filter_omega)
+        check_range(self, "recover_tol", **pos)
+        check_choice(self, "heading", ("nominal", "course"))
+        check_range(self, "heading_omega", **pos)
+        check_choice(self, "evaluate_at", ("usv", "reference"))
+        check_int(self, "max_obstacles", low=1, high=256)
+
+
+# ---------------------------------------------------------------------- expressions
+def _norm(x):
+    # The tiny floor keeps the gradient finite at the centre (never reached in practice).
+    return ca.sqrt(ca.sumsqr(x) + 1e-12)
+
+
+def _soft_rho(rho, rho_min):
+    """rho above rho_min, else a smooth positive C1 extension (value rho_min, slope 1)."""
+    return ca.if_else(rho >= rho_min, rho, rho_min * ca.exp((rho - rho_min) / rho_min))
+
+
+def potential_expr(q, v, p_t, P, V, r, R, on, n_b, prm: APFParams):
+    """Total potential U(q) [m^2] and the per-obstacle psi (1 x N), as SX expressions.
+
+    With ``prm.starboard_bias`` b > 0 each obstacle acts as the virtual disc of radius r + b
+    centred b to the left of the nominal path direction (unit left normal ``n_b``): it contains
+    the real disc and touches it on the right, so the field steers the USV to pass with the
+    obstacle on its port side (COLREG rules 14-15 style) and breaks the symmetry of an obstacle
+    dead ahead, while q enters exactly as before (the forces stay exact gradients).
+
+    Parameters
+    ----------
+    q, v : SX (2,)
+        Evaluation point [m] and its velocity [m/s] (NED).
+    p_t : SX (2,)
+        Attraction target [m].
+    P, V : SX (2, N)
+        Obstacle centres [m] and velocities [m/s].
+    r : SX (1, N)
+        Obstacle radii [m].
+    R : SX (1, N)
+        Influence radii of the repulsion [m].
+    on : SX (1, N)
+        1 where the obstacle's repulsion is active, else 0.
+    n_b : SX (2,)
+        Unit left normal of the nominal path direction (used by the starboard bias).
+    prm : APFParams
+    """
+    U = 0.5 * prm.k_a * ca.sumsqr(q - p_t)
+    n = P.shape[1]
+    b = prm.starboard_bias
+    psis = []
+    for i in range(n):
+        v_rel = v - V[:, i]
+        # Look-ahead: the relative position look_ahead seconds ahead at constant relative
+        # velocity (0: the article's potential of the current relative position).
+        eta_rel = q - (P[:, i] + b * n_b) + prm.look_ahead * v_rel
+        dist = _norm(eta_rel)
+        rho = _soft_rho(dist - r[i] - b - prm.usv_radius - prm.inflation, prm.rho_min)
+        psi = ca.exp(-prm.gamma * ca.dot(eta_rel, v_rel) / (dist * _norm(v_rel) + prm.eps))
+        moving = _norm(V[:, i]) >= prm.v_dynamic
+        base = (1.0 / rho - 1.0 / R[i]) ** 2
+        u_i = ca.if_else(moving, 0.5 * prm.k_rd * base * psi, 0.5 * prm.k_r * base)
+        U = U + on[i] * ca.if_else(rho <= R[i], u_i, 0.0)
+        psis.append(ca.if_else(moving, psi, 1.0))
+    return U, ca.horzcat(*psis)
+
+
+def assessment_expr(q, v, P, V, r, mask, prm: APFParams):
+    """Per-obstacle clearance, TCPA, DCPA and threat level (each 1 x N) as SX expressions.
+
+    TCPA = -(eta_rel . v_rel) / |v_rel|^2 [s] (0 when the relative speed vanishes); DCPA [m]
+    is the clearance at max(TCPA, 0) under constant relative velocity. The threat level
+    theta = clip(1 - DCPA+ / threat_distance, 0, 1) * clip(1 - TCPA+ / horizon, 0, 1) for a
+    detected obstacle (rho <= rho_detect), else 0.
+    """
+    n = P.shape[1]
+    rho, tcpa, dcpa, theta = [], [], [], []
+    for i in range(n):
+        eta_rel = q - P[:, i]
+        v_rel = v - V[:, i]
+        rad = r[i] + prm.usv_radius + prm.inflation
+        rho_i = _norm(eta_rel) - rad
+        t_i = -ca.dot(eta_rel, v_rel) / (ca.sumsqr(v_rel) + 1e-9)
+        t_plus = ca.fmax(t_i, 0.0)
+        d_i = _norm(eta_rel + t_plus * v_rel) - rad
+        detected = ca.logic_and(mask[i] > 0.5, rho_i <= prm.rho_detect)
+        th = (ca.fmin(ca.fmax(1.0 - ca.fmax(d_i, 0.0) / prm.threat_distance, 0.0), 1.0)
+              * ca.fmin(ca.fmax(1.0 - t_plus / prm.horizon, 0.0), 1.0))
+        rho.append(rho_i)
+        tcpa.append(t_i)
+        dcpa.append(d_i)
+        theta.append(ca.if_else(detected, th, 0.0))
+    return ca.horzcat(*rho), ca.horzcat(*tcpa), ca.horzcat(*dcpa), ca.horzcat(*theta)
+
+
+def _filter_matrices(prm: APFParams, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH discretisation of the correction filters over a period h [s].
+
+    State z = [delta (2), v_f (2), a_f (2), psi_off, psi_off_dot, psi_off_ddot], input
+    [w_x, w_y, theta]. Position, per axis: delta' = v_f, v_f' = a_f,
+    a_f' = wf^2 (w - v_f) - 2 wf a_f. Heading: psi''' = wh^3 (theta - psi) - 3 wh^2 psi'
+    - 3 wh psi''.
+    """
+    wf, wh = prm.filter_omega, prm.heading_omega
+    A = np.zeros((9, 9))
+    B = np.zeros((9, 3))
+    for ax in range(2):
+        d, v, a = ax, 2 + ax, 4 + ax
+        A[d, v] = 1.0
+        A[v, a] = 1.0
+        A[a, v] = -wf**2
+        A[a, a] = -2 * wf
+        B[a, ax] = wf**2
+    A[6, 7] = 1.0
+    A[7, 8] = 1.0
+    A[8, 6], A[8, 7], A[8, 8] = -wh**3, -3 * wh**2, -3 * wh
+    B[8, 2] = wh**3
+    E = expm(np.block([[A, B], [np.zeros((3, 12))]]) * h)
+    return E[:9, :9], E[:9, 9:]
+
+
+class APFOutput(NamedTuple):
+    """Result of one :meth:`APFLayer.step`.
+
+    Attributes
+    ----------
+    eta_d, eta_d_dot, eta_d_ddot : ndarray (3,)
+        Corrected reference (heading wrapped) and its derivatives.
+    info : dict of str to float
+        Telemetry (see :meth:`APFLayer.step`).
+    """
+
+    eta_d: np.ndarray
+    eta_d_dot: np.ndarray
+    eta_d_ddot: np.ndarray
+    info: dict
+
+
+class APFLayer:
+    """The APF avoidance layer: decision logic, potential forces, smoothing filter.
+
+    Parameters
+    ----------
+    params : APFParams
+    period : float
+        Control period [s] (the layer steps once per control step).
+
+    Attributes
+    ----------
+    potential : casadi.Function
+        ``(q, v, p_t, P, V, r, R, on, n_b) -> (U, psi)``.
+    force : casadi.Function
+        ``(q, v, p_t, P, V, r, R, on, n_b) -> F = -dU/dq`` (AD).
+    assess : casadi.Function
+        ``(q, v, P, V, r, mask) -> (rho, tcpa, dcpa, theta)``.
+    step_function : casadi.Function
+        One step of the layer (decision logic, forces, saturation, filter); see the source.
+    """
+
+    def __init__(self, params: APFParams | None = None, period: float = 0.01):
+        self.params = prm = params if params is not None else APFParams()
+        if not isinstance(prm, APFParams):
+            raise ValueError(f"APFLayer.params must be an APFParams; got {type(prm).__name__}")
+        self.period = check_range("APFLayer", "period", period, low=0.0, low_open=True, high=1.0)
+        N = prm.max_obstacles
+        q, v, p_t = ca.SX.sym("q", 2), ca.SX.sym("v", 2), ca.SX.sym("p_t", 2)
+        P, V = ca.SX.sym("P", 2, N), ca.SX.sym("V", 2, N)
+        r, R, on, mask = (ca.SX.sym(s, 1, N) for s in ("r", "R", "on", "mask"))
+        n_b = ca.SX.sym("n_b", 2)
+        U, psi = potential_expr(q, v, p_t, P, V, r, R, on, n_b, prm)
+        F = -ca.gradient(U, q)
+        names = ["q", "v", "p_t", "P", "V", "r", "R", "on", "n_b"]
+        args = [q, v, p_t, P, V, r, R, on, n_b]
+        self.potential = ca.Function("apf_potential", args, [U, psi], names, ["U", "psi"])
+        self.force = ca.Function("apf_force", args, [F], names, ["F"])
+        rho, tcpa, dcpa, theta = assessment_expr(q, v, P, V, r, mask, prm)
+        self.assess = ca.Function("apf_assess", [q, v, P, V, r, mask], [rho, tcpa, dcpa, theta],
+                                  ["q", "v", "P", "V", "r", "mask"],
+                                  ["rho", "tcpa", "dcpa", "theta"])
+        self.step_function = self._build_step(N)
+        self._step = FastFunction(self.step_function)
+        self._u = np.zeros(17 + 7 * N)
+        self._n_last = -1
+        self.reset()
+
+    # ------------------------------------------------------------------ the compiled step
+    def _build_step(self, N: int) -> ca.Function:
+        """One step as a single-input, single-output Function (one cheap call per step).
+
+        Input u = [p (2), v (2), p_d (2), v_d (2), z (9), mode_prev (N), P (2N), V (2N),
+        r (N), mask (N)]; output y = [z_next (9), mode (N), w (2), F (2), theta (N), rho (N),
+        tcpa (N), dcpa (N), psi (N), active (1)] (matrices column-major, one obstacle per
+        column).
+        """
+        prm = self.params
+        u = ca.SX.sym("u", 17 + 7 * N)
+        p, v, p_d, v_d = u[0:2], u[2:4], u[4:6], u[6:8]  # USV measured, nominal reference (NED)
+        z = u[8:17]
+        o = 17
+        mode_prev = u[o:o + N].T
+        P = ca.reshape(u[o + N:o + 3 * N], 2, N)
+        V = ca.reshape(u[o + 3 * N:o + 5 * N], 2, N)
+        r = u[o + 5 * N:o + 6 * N].T
+        mask = u[o + 6 * N:o + 7 * N].T
+        delta, v_f = z[0:2], z[2:4]
+        if prm.evaluate_at == "usv":
+            # The attraction acts on the correction alone (target p - delta): the tracker's
+            # own error does not feed back into the layer.
+            q, vq, p_t = p, v, p - delta
+        else:
+            q, vq, p_t = p_d + delta, v_d + v_f, p_d
+        rho, tcpa, dcpa, theta = assessment_expr(q, vq, P, V, r, mask, prm)
+        present = mask > 0.5
+        detected = ca.logic_and(present, rho <= prm.rho_detect)
+        predicted = ca.logic_and(detected, ca.logic_and(
+            dcpa < prm.margin, ca.logic_and(tcpa > 0.0, tcpa <= prm.horizon)))
+        proximity = ca.logic_and(detected, rho <= prm.rho0)
+        held = ca.logic_and(present, ca.logic_and(mode_prev > 0.5, rho <= prm.rho_clear))
+        # A predicted threat stays one while its predicted (or, once past the CPA, current)
+        # clearance is below the release margin: hysteresis on the margin.
+        stays_pred = ca.logic_and(ca.logic_and(detected, mode_prev > 1.5), ca.logic_and(
+            dcpa < prm.margin_clear, tcpa <= prm.horizon))
+        mode = ca.if_else(ca.logic_or(predicted, stays_pred), float(MODE_PREDICTED),
+                          ca.if_else(ca.logic_or(proximity, held), float(MODE_PROXIMITY), 0.0))
+        on = mode > 0.5
+        R = ca.if_else(mode > 1.5, prm.rho0_pred, prm.rho0)
+        # The field: the same expressions as self.potential, differentiated by AD.
+        qs = ca.SX.sym("qs", 2)
+        n_b = ca.vertcat(-v_d[1], v_d[0]) / _norm(v_d)
+        U, psi = potential_expr(qs, vq, p_t, P, V, r, R, on, n_b, prm)
+        F = ca.substitute(-ca.gradient(U, qs), qs, q)
+        psi = ca.substitute(psi, qs, q)
+        active = ca.mmax(mode) > 0.5
+
+        def sat(x):
+            return x / ca.fmax(1.0, _norm(x) / prm.v_max)
+
+        w = ca.if_else(active, sat(F / prm.tau_apf), sat(-delta / prm.recovery_time))
+        if prm.heading == "course":
+            v_c = v_d + v_f
+            th_h = ca.atan2(v_d[0] * v_c[1] - v_d[1] * v_c[0], ca.dot(v_d, v_c))
+        else:
+            th_h = ca.SX(0.0)
+        Ad, Bd = _filter_matrices(prm, self.period)
+        z_next = ca.mtimes(ca.DM(Ad), z) + ca.mtimes(ca.DM(Bd), ca.vertcat(w, th_h))
+        y = ca.vertcat(z_next, mode.T, w, F, theta.T, rho.T, tcpa.T, dcpa.T, psi.T, active)
+        return ca.Function("apf_step", [u], [ca.cse(y)], ["u"], ["y"])
+
+    # ------------------------------------------------------------------ runtime
+    def reset(self) -> None:
+        """Zero the correction and deactivate every obstacle."""
+        u = self._u
+        u[:] = 0.0
+        self._n_last = -1  # repack (and re-pad) on the next step
+        self._engaged = False
+
+    @property
+    def state(self) -> np.ndarray:
+        """Filter state [delta (2), v_f (2), a_f (2), psi_off, psi_off_dot, psi_off_ddot] (copy)."""
+        return self._u[8:17].copy()
+
+    @property
+    def modes(self) -> np.ndarray:
+        """Current mode of every obstacle slot (copy): 0 off, 1 proximity, 2 predicted."""
+        N = self.params.max_obstacles
+        return self._u[17:17 + N].copy()
+
+    def get_params(self) -> dict:
+        """The parameters as a JSON-able dict."""
+        return asdict(self.params)
+
+    def step(self, x: np.ndarray, eta_d: np.ndarray, eta_d_dot: np.ndarray,
+             eta_d_ddot: np.ndarray, obstacles: ObstacleSnapshot) -> APFOutput:
+        """One control step: the corrected reference now, and the update of the layer.
+
+        Parameters
+        ----------
+        x : ndarray (6,)
+            Measured state [x, y, psi, u, v, r].
+        eta_d, eta_d_dot, eta_d_ddot : ndarray (3,)
+            Nominal reference and its derivatives.
+        obstacles : ObstacleSnapshot
+            Measured obstacles (at most ``max_obstacles``).
+
+        Returns
+        -------
+        APFOutput
+            The corrected reference at this instant (from the filter state, so it is continuous
+            in time) and telemetry: ``apf_active`` (1 while an obstacle is active or the
+            correction is recovering, else 0), ``apf_mode`` (2 active, 1 recovering, 0 idle),
+            ``apf_n_active``, ``apf_n_detected``, ``apf_threat_max``, ``apf_corr_norm`` [m],
+            ``apf_corr_speed`` [m/s], ``apf_cmd_norm`` [m/s] (|w|), ``apf_psi_max``,
+            ``apf_rho_min`` [m] (smallest clearance at the evaluation point), the correction
+            ``apf_delta_x``, ``apf_delta_y`` [m], ``apf_delta_psi`` [rad], and per obstacle i
+            ``apf_threat_i`` and ``apf_mode_i``.
+        """
+        prm = self.params
+        N = prm.max_obstacles
+        n = len(obstacles)
+        if n > N:
+            raise ValueError(
+                f"APFLayer: {n} obstacles exceed APFParams.max_obstacles = {N}; raise it"
+            )
+        u = self._u
+        if n != self._n_last:
+            self._pack_layout(n)
+        u[self._sl_P] = obstacles.p.ravel()
+        u[self._sl_V] = obstacles.v.ravel()
+        u[self._sl_r] = obstacles.radius
+        c, s = math.cos(x[2]), math.sin(x[2])
+        u[0], u[1] = x[0], x[1]
+        u[2], u[3] = c * x[3] - s * x[4], s * x[3] + c * x[4]
+        u[4], u[5] = eta_d[0], eta_d[1]
+        u[6], u[7] = eta_d_dot[0], eta_d_dot[1]
+        z = u[8:17]
+        # The output is the state *before* this update: a function of the filter state only.
+        eta = np.array([eta_d[0] + z[0], eta_d[1] + z[1], wrap(eta_d[2] + z[6])])
+        eta_dot = np.array([eta_d_dot[0] + z[2], eta_d_dot[1] + z[3], eta_d_dot[2] + z[7]])
+        eta_ddot = np.array([eta_d_ddot[0] + z[4], eta_d_ddot[1] + z[5], eta_d_ddot[2] + z[8]])
+        corr_norm = math.hypot(z[0], z[1])
+        corr_speed = math.hypot(z[2], z[3])
+        y = self._step(u)
+        o = 9
+        mode = y[o:o + n]
+        w = y[o + N:o + N + 2]
+        o2 = o + N + 4
+        theta = y[o2:o2 + n]
+        rho = y[o2 + N:o2 + N + n]
+        psi = y[o2 + 4 * N:o2 + 4 * N + n]
+        is_active = y[-1] > 0.5
+        if is_active:
+            self._engaged = True
+        elif self._engaged and corr_norm < prm.recover_tol and corr_speed * prm.recovery_time < prm.recover_tol:
+            self._engaged = False
+        info = {
+            "apf_active": 1.0 if (is_active or self._engaged) else 0.0,
+            "apf_mode": 2.0 if is_active else (1.0 if self._engaged else 0.0),
+            "apf_n_active": float(np.count_nonzero(mode > 0.5)),
+            "apf_n_detected": float(np.count_nonzero(rho <= prm.rho_detect)),
+            "apf_threat_max": float(theta.max()) if n else 0.0,
+            "apf_corr_norm": corr_norm,
+            "apf_corr_speed": corr_speed,
+            "apf_cmd_norm": math.hypot(w[0], w[1]),
+            "apf_psi_max": float(psi.max()) if n else 1.0,
+            "apf_rho_min": float(rho.min()) if n else math.inf,
+            "apf_delta_x": float(z[0]),
+            "apf_delta_y": float(z[1]),
+            "apf_delta_psi": float(z[6]),
+        }
+        for i, (kt, km) in enumerate(self._keys):
+            info[kt] = float(theta[i])
+            info[km] = float(mode[i])
+        u[8:17] = y[0:9]
+        u[17:17 + N] = y[9:9 + N]
+        return APFOutput(eta, eta_dot, eta_ddot, info)
+
+    def _pack_layout(self, n: int) -> None:
+        """Slices of the obstacles present (n) in the packed input; pad and mask the rest."""
+        N = self.params.max_obstacles
+        o = 17 + N
+        u = self._u
+        u[o:o + 2 * N] = _FAR                  # P
+        u[o + 2 * N:o + 6 * N] = 0.0           # V, r, mask
+        u[o + 5 * N:o + 5 * N + n] = 1.0       # mask of the obstacles present
+        self._sl_P = slice(o, o + 2 * n)
+        self._sl_V = slice(o + 2 * N, o + 2 * N + 2 * n)
+        self._sl_r = slice(o + 4 * N, o + 4 * N + n)
+        self._keys = [(f"apf_threat_{i}", f"apf_mode_{i}") for i in range(n)]
+        self._n_last = n
