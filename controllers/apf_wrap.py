@@ -1,0 +1,136 @@
+"""The APF avoidance layer in front of any tracking controller (article Section 3.2, Fig. 1).
+
+:class:`APFWrapper` builds the inner tracker from the registry by name, lets the
+:class:`usvopt.apf.APFLayer` correct the reference of every :class:`~usvopt.interface.Observation`
+(eta_d, eta_d_dot, eta_d_ddot; the obstacles pass through), and merges the telemetry of both
+(the inner controller's keys and the layer's ``apf_*`` keys; ``apf_active`` > 0 while the layer
+corrects the reference, where :func:`usvopt.metrics.settling_time` stops). One generic class;
+each registered ``<tracker>-apf`` is a two-line subclass naming its tracker, resolved lazily at
+construction, so this module imports before the trackers' own modules exist.
+
+    ctrl = controllers.make("aptsmc-apf", model, dt, tracker={"T1": 0.8}, apf={"gamma": 2.0})
+    ctrl.get_params()  # {"tracker": {...inner parameters...}, "apf": {...APFParams...}}
+
+The layer runs at the inner controller's period (``period_steps`` is the tracker's). A user's
+tracker gets the layer the same way: subclass :class:`APFWrapper` with
+``tracker_name = "my_module:MyController"``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, ClassVar
+
+from usvopt.apf import APFLayer, APFParams
+from usvopt.interface import Command, Observation, as_command
+from usvopt.model import VesselModel
+
+from .base import build_params
+
+__all__ = [
+    "APFWrapper", "CTPDAPF", "APTSMCAPF", "ASMCAPF", "NFTSMCAPF", "FSMCAPF", "RLAPF",
+]
+
+
+class APFWrapper:
+    """A tracking controller behind the velocity-modulated APF layer.
+
+    Parameters
+    ----------
+    model : VesselModel
+        Nominal model (handed to the tracker).
+    dt : float
+        Scenario base period [s].
+    tracker : dict, optional
+        The tracker's parameters (as its own constructor takes them).
+    apf : dict, optional
+        :class:`usvopt.apf.APFParams` fields.
+
+    Attributes
+    ----------
+    inner : Controller
+        The tracker.
+    layer : APFLayer
+    period_steps : int
+        The tracker's.
+    """
+
+    #: Registry name or ``"module:Class"`` of the tracker; set by each subclass.
+    tracker_name: ClassVar[str | None] = None
+
+    def __init__(self, model: VesselModel, dt: float, *, tracker: dict | None = None,
+                 apf: dict | None = None):
+        from . import resolve
+
+        owner = type(self).__name__
+        if self.tracker_name is None:
+            raise ValueError(f"{owner}: tracker_name is not set (subclass APFWrapper and name a tracker)")
+        for arg, val in (("tracker", tracker), ("apf", apf)):
+            if val is not None and not isinstance(val, dict):
+                raise ValueError(f"{owner}.{arg} must be a dict of parameters; got {val!r}")
+        self.inner = resolve(self.tracker_name)(model, dt, **(tracker or {}))
+        self.period_steps = int(self.inner.period_steps)
+        self.apf_params = build_params(APFParams, f"{owner} (apf)", dict(apf or {}))
+        self.layer = APFLayer(self.apf_params, dt * self.period_steps)
+        self.dt = dt
+
+    @property
+    def name(self) -> str:
+        """``<tracker>-apf`` (the registry name of the subclasses)."""
+        return f"{self.tracker_name}-apf"
+
+    def reset(self, *, seed: int | None = None) -> None:
+        """Reset the tracker and the layer (zero correction, every obstacle inactive)."""
+        self.inner.reset(seed=seed)
+        self.layer.reset()
+
+    def step(self, obs: Observation) -> Command:
+        """Correct the reference, then let the tracker track it."""
+        out = self.layer.step(obs.x, obs.eta_d, obs.eta_d_dot, obs.eta_d_ddot, obs.obstacles)
+        corrected = dataclasses.replace(obs, eta_d=out.eta_d, eta_d_dot=out.eta_d_dot,
+                                        eta_d_ddot=out.eta_d_ddot)
+        cmd = as_command(self.inner.step(corrected))
+        info = dict(cmd.info)
+        info.update(out.info)
+        return Command(cmd.tau, info)
+
+    def get_params(self) -> dict[str, Any]:
+        """``{"tracker": <the tracker's get_params()>, "apf": <APFParams as a dict>}``."""
+        inner = self.inner.get_params() if callable(getattr(self.inner, "get_params", None)) else {}
+        return {"tracker": inner, "apf": dataclasses.asdict(self.apf_params)}
+
+
+class CTPDAPF(APFWrapper):
+    """Computed-torque PD behind the APF layer (``ctpd-apf``)."""
+
+    tracker_name = "ctpd"
+
+
+class APTSMCAPF(APFWrapper):
+    """APTSMC behind the APF layer (``aptsmc-apf``, the article's APTSMC-APF)."""
+
+    tracker_name = "aptsmc"
+
+
+class ASMCAPF(APFWrapper):
+    """ASMC behind the APF layer (``asmc-apf``, Table 5's ASMC row)."""
+
+    tracker_name = "asmc"
+
+
+class NFTSMCAPF(APFWrapper):
+    """NFTSMC behind the APF layer (``nftsmc-apf``)."""
+
+    tracker_name = "nftsmc"
+
+
+class FSMCAPF(APFWrapper):
+    """FSMC behind the APF layer (``fsmc-apf``)."""
+
+    tracker_name = "fsmc"
+
+
+class RLAPF(APFWrapper):
+    """The RL tracking policy behind the APF layer (``rl-apf``, Table 5's RL-based row)."""
+
+    tracker_name = "rl"

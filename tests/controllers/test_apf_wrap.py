@@ -1,0 +1,118 @@
+"""The generic APF wrapper: construction, parameters, telemetry, conformance on an encounter."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import controllers
+from controllers.apf_wrap import APFWrapper
+from controllers.base import BaseController, check_controller
+from usvopt import metrics, scenarios
+from usvopt.apf import APFParams
+from usvopt.interface import Command
+from usvopt.model import VesselModel
+from usvopt.obstacles import MovingObstacle, StaticObstacle
+from usvopt.reference import WavePath
+from usvopt.scenarios import ObstacleLayout, Scenario
+from usvopt.simulate import simulate
+
+
+def encounter(duration=45.0):
+    """A straight patrol at 0.3 m/s past a buoy near the line (abeam at t = 25 s) and a boat
+    crossing from the right on a collision course (at t = 35 s)."""
+    return Scenario(
+        id="test-encounter", version=1, duration=duration,
+        reference=WavePath(speed=0.3, amplitude=0.0),
+        obstacles=ObstacleLayout(
+            static=(StaticObstacle(position=(7.5, -1.0), radius=0.15),),
+            moving=(MovingObstacle(waypoints=((10.5, -3.0), (10.5, 5.0)), speed=0.2, radius=0.5,
+                                   t_start=20.0),),
+        ),
+        d_safe=0.5, usv_radius=0.65,
+    )
+
+
+class Echo(BaseController):
+    """A tracker that reports what it was asked to track."""
+
+    name = "echo"
+
+    def step(self, obs):
+        return Command(np.zeros(3), {"seen_y": float(obs.eta_d[1]), "seen_ydd": float(obs.eta_d_ddot[1])})
+
+
+class EchoAPF(APFWrapper):
+    tracker_name = f"{__name__}:Echo"
+
+
+def test_make_and_get_params_round_trip():
+    m = VesselModel()
+    ctrl = controllers.make("ctpd-apf", m, 0.01, tracker={"omega_n": (1.0, 1.0, 1.2), "period_steps": 2},
+                            apf={"gamma": 2.0})
+    p = ctrl.get_params()
+    assert set(p) == {"tracker", "apf"}
+    assert p["tracker"]["omega_n"] == [1.0, 1.0, 1.2] and p["apf"]["gamma"] == 2.0
+    assert p["apf"] == dataclasses.asdict(dataclasses.replace(APFParams(), gamma=2.0))
+    assert ctrl.period_steps == 2 and ctrl.layer.period == pytest.approx(0.02)
+    again = controllers.make("ctpd-apf", m, 0.01, **p)
+    assert again.get_params() == p
+    assert ctrl.name == "ctpd-apf"
+
+
+def test_bad_arguments_name_the_field():
+    m = VesselModel()
+    with pytest.raises(ValueError, match=r"CTPDAPF \(apf\): unknown parameter 'gama'; valid parameters: gamma"):
+        controllers.make("ctpd-apf", m, 0.01, apf={"gama": 1.0})
+    with pytest.raises(ValueError, match=r"APFParams.v_max must be in \(0, inf\); got -1"):
+        controllers.make("ctpd-apf", m, 0.01, apf={"v_max": -1})
+    with pytest.raises(ValueError, match=r"CTPD: unknown parameter 'kp'"):
+        controllers.make("ctpd-apf", m, 0.01, tracker={"kp": 1.0})
+    with pytest.raises(ValueError, match=r"CTPDAPF.apf must be a dict of parameters"):
+        controllers.make("ctpd-apf", m, 0.01, apf=2.0)
+    with pytest.raises(TypeError):
+        controllers.make("ctpd-apf", m, 0.01, gamma=2.0)  # parameters go in the nested dicts
+    with pytest.raises(ValueError, match="tracker_name is not set"):
+        APFWrapper(m, 0.01)
+
+
+def test_trackers_resolve_lazily():
+    """The module imports, and names its trackers, before the trackers exist."""
+    from controllers import apf_wrap
+
+    assert apf_wrap.APTSMCAPF.tracker_name == "aptsmc" and apf_wrap.RLAPF.tracker_name == "rl"
+    if "aptsmc" not in controllers.REGISTRY:
+        with pytest.raises(ValueError, match="unknown controller 'aptsmc'"):
+            apf_wrap.APTSMCAPF(VesselModel(), 0.01)
+
+
+def test_wrapper_corrects_the_reference_and_merges_telemetry():
+    sc = encounter()
+    res = simulate(sc, EchoAPF(VesselModel(), sc.dt, apf={"evaluate_at": "reference"}))
+    tel = res.telemetry
+    assert {"seen_y", "seen_ydd", metrics.APF_ACTIVE_KEY, "apf_delta_y", "apf_threat_1"} <= set(tel)
+    # The tracker saw the corrected reference: the nominal y is 0, the correction is not.
+    np.testing.assert_allclose(tel["seen_y"], tel["apf_delta_y"], atol=1e-12)
+    assert np.abs(tel["seen_y"]).max() > 0.05 and np.abs(tel["seen_ydd"]).max() > 0
+    assert tel[metrics.APF_ACTIVE_KEY].max() == 1.0
+
+
+def test_ctpd_apf_conforms_on_an_encounter():
+    """The registry's conformance test runs ctpd-apf on 3 s of sports-boundary-v1, where the
+    layer is idle; here the same check runs through an active encounter."""
+    summary = check_controller("ctpd-apf", scenario=encounter(30.0))
+    assert summary["steps"] == 3000
+
+
+def test_ctpd_apf_avoids_what_ctpd_hits():
+    sc = encounter(60.0)
+    m = VesselModel()
+    plain = metrics.evaluate(simulate(sc, controllers.make("ctpd", m, sc.dt)), sc)
+    res = simulate(sc, controllers.make("ctpd-apf", m, sc.dt))
+    avoid = metrics.evaluate(res, sc)
+    assert plain["collision"] == 1.0
+    assert avoid["collision"] == 0.0 and avoid["dmin"] > plain["dmin"] + 0.5
+    # T_s stops at the first activation, which happens after the initial transient here.
+    assert metrics.first_activation(res) > 5.0
+    # The layer lets go: the USV is back on the nominal path at the end.
+    assert res.position_error[-1] < 0.1
