@@ -26,7 +26,7 @@ import numpy as np
 
 from ._validation import check_int, check_range
 
-__all__ = ["Reference", "RefSample", "WavePath", "FigureEightPath", "BoundaryCourse"]
+__all__ = ["Reference", "RefSample", "WavePath", "FigureEightPath", "BoundaryCourse", "ReversedPath"]
 
 
 @dataclass(frozen=True)
@@ -251,3 +251,35 @@ class BoundaryCourse(Reference):
         phi = np.linspace(0.0, 2 * np.pi, n)
         x, y = self._curve(phi)
         return np.column_stack([self.centre[0] + x, self.centre[1] + y])
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReversedPath(Reference):
+    """Another reference traversed backwards: p_d(t) = base(-(t + time_offset)).
+
+    The heading is again the tangent of the traversal (so it is turned by pi), and the
+    derivatives come from AD as for every reference. A clockwise patrol of a
+    :class:`BoundaryCourse` is ``ReversedPath(base=BoundaryCourse(...))``.
+
+    Attributes
+    ----------
+    base : Reference
+        The path (its own ``time_offset`` is ignored: shift with this one's).
+    time_offset : float
+        [s].
+    """
+
+    base: Reference
+    time_offset: float = 0.0
+
+    def __post_init__(self):
+        if not isinstance(self.base, Reference):
+            raise ValueError(f"ReversedPath.base must be a Reference; got {self.base!r}")
+        check_range(self, "time_offset")
+
+    def position_expr(self, t):
+        return self.base.position_expr(-t)
+
+    def boundary_points(self, n: int = 400) -> np.ndarray:
+        """The base path's points (n, 2) [m], for drawing (if it has them)."""
+        return self.base.boundary_points(n)

@@ -14,8 +14,13 @@ Registered ids
 ``complex-v1``
     High-curvature figure-eight under a time-varying sinusoidal disturbance (Fig. 6-8).
 ``sports-boundary-v1``
-    The Table 5 boundary patrol: a buoy-marked closed course, JONSWAP waves, Gauss-Markov bias,
-    ocean current, sensor noise, perturbed plant, static and moving obstacles.
+    The Table 5 boundary patrol: a buoy-marked closed course 13 x 8 m at 0.3 m/s, JONSWAP
+    waves, Gauss-Markov bias, ocean current, sensor noise, perturbed plant; course buoys, a
+    floating barrier and a temporary marker near and on the course, two instructor boats
+    crossing it and a support vessel coming up it (README, "The sports-boundary scene").
+``sports-boundary-2usv-v1``
+    The same scene with a second USV patrolling an inner lane the other way round
+    (:class:`FleetScenario`; run with :func:`usvopt.fleet.simulate_fleet`).
 """
 
 from __future__ import annotations
@@ -37,11 +42,14 @@ from .disturbance import (
 )
 from .obstacles import MovingObstacle, ObstacleTrajectories, StaticObstacle, trajectories
 from .params import ADDED_MASS_FIELDS, DAMPING_FIELDS, VesselParams
-from .reference import BoundaryCourse, FigureEightPath, Reference, RefSample, WavePath
+from .reference import (
+    BoundaryCourse, FigureEightPath, Reference, RefSample, ReversedPath, WavePath,
+)
 
 __all__ = [
-    "Scenario", "Trial", "InitialError", "PlantUncertainty", "ObstacleLayout", "make", "ids",
-    "trial_seed", "course_point", "crossing",
+    "Scenario", "FleetScenario", "Escort", "Trial", "InitialError", "PlantUncertainty",
+    "ObstacleLayout", "make", "ids", "trial_seed", "course_point", "crossing", "barrier",
+    "USV_RADIUS", "D_SAFE",
 ]
 
 
@@ -474,26 +482,84 @@ def crossing(course: Reference, t_cross: float, *, speed: float, angle: float = 
                           t_start=max(0.0, t_cross - lead), kind=kind)
 
 
+def _beside(course: Reference, t: float, offset: float) -> tuple[float, float]:
+    """The point ``offset`` [m] to the left of the reference at time t (inside the
+    counter-clockwise course for offset > 0)."""
+    p, n = course_point(course, t)
+    return tuple(p + offset * n)
+
+
+def barrier(course: Reference, t: float, *, gap: float, n_discs: int = 3, spacing: float = 0.35,
+            radius: float = 0.2, side: float = -1.0) -> list[StaticObstacle]:
+    """A floating barrier (boom segment) across the course side, as a chain of discs.
+
+    The chain starts ``gap`` [m] from the reference point at time t, on the side ``side``
+    (-1: outside a counter-clockwise course, +1: inside), and extends away from the course
+    along the normal, ``n_discs`` discs of ``radius`` every ``spacing`` [m].
+    """
+    p, n = course_point(course, t)
+    return [StaticObstacle(position=tuple(p + side * (gap + k * spacing) * n), radius=radius,
+                           kind="barrier") for k in range(n_discs)]
+
+
+def _transit(course: Reference, t_meet: float, *, offset: float, speed: float, length: float,
+             radius: float, kind: str) -> MovingObstacle:
+    """A vessel on a straight line parallel to the course tangent at ``t_meet``, ``offset`` [m]
+    to the left of the line (negative: outside), against the patrol direction, abeam of the
+    reference point at ``t_meet`` [s]; it runs ``length`` [m] before and after that point."""
+    p, n = course_point(course, t_meet)
+    tang = np.array([n[1], -n[0]])  # the course direction (n is its left normal)
+    abeam = p + offset * n
+    start, end = abeam + length * tang, abeam - length * tang
+    return MovingObstacle(waypoints=(tuple(start), tuple(end)), speed=speed, radius=radius,
+                          t_start=max(0.0, t_meet - length / speed), kind=kind)
+
+
+#: Physical sizes of the sports-boundary scenes (CyberShip II scale, see README).
+#: CyberShip II is 1.255 m x 0.29 m; the disc bounding its hull about the origin CO has radius
+#: hypot(1.255 / 2, 0.29 / 2) = 0.644 m, rounded up.
+USV_RADIUS = 0.65
+#: Safety distance on the clearance between the bounding discs [m] (0.4 hull lengths).
+D_SAFE = 0.5
+
+
 def _sports_boundary_v1() -> Scenario:
     course = BoundaryCourse(a=6.5, b=4.0, n=4, speed=0.3)
-    static = []
-    for t_k, off, rad, kind in [(18.0, 0.25, 0.2, "buoy"), (47.0, -0.3, 0.3, "barrier"),
-                                (78.0, 0.1, 0.2, "marker"), (104.0, -0.2, 0.25, "buoy")]:
-        p, n = course_point(course, t_k)
-        static.append(StaticObstacle(position=tuple(p + off * n), radius=rad, kind=kind))
+    # Encounters, in the order the USV meets them (reference time [s]); see README, "The
+    # sports-boundary scene". Nominal clearances are those of the unperturbed reference path
+    # (bounding discs, USV radius 0.65 m), before the sampler's jitter.
+    static = [
+        # Course buoy on the north side, 1.0 m outside the line (the first encounter, late
+        # enough that the settling time is measured before the layer first activates).
+        StaticObstacle(position=_beside(course, 24.0, -1.0), radius=0.15, kind="buoy"),
+        # Floating barrier (boom segment) across the west side, tip 0.9 m outside the line.
+        *barrier(course, 66.0, gap=0.9, n_discs=3, spacing=0.35, radius=0.2, side=-1.0),
+        # Temporary marker dropped on the south side, 0.45 m inside the line.
+        StaticObstacle(position=_beside(course, 84.0, 0.45), radius=0.1, kind="marker"),
+        # SE mark buoy inside the course, 0.95 m from the line.
+        StaticObstacle(position=_beside(course, 108.0, 0.95), radius=0.15, kind="buoy"),
+    ]
     moving = [
-        crossing(course, 33.0, speed=0.2, angle=np.pi / 2, lead=20.0, radius=0.4,
-                 kind="instructor-boat"),
-        crossing(course, 62.0, speed=0.15, angle=-np.pi / 2, lead=25.0, radius=0.45,
+        # Instructor boat crossing the north side at right angles from outside (the USV's
+        # starboard side), 7 s ahead of the USV: the USV is the give-way vessel, passes astern.
+        crossing(course, 36.0, speed=0.2, angle=np.pi / 2, lead=15.0, radius=0.5,
+                 offset=7.0 * course.speed, kind="instructor-boat"),
+        # Support vessel transiting north past the west side, 1.5 m outside the line, abeam of
+        # the USV at t = 61 s: a head-on passing.
+        _transit(course, 61.0, offset=-1.5, speed=0.12, length=6.0, radius=0.7,
                  kind="support-vessel"),
-        crossing(course, 91.0, speed=0.25, angle=2 * np.pi / 3, lead=16.0, radius=0.4,
-                 kind="instructor-boat"),
+        # Instructor boat crossing the south side at right angles from inside (the USV's port
+        # side), 7 s behind the USV, shortly after the marker: obstacles in close succession.
+        crossing(course, 95.0, speed=0.25, angle=-np.pi / 2, lead=12.0, radius=0.5,
+                 offset=-7.0 * course.speed, kind="instructor-boat"),
     ]
     return Scenario(
         id="sports-boundary-v1", version=1,
-        description=("Maritime-sports boundary patrol (Table 5): buoy-marked closed course, "
-                     "JONSWAP waves, Gauss-Markov bias, current, sensor noise, perturbed plant, "
-                     "static buoys/barriers/markers and crossing support boats."),
+        description=("Maritime-sports boundary patrol (Table 5): buoy-marked closed course "
+                     "13 x 8 m at 0.3 m/s, JONSWAP waves, Gauss-Markov bias, current, sensor "
+                     "noise, perturbed plant; course buoys, a floating barrier and a temporary "
+                     "marker near and on the course, instructor boats crossing it and a support "
+                     "vessel coming up its west side."),
         duration=120.0,
         reference=course,
         disturbance=Composite(parts=(JonswapWaves(), GaussMarkovBias(), OceanCurrent())),
@@ -502,15 +568,132 @@ def _sports_boundary_v1() -> Scenario:
                                    velocity_range=0.05),
         uncertainty=PlantUncertainty(damping=0.2, added_mass=0.1),
         obstacles=ObstacleLayout(static=tuple(static), moving=tuple(moving),
-                                 position_jitter=0.3, speed_jitter=0.2, time_jitter=3.0),
-        d_safe=0.5, usv_radius=0.35, settling_band=0.1,
+                                 position_jitter=0.3, speed_jitter=0.15, time_jitter=1.5),
+        d_safe=D_SAFE, usv_radius=USV_RADIUS, settling_band=0.1,
     )
+
+
+# ---------------------------------------------------------------------- fleets
+@dataclass(frozen=True, kw_only=True)
+class Escort:
+    """A further USV of a :class:`FleetScenario`: its own reference and initial error.
+
+    Its disturbance, noise and plant are drawn like the lead vessel's (same models,
+    independent streams); it shares the scene's obstacles.
+
+    Attributes
+    ----------
+    name : str
+        Label (``"usv2"``), also the obstacle kind under which the other vessels see it.
+    reference : Reference
+    initial_error : InitialError
+    usv_radius : float
+        Radius of the disc bounding it [m].
+    """
+
+    name: str
+    reference: Reference
+    initial_error: InitialError = InitialError()
+    usv_radius: float = USV_RADIUS
+
+    def __post_init__(self):
+        if not isinstance(self.reference, Reference):
+            raise ValueError(f"Escort.reference must be a Reference; got {self.reference!r}")
+        check_range(self, "usv_radius", low=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class FleetScenario(Scenario):
+    """Several USVs in one scene (run with :func:`usvopt.fleet.simulate_fleet`).
+
+    Vessel 0 is the scenario itself (its reference, initial error, radius); vessels 1.. are
+    the ``escorts``. Every vessel sees the others as moving obstacles.
+
+    Attributes
+    ----------
+    escorts : tuple of Escort
+    """
+
+    escorts: tuple[Escort, ...] = ()
+
+    def __post_init__(self):
+        super().__post_init__()
+        if not self.escorts or not all(isinstance(e, Escort) for e in self.escorts):
+            raise ValueError(f"FleetScenario.escorts must be a non-empty tuple of Escort; got {self.escorts!r}")
+
+    @property
+    def n_vessels(self) -> int:
+        return 1 + len(self.escorts)
+
+    @property
+    def vessel_names(self) -> list[str]:
+        return ["usv1"] + [e.name for e in self.escorts]
+
+    def vessel(self, j: int) -> Scenario:
+        """Vessel j's own view: a single-vessel :class:`Scenario` (id ``<id>/<name>``)
+        with its reference, initial error and radius (metrics use it for that vessel)."""
+        j = check_int("FleetScenario.vessel", "j", j, low=0, high=len(self.escorts))
+        base = {f.name: getattr(self, f.name) for f in fields(Scenario)}
+        base["id"] = f"{self.id}/{self.vessel_names[j]}"
+        if j > 0:
+            e = self.escorts[j - 1]
+            base.update(reference=e.reference, initial_error=e.initial_error, usv_radius=e.usv_radius)
+        return Scenario(**base)
+
+    def draw_fleet(self, seed: int = 0, index: int = 0) -> list[Trial]:
+        """Trial ``index`` for every vessel.
+
+        Vessel 0's draw is exactly ``self.draw(seed, index)`` (the same as the single-vessel
+        scenario with the same fields would give); vessel j >= 1 draws its initial error,
+        disturbance, noise, plant and controller seed from the independent stream
+        ``SeedSequence(seed, spawn_key=(index, 1000 + j))``; all share vessel 0's obstacles.
+        """
+        root = check_int("FleetScenario.draw_fleet", "seed", seed, low=0)
+        index = check_int("FleetScenario.draw_fleet", "index", index, low=0)
+        lead = self.vessel(0).draw(root, index)
+        out = [dataclasses.replace(lead, scenario_id=self.id)]
+        for j in range(1, self.n_vessels):
+            ss = np.random.SeedSequence(root, spawn_key=(index, 1000 + j))
+            tj = self.vessel(j).draw(ss)
+            out.append(dataclasses.replace(tj, scenario_id=self.id, seed=root, index=index,
+                                           obstacles=lead.obstacles))
+        return out
+
+
+def _sports_boundary_2usv_v1() -> Scenario:
+    base = _sports_boundary_v1()
+    outer = base.reference
+    # USV2 patrols an inner lane 1.5 m inside the course, clockwise (against USV1), so the two
+    # pass each other port to port about every 52 s; nominal centre distance when abeam is the
+    # lane spacing, i.e. clearance 1.5 - 2 x 0.65 = 0.2 m < d_safe: each must give way a little.
+    lane = 1.5
+    inner = BoundaryCourse(a=outer.a - lane, b=outer.b - lane, n=outer.n, speed=outer.speed)
+    # First meeting at t = 40 s (the article's Fig. 10): USV2 is then at the inner-lane point
+    # abeam of USV1's reference point.
+    t_meet = 40.0
+    p1 = outer.sample(t_meet).eta[0, :2]
+    s = np.linspace(0.0, inner.lap_time, 4001)
+    pts = inner.sample(s).eta[:, :2]
+    s_star = float(s[np.argmin(np.hypot(*(pts - p1).T))])
+    # ReversedPath: p(t) = inner(-(t + offset)); p(t_meet) = inner(s_star).
+    offset = float(np.mod(-s_star - t_meet, inner.lap_time))
+    usv2 = Escort(name="usv2", reference=ReversedPath(base=inner, time_offset=offset),
+                  initial_error=base.initial_error, usv_radius=base.usv_radius)
+    fields_ = {f.name: getattr(base, f.name) for f in fields(Scenario)}
+    fields_.update(
+        id="sports-boundary-2usv-v1", version=1,
+        description=("Two USVs on the sports-boundary scene (article Figs. 10-11): USV1 on the "
+                     "course counter-clockwise, USV2 on a lane 1.5 m inside it clockwise; each "
+                     "is a moving obstacle for the other; same obstacles as sports-boundary-v1."),
+    )
+    return FleetScenario(**fields_, escorts=(usv2,))
 
 
 _REGISTRY: MappingProxyType[str, Callable[[], Scenario]] = MappingProxyType({
     "wave-v1": _wave_v1,
     "complex-v1": _complex_v1,
     "sports-boundary-v1": _sports_boundary_v1,
+    "sports-boundary-2usv-v1": _sports_boundary_2usv_v1,
 })
 
 

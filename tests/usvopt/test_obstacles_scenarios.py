@@ -107,10 +107,55 @@ def test_scenario_fingerprint_changes_with_definition():
 
 
 def test_sports_boundary_has_real_encounters():
-    """Every obstacle comes within 1.5 m of the reference during the run."""
+    """Along the nominal (uncorrected) reference, every trial violates the safety distance at
+    several obstacles: the course buoys, the barrier tip, the marker and the support vessel in
+    every draw, and at least one of the two crossing boats; the marker is always a collision
+    course."""
     sc = scenarios.make("sports-boundary-v1")
-    for i in range(5):
-        tr = sc.draw(0, i)
-        d = np.hypot(tr.obstacles.p[..., 0] - sc.ref.eta[None, :, 0],
-                     tr.obstacles.p[..., 1] - sc.ref.eta[None, :, 1]).min(axis=1)
-        assert np.all(d < 1.5), d
+    kinds = sc.draw(0, 0).obstacles.kind
+    assert kinds.count("buoy") == 2 and kinds.count("barrier") == 3
+    assert {"marker", "instructor-boat", "support-vessel"} <= set(kinds)
+    boats = [i for i, k in enumerate(kinds) if k == "instructor-boat"]
+    for i in range(20):
+        tr = sc.draw(1001, i)
+        ob = tr.obstacles
+        d = (np.hypot(ob.p[..., 0] - sc.ref.eta[None, :, 0], ob.p[..., 1] - sc.ref.eta[None, :, 1])
+             - ob.radius[:, None] - sc.usv_radius).min(axis=1)
+        must = [j for j, k in enumerate(kinds) if k in ("buoy", "marker", "support-vessel")]
+        assert np.all(d[must] < sc.d_safe), d
+        assert d[kinds.index("barrier")] < sc.d_safe
+        assert d[kinds.index("marker")] < 0.0
+        assert d[boats].min() < sc.d_safe
+        # Nothing is on the course at the start (T_s is measured before the first encounter).
+        d0 = np.hypot(*(ob.p[:, 0] - tr.x0[:2]).T) - ob.radius - sc.usv_radius
+        assert d0.min() > 2.0
+
+
+def test_sports_boundary_physical_sizes():
+    sc = scenarios.make("sports-boundary-v1")
+    # The disc bounding CyberShip II's 1.255 m x 0.29 m hull.
+    assert sc.usv_radius >= np.hypot(1.255 / 2, 0.29 / 2) and sc.d_safe == 0.5
+    assert sc.reference.a == 6.5 and sc.reference.b == 4.0 and sc.duration == 120.0
+
+
+def test_reversed_path():
+    from usvopt.reference import BoundaryCourse, ReversedPath
+
+    base = BoundaryCourse(a=5.0, b=2.5)
+    rev = ReversedPath(base=base, time_offset=10.0)
+    t = np.array([0.0, 3.0, 7.5])
+    a, b = rev.sample(t), base.sample(-(t + 10.0))
+    np.testing.assert_allclose(a.eta[:, :2], b.eta[:, :2], atol=1e-12)
+    np.testing.assert_allclose(a.eta_dot[:, :2], -b.eta_dot[:, :2], atol=1e-12)
+    # The heading is the tangent of the reversed traversal.
+    np.testing.assert_allclose(np.cos(a.eta[:, 2] - b.eta[:, 2]), -1.0, atol=1e-9)
+    np.testing.assert_allclose(a.eta_dot[:, 2], -b.eta_dot[:, 2], atol=1e-9)
+    with pytest.raises(ValueError, match="ReversedPath.base must be a Reference"):
+        ReversedPath(base=3.0)
+
+
+def test_two_usv_scenario_registered():
+    assert "sports-boundary-2usv-v1" in scenarios.ids()
+    sc = scenarios.make("sports-boundary-2usv-v1")
+    assert sc.fingerprint() != scenarios.make("sports-boundary-v1").fingerprint()
+    assert sc.to_dict()["escorts"][0]["reference"]["type"] == "ReversedPath"
