@@ -26,11 +26,15 @@ give the article's centre distance)::
 so the force of a moving obstacle includes the gradient of psi with respect to q, which the
 article leaves to "the chain rule". ``gamma = 0`` gives psi = 1: the classical APF. An obstacle
 counts as moving when its measured speed is at least ``v_dynamic``. Units: U [m^2], F [m],
-k_a [-], k_r and k_rd [m^4]; the velocity command is F / tau_APF [m/s]. Two additions of ours,
-each a parameter that 0 switches off: the look-ahead T_la (``look_ahead``: the relative
+k_a [-], k_r and k_rd [m^4]; the velocity command is P F / tau_APF [m/s]. Additions of ours,
+each a parameter that switches off: the look-ahead T_la (``look_ahead``, 0 = off: the relative
 position T_la seconds ahead, at constant relative velocity, enters the repulsion; it is what
-lets this sluggish vessel start in time, see README) and the ``starboard_bias`` (a virtual
-disc grown to the port side, COLREG-style passing; off by default, it did not help here).
+lets this sluggish vessel start in time, see README); the anisotropic mobility P = I -
+(1 - g) t t^T (``along_track_gain`` g, 1 = off; t the nominal path direction: braking along a
+time-parametrised patrol is a lag to be made up later, so the layer prefers stepping aside;
+P is positive definite, so the correction still descends U); and the ``starboard_bias`` (0 =
+off: a virtual disc grown to the port side, COLREG-style passing; off by default, it did not
+help here).
 
 Event-triggered decision logic (per obstacle, every control step)
 -----------------------------------------------------------------
@@ -128,6 +132,12 @@ class APFParams:
         Repulsive gains of static and moving obstacles [m^4].
     tau_apf : float
         Time constant of the force-to-velocity map v_APF = F / tau_APF [s].
+    along_track_gain : float
+        Our addition (1 disables it), in (0, 1]: the component of F along the nominal path
+        direction is scaled by it before the velocity map, w = P F / tau_APF with
+        P = I - (1 - gain) t t^T positive definite (a preconditioned gradient flow: U still
+        decreases). Below 1 the layer prefers stepping aside to braking, which on a
+        time-parametrised patrol is a lag that must be made up later.
     v_max : float
         Saturation of the velocity correction |w| [m/s].
     rho0 : float
@@ -193,6 +203,7 @@ class APFParams:
     k_r: float = 1.0
     k_rd: float = 1.0
     tau_apf: float = 1.0
+    along_track_gain: float = 0.6
     v_max: float = 0.2
     rho0: float = 1.0
     rho0_pred: float = 3.0
@@ -224,6 +235,7 @@ class APFParams:
         check_range(self, "k_r", low=0.0)
         check_range(self, "k_rd", low=0.0)
         check_range(self, "tau_apf", **pos)
+        check_range(self, "along_track_gain", low=0.0, high=1.0, low_open=True)
         check_range(self, "v_max", **pos)
         check_range(self, "rho_min", **pos)
         check_range(self, "rho0", low=self.rho_min, low_open=True)
@@ -476,7 +488,12 @@ class APFLayer:
         def sat(x):
             return x / ca.fmax(1.0, _norm(x) / prm.v_max)
 
-        w = ca.if_else(active, sat(F / prm.tau_apf), sat(-delta / prm.recovery_time))
+        # Anisotropic mobility: the along-track part of the force (braking or pushing along
+        # the nominal path) moves the correction along_track_gain times as fast as the rest;
+        # P is positive definite, so the correction still descends U.
+        t_hat = v_d / _norm(v_d)
+        F_p = F - (1.0 - prm.along_track_gain) * ca.dot(F, t_hat) * t_hat
+        w = ca.if_else(active, sat(F_p / prm.tau_apf), sat(-delta / prm.recovery_time))
         if prm.heading == "course":
             v_c = v_d + v_f
             th_h = ca.atan2(v_d[0] * v_c[1] - v_d[1] * v_c[0], ca.dot(v_d, v_c))

@@ -1,5 +1,7 @@
 """The velocity-modulated APF layer: AD forces, sign conventions, decision logic, smoothness."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -231,6 +233,24 @@ def test_activation_by_prediction_and_its_influence_radius():
     lit.step(x, *ref, snap)
     lit.step(x, *ref, snap)
     assert lit.modes[0] == MODE_PREDICTED and lit.state[2] == 0.0
+
+
+def test_along_track_gain_scales_braking_only():
+    """w = P F / tau with P = I - (1 - g) t t^T: the along-track part of the command is g times
+    the isotropic one, the cross-track part unchanged (unsaturated, one step from rest)."""
+    x = np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0])
+    ref = (np.zeros(3), np.array([0.3, 0.0, 0.0]), np.zeros(3))
+    prm = APFParams(max_obstacles=N, look_ahead=0.0, v_max=10.0, k_r=0.2, k_rd=0.2)
+    snap = ObstacleSnapshot(np.array([[0.2 + prm.usv_radius + prm.inflation + 0.8, 0.5]]),
+                            np.zeros((1, 2)), np.array([0.2]))
+    cmds = {}
+    for g in (1.0, 0.3):
+        layer = APFLayer(APFParams(**{**dataclasses.asdict(prm), "along_track_gain": g}), 0.01)
+        layer.step(x, *ref, snap)
+        # a_f after one step is proportional to the command (the filter starts at rest).
+        cmds[g] = layer.state[4:6]
+    assert cmds[1.0][0] < 0 and abs(cmds[1.0][1]) > 0
+    np.testing.assert_allclose(cmds[0.3], [0.3 * cmds[1.0][0], cmds[1.0][1]], rtol=1e-9)
 
 
 def _encounter(layer, n=3000, dt=0.01, heading_course=False):
