@@ -18,9 +18,13 @@ RL_CHECK_SEED = 2003
 GP_TRAIN_SEED = 3003
 #: GP held-out validation data.
 GP_VALID_SEED = 3004
+#: Held-out check of the APF layer's collision avoidance (its parameters were chosen on
+#: TUNE_SEED trials): ``python -m benchmarks.figures_apf --check N`` and the no-collision test.
+APF_CHECK_SEED = 5005
 
 ALL = {
     "EVAL_SEED": EVAL_SEED, "TUNE_SEED": TUNE_SEED, "RL_TRAIN_SEED": RL_TRAIN_SEED,
     "RL_CHECK_SEED": RL_CHECK_SEED, "GP_TRAIN_SEED": GP_TRAIN_SEED, "GP_VALID_SEED": GP_VALID_SEED,
+    "APF_CHECK_SEED": APF_CHECK_SEED,
 }
 assert len(set(ALL.values())) == len(ALL)

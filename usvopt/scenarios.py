@@ -462,12 +462,13 @@ def course_point(course: Reference, t: float) -> tuple[np.ndarray, np.ndarray]:
 
 def crossing(course: Reference, t_cross: float, *, speed: float, angle: float = np.pi / 2,
              lead: float = 20.0, radius: float = 0.4, kind: str = "support-boat",
-             offset: float = 0.0) -> MovingObstacle:
+             offset: float = 0.0, tail: float | None = None) -> MovingObstacle:
     """A boat that crosses the course where the reference is at ``t_cross``, at that time.
 
     It moves on a straight line at ``angle`` from the course tangent (pi/2: perpendicular,
     from the right side to the left), passing ``offset`` [m] along the tangent from the
-    reference point, and starts ``lead`` seconds before the crossing.
+    reference point, starts ``lead`` seconds before the crossing and stops ``tail`` seconds
+    after it (``lead`` when None).
     """
     s = course.sample(t_cross)
     p = s.eta[0, :2]
@@ -477,7 +478,7 @@ def crossing(course: Reference, t_cross: float, *, speed: float, angle: float = 
     d = np.array([c * tang[0] - sn * tang[1], sn * tang[0] + c * tang[1]])
     centre = p + offset * tang
     start = centre - d * speed * lead
-    end = centre + d * speed * lead
+    end = centre + d * speed * (lead if tail is None else tail)
     return MovingObstacle(waypoints=(tuple(start), tuple(end)), speed=speed, radius=radius,
                           t_start=max(0.0, t_cross - lead), kind=kind)
 
@@ -540,18 +541,21 @@ def _sports_boundary_v1() -> Scenario:
         StaticObstacle(position=_beside(course, 108.0, 0.95), radius=0.15, kind="buoy"),
     ]
     moving = [
-        # Instructor boat crossing the north side at right angles from outside (the USV's
-        # starboard side), 7 s ahead of the USV: the USV is the give-way vessel, passes astern.
-        crossing(course, 36.0, speed=0.2, angle=np.pi / 2, lead=15.0, radius=0.5,
-                 offset=7.0 * course.speed, kind="instructor-boat"),
+        # Instructor boat transiting the area from north to south at right angles to the
+        # course: it crosses the north side from outside (the USV's starboard side) 6 s ahead
+        # of the USV, which is the give-way vessel and passes astern; it leaves across the south
+        # side long before the USV gets there, and ends 5 m outside.
+        crossing(course, 36.0, speed=0.25, angle=np.pi / 2, lead=12.0, radius=0.5,
+                 offset=6.0 * course.speed, tail=52.0, kind="instructor-boat"),
         # Support vessel transiting north past the west side, 1.5 m outside the line, abeam of
         # the USV at t = 61 s: a head-on passing.
         _transit(course, 61.0, offset=-1.5, speed=0.12, length=6.0, radius=0.7,
                  kind="support-vessel"),
-        # Instructor boat crossing the south side at right angles from inside (the USV's port
-        # side), 7 s behind the USV, shortly after the marker: obstacles in close succession.
-        crossing(course, 95.0, speed=0.25, angle=-np.pi / 2, lead=12.0, radius=0.5,
-                 offset=-7.0 * course.speed, kind="instructor-boat"),
+        # Instructor boat transiting from north to south: it crosses the north side long after
+        # the USV has passed, and the south side from inside (the USV's port side) 6 s behind
+        # the USV, shortly after the marker: obstacles in close succession.
+        crossing(course, 95.0, speed=0.25, angle=-np.pi / 2, lead=52.0, radius=0.5,
+                 offset=-6.0 * course.speed, tail=12.0, kind="instructor-boat"),
     ]
     return Scenario(
         id="sports-boundary-v1", version=1,
@@ -568,7 +572,7 @@ def _sports_boundary_v1() -> Scenario:
                                    velocity_range=0.05),
         uncertainty=PlantUncertainty(damping=0.2, added_mass=0.1),
         obstacles=ObstacleLayout(static=tuple(static), moving=tuple(moving),
-                                 position_jitter=0.3, speed_jitter=0.15, time_jitter=1.5),
+                                 position_jitter=0.3, speed_jitter=0.1, time_jitter=1.5),
         d_safe=D_SAFE, usv_radius=USV_RADIUS, settling_band=0.1,
     )
 

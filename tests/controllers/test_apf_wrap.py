@@ -116,3 +116,20 @@ def test_ctpd_apf_avoids_what_ctpd_hits():
     assert metrics.first_activation(res) > 5.0
     # The layer lets go: the USV is back on the nominal path at the end.
     assert res.position_error[-1] < 0.1
+
+
+def test_ctpd_apf_does_not_collide_on_held_out_sports_boundary_trials():
+    """Three held-out draws (APF_CHECK_SEED; the layer's defaults were chosen on TUNE_SEED):
+    no collision (centre distance below the sum of radii); ctpd alone collides in each."""
+    from benchmarks.seeds import APF_CHECK_SEED
+
+    sc = scenarios.make("sports-boundary-v1")
+    m = VesselModel()
+    for i in range(3):
+        tr = sc.draw(APF_CHECK_SEED, i)
+        plain = metrics.evaluate(simulate(sc, controllers.make("ctpd", m, sc.dt), trial=tr), sc)
+        res = simulate(sc, controllers.make("ctpd-apf", m, sc.dt), trial=tr)
+        ev = metrics.evaluate(res, sc)
+        assert res.ok and plain["collision"] == 1.0
+        assert ev["collision"] == 0.0, (i, ev["dmin"])
+        assert np.isfinite(ev["ts"])  # the first activation comes after the transient
