@@ -524,8 +524,16 @@ def apf_gamma(out_dir: Path, runs: dict, tracker: str) -> tuple[Path, str, dict]
                      f"{a['deviation_max']:.2f} vs {b['deviation_max']:.2f} m, onset "
                      f"{a['onset_s']:.1f} vs {b['onset_s']:.1f} s, peak correction acceleration "
                      f"{a['corr_accel_max']:.3f} vs {b['corr_accel_max']:.3f} m/s^2")
+    a, b = summ["modulated"], summ["classical"]
+    lines.append(f"over {a['n']} trials of sports-boundary-v1 (TUNE_SEED): d_min mean "
+                 f"{a['dmin_mean']:.2f} vs {b['dmin_mean']:.2f} m (min {a['dmin_min']:.2f} vs "
+                 f"{b['dmin_min']:.2f}), e_max mean {a['e_max_mean']:.2f} vs {b['e_max_mean']:.2f} m, "
+                 f"e_rms {a['e_rms_mean']:.2f} vs {b['e_rms_mean']:.2f} m, violations "
+                 f"{a['violations']} vs {b['violations']}, collisions {a['collisions']} vs "
+                 f"{b['collisions']}")
     caption = ("Velocity-modulated (first number) against classical APF (second), same layer "
-               "otherwise. " + "; ".join(lines) + ".")
+               "otherwise (onset: first time the correction exceeds 5 cm; deviation: e_max to "
+               "the nominal path). " + "; ".join(lines) + ".")
     return path, caption, nums
 
 
