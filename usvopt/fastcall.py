@@ -29,33 +29,35 @@ class FastFunction:
     buffers themselves: copy them if you keep them past the next call. Not thread-safe.
     """
 
-    __slots__ = ("fun", "_in", "_out", "_eval", "_buf", "_single")
+    __slots__ = ("fun", "_in", "_flat", "_out", "_eval", "_buf", "_single")
 
     def __init__(self, fun: ca.Function):
         self.fun = fun
-        self._in = [np.zeros(fun.size_in(i), order="F") for i in range(fun.n_in())]
-        self._out = [np.zeros(fun.size_out(i), order="F") for i in range(fun.n_out())]
         for i in range(fun.n_in()):
             if fun.nnz_in(i) != fun.numel_in(i):
                 raise ValueError(f"FastFunction: input {fun.name_in(i)!r} of {fun.name()} is sparse")
         for i in range(fun.n_out()):
             if fun.nnz_out(i) != fun.numel_out(i):
                 raise ValueError(f"FastFunction: output {fun.name_out(i)!r} of {fun.name()} is sparse")
+        self._in = [np.zeros(fun.size_in(i), order="F") for i in range(fun.n_in())]
+        out = [np.zeros(fun.size_out(i), order="F") for i in range(fun.n_out())]
         self._buf, self._eval = fun.buffer()
         for i, a in enumerate(self._in):
             self._buf.set_arg(i, memoryview(a.reshape(-1, order="F")))
-        for i, a in enumerate(self._out):
+        for i, a in enumerate(out):
             self._buf.set_res(i, memoryview(a.reshape(-1, order="F")))
+        # Vector inputs are filled through flat views (the cheap path); matrices keep 2-D.
+        self._flat = [a.reshape(-1) if 1 in a.shape else a for a in self._in]
         # Vectors come back flat, which is what callers want.
-        self._out = [a.reshape(-1) if 1 in a.shape else a for a in self._out]
+        self._out = [a.reshape(-1) if 1 in a.shape else a for a in out]
         self._single = fun.n_out() == 1
 
     def __call__(self, *args):
         """Evaluate; returns the output array (one output) or a tuple of arrays."""
-        for dst, a in zip(self._in, args):
-            if dst.ndim == 2 and 1 in dst.shape:
-                dst.reshape(-1)[:] = np.ravel(a)
-            else:
+        for dst, a in zip(self._flat, args):
+            try:
                 dst[...] = a
+            except ValueError:  # e.g. an (n, 1) column for an (n,) vector
+                dst[...] = np.reshape(a, dst.shape)
         self._eval()
         return self._out[0] if self._single else tuple(self._out)

@@ -162,8 +162,17 @@ class ObstacleTrajectories:
         return len(self.radius)
 
     def snapshot(self, k: int) -> ObstacleSnapshot:
-        """The state at grid index k (arrays are copies: controllers may keep them)."""
-        return ObstacleSnapshot(self.p[:, k].copy(), self.v[:, k].copy(), self.radius)
+        """The state at grid index k (read-only views when :meth:`frozen`, else copies)."""
+        if self.p.flags.writeable:
+            return ObstacleSnapshot(self.p[:, k].copy(), self.v[:, k].copy(), self.radius.copy())
+        return ObstacleSnapshot(self.p[:, k], self.v[:, k], self.radius)
+
+    def frozen(self) -> "ObstacleTrajectories":
+        """A read-only copy, whose snapshots are cheap views that no controller can modify."""
+        arrs = [np.array(a) for a in (self.p, self.v, self.radius, self.moving)]
+        for a in arrs:
+            a.flags.writeable = False
+        return ObstacleTrajectories(arrs[0], arrs[1], arrs[2], self.kind, arrs[3])
 
     def truncated(self, n_t: int) -> "ObstacleTrajectories":
         """The first n_t grid points."""

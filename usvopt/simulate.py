@@ -11,6 +11,7 @@ returns a malformed command, ends early with ``status = "failed: <reason>"``; it
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -172,28 +173,31 @@ def simulate(scenario: Scenario, controller, seed: int = 0, *, index: int = 0,
     limit = scenario.divergence_limit
 
     controller.reset(seed=trial.controller_seed)
+    obstacles = trial.obstacles.frozen()
+    lo, hi = -tau_max, tau_max
+    t_grid, eta, eta_dot, eta_ddot, reference = scenario.t, ref.eta, ref.eta_dot, ref.eta_ddot, scenario.reference
     j = 0
     i = 0
     while i < n:
         hold = min(k, n - i)
         meas = x[i] + trial.noise[i]
-        meas[2] = wrap(meas[2])
+        meas[2] = wrap(float(meas[2]))
         obs = Observation(
-            t=float(scenario.t[i]), x=meas, eta_d=ref.eta[i], eta_d_dot=ref.eta_dot[i],
-            eta_d_ddot=ref.eta_ddot[i], reference=scenario.reference,
-            obstacles=trial.obstacles.snapshot(i), tau_applied=last_tau.copy(), tau_max=tau_max,
+            t=float(t_grid[i]), x=meas, eta_d=eta[i], eta_d_dot=eta_dot[i], eta_d_ddot=eta_ddot[i],
+            reference=reference, obstacles=obstacles.snapshot(i), tau_applied=last_tau,
+            tau_max=tau_max,
         )
         try:
             t0 = time.perf_counter()
             out = controller.step(obs)
             compute[j] = time.perf_counter() - t0
-            cmd = as_command(out)
+            cmd = out if type(out) is Command else as_command(out)
             tau = np.asarray(cmd.tau, dtype=float).reshape(-1)
         except Exception as exc:  # noqa: BLE001 - a failing controller is a failed trial
             status = f"failed: controller raised {type(exc).__name__}: {exc}"
             break
-        t_ctrl[j] = scenario.t[i]
-        if tau.shape != (3,) or not np.all(np.isfinite(tau)):
+        t_ctrl[j] = t_grid[i]
+        if tau.shape != (3,) or not math.isfinite(tau[0] + tau[1] + tau[2]):
             status = f"failed: controller returned tau {np.array2string(tau, precision=3)} (need 3 finite values)"
             break
         for key, val in cmd.info.items():
@@ -201,29 +205,32 @@ def simulate(scenario: Scenario, controller, seed: int = 0, *, index: int = 0,
             if arr is None:
                 arr = info_log[key] = np.full(m, np.nan)
             try:
-                arr[j] = float(val)
+                arr[j] = val
             except (TypeError, ValueError):
                 pass
-        applied = np.clip(tau, -tau_max, tau_max)
+        applied = np.minimum(np.maximum(tau, lo), hi)
         plant = plants.get(hold)
         if plant is None:
             plant = plants[hold] = FastFunction(
                 plant_step_function(trial.plant_params, dt, scenario.n_sub, hold)
             )
         X = plant(x[i], applied, W[i:i + hold].T)
-        x[i + 1:i + 1 + hold] = X.T if X.ndim == 2 else X.reshape(1, -1)
+        if hold == 1:
+            x[i + 1] = X
+        else:
+            x[i + 1:i + 1 + hold] = X.T
         tau_cmd[i:i + hold] = tau
         tau_app[i:i + hold] = applied
         last_tau = applied
         j += 1
         i += hold
         end = x[i]
-        if not np.all(np.isfinite(end)):
-            status = f"failed: state became non-finite at t = {scenario.t[i]:.2f} s"
+        if not math.isfinite(end[0] + end[1] + end[2] + end[3] + end[4] + end[5]):
+            status = f"failed: state became non-finite at t = {t_grid[i]:.2f} s"
             break
-        err = np.hypot(end[0] - ref.eta[i, 0], end[1] - ref.eta[i, 1])
+        err = math.hypot(end[0] - eta[i, 0], end[1] - eta[i, 1])
         if err > limit:
-            status = f"failed: diverged (position error {err:.1f} m > {limit:g} m) at t = {scenario.t[i]:.2f} s"
+            status = f"failed: diverged (position error {err:.1f} m > {limit:g} m) at t = {t_grid[i]:.2f} s"
             break
 
     if status == "ok":

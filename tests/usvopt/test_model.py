@@ -140,3 +140,33 @@ def test_bad_model_input():
         VesselModel().rk4_step(-0.1)
     with pytest.raises(ValueError, match=r"n_sub must be an integer"):
         VesselModel().rk4_step(0.1, 0)
+
+
+def test_wrap_scalar_and_array_paths_agree():
+    from usvopt.angles import wrap
+
+    a = np.concatenate([np.linspace(-20, 20, 2001), [np.pi, -np.pi, 3 * np.pi, -3 * np.pi, 0.0]])
+    arr = wrap(a)
+    sca = np.array([wrap(float(v)) for v in a])
+    np.testing.assert_allclose(arr, sca, atol=1e-12)
+    assert np.all(arr > -np.pi) and np.all(arr <= np.pi)
+    assert wrap(-np.pi) == np.pi and wrap(np.float64(-np.pi)) == np.pi
+
+
+def test_fastfunction_matches_casadi_call():
+    import casadi as ca
+
+    from usvopt.fastcall import FastFunction
+
+    x = ca.SX.sym("x", 3)
+    W = ca.SX.sym("W", 2, 3)
+    f = ca.Function("f", [x, W], [ca.mtimes(W, x), ca.sum1(x)])
+    ff = FastFunction(f)
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        xv, Wv = rng.normal(size=3), rng.normal(size=(2, 3))
+        a, b = ff(xv, Wv)
+        np.testing.assert_allclose(a, Wv @ xv)
+        assert b.shape == (1,) and b[0] == pytest.approx(xv.sum())
+    a, _ = ff(xv.reshape(3, 1), Wv)  # a column is accepted for a vector input
+    np.testing.assert_allclose(a, Wv @ xv)
