@@ -1,0 +1,1 @@
+"""Reference data of the benchmarks (the source article's tables); see README.md here."""
