@@ -42,7 +42,7 @@ from . import provenance, runner
 from .runner import ControllerSpec, RunPlan, UsageError
 from .table5 import (
     CSV_COLUMNS, DATA, OneLineParser, _pm, _num, add_common_arguments, failures_md, footer_md,
-    make_config, paired_tests, plan_records, report_incomplete, resolve_plan, summarize,
+    make_config, out_dir, paired_tests, plan_records, report_incomplete, resolve_plan, summarize,
     write_csv, write_json,
 )
 
@@ -52,6 +52,7 @@ __all__ = ["Sweep", "TABLE4", "DEFAULT_CONTROLLER", "DEFAULT_TRIALS", "parse_swe
 MODULE = "benchmarks.table4"
 DEFAULT_CONTROLLER = "aptsmc-apf"
 DEFAULT_TRIALS = 30
+DEFAULT_OUT = "results/table4"
 
 
 @dataclass(frozen=True)
@@ -247,7 +248,7 @@ def build_parser():
                         "the article's sweeps)")
     p.add_argument("--only", default=None, metavar="LABELS",
                    help=f"comma-separated subset of the sweeps ({', '.join(s.label for s in TABLE4)})")
-    add_common_arguments(p, out="results/table4", trials=DEFAULT_TRIALS)
+    add_common_arguments(p, out=DEFAULT_OUT, trials=DEFAULT_TRIALS)
     return p
 
 
@@ -437,7 +438,7 @@ def main(argv: list[str] | None = None) -> int:
                     specs.append(spec)
                 pt["key"], pt["label"], pt["hash"] = spec.key, spec.label, spec.hash
             points[sw.label] = pts
-        out = runner.check_out_dir(args.out)
+        out = runner.check_out_dir(out_dir(args, DEFAULT_OUT))
     except UsageError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2

@@ -67,6 +67,7 @@ QUICK_OVERRIDES = {"duration": 30.0}
 QUICK_TRIALS = 3
 DEFAULT_TRIALS = 100
 DEFAULT_SCENARIO = "sports-boundary-v1"
+DEFAULT_OUT = "results/table5"
 #: The normalising row for J_ch and J_tau, by registry name, first present wins.
 ASMC_NAMES = ("asmc-apf", "asmc")
 #: The row paired differences are taken against.
@@ -119,13 +120,22 @@ def add_common_arguments(p: argparse.ArgumentParser, *, out: str, trials: int) -
                    help=f"scenario id (default {DEFAULT_SCENARIO})")
     p.add_argument("--jobs", type=_positive_int, default=None,
                    help="worker processes (default: the CPUs available)")
-    p.add_argument("--out", default=out, help=f"output directory (default {out})")
+    p.add_argument("--out", default=None,
+                   help=f"output directory (default {out}; with --quick out/{Path(out).name}-quick, "
+                        "a git-ignored scratch folder, so a quick look never overwrites results/)")
     p.add_argument("--quick", action="store_true",
                    help=f"scenario shortened to {QUICK_OVERRIDES['duration']:g} s and "
                         f"{QUICK_TRIALS} trials unless --trials is given")
     p.add_argument("--executor", default=None, metavar="ADDRESS",
                    help="run the trials on a Dask cluster, e.g. tcp://scheduler:8786 "
                         "(needs usvopt[distributed]; --jobs is then ignored)")
+
+
+def out_dir(args, default: str) -> str:
+    """``--out``, or its default: ``default`` for a full run, ``out/<name>-quick`` for --quick."""
+    if args.out is not None:
+        return args.out
+    return f"out/{Path(default).name}-quick" if args.quick else default
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -139,7 +149,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--params", action="append", default=[], metavar="NAME=JSON",
                    help='parameters of one controller as a JSON object, e.g. '
                         '--params \'ctpd={"omega_n": [1, 1, 1.2]}\' (repeatable)')
-    add_common_arguments(p, out="results/table5", trials=DEFAULT_TRIALS)
+    add_common_arguments(p, out=DEFAULT_OUT, trials=DEFAULT_TRIALS)
     return p
 
 
@@ -630,7 +640,7 @@ def main(argv: list[str] | None = None) -> int:
         if extra:
             raise UsageError(f"--params given for {extra[0]!r}, which is not in --controllers")
         specs = [runner.prepare(n, params.get(n), dt=sc.dt) for n in names]
-        out = runner.check_out_dir(args.out)
+        out = runner.check_out_dir(out_dir(args, DEFAULT_OUT))
     except UsageError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
