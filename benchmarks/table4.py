@@ -7,7 +7,7 @@
 Each sweep varies one parameter of one controller over a list of values, the others at their
 nominal values (the controller's default ``get_params()``, with ``--params`` applied), and runs
 every point over the same paired trials as Table 5 through the same runner and metrics; points
-equal to the nominal share its trials. The default sweeps are the article's (:data:`TABLE4`):
+equal to the nominal share its trials, and a nominal outside a sweep's values is added to it. The default sweeps are the article's (:data:`TABLE4`):
 T1, T2 in [0.8, 1.5], kappa2 in [0.2, 0.5], b in [0.5 b0, 2 b0] of the APTSMC tracker and gamma
 in [0.5 gamma0, 2 gamma0] of the APF layer of ``aptsmc-apf``. A sweep on the command line is
 
@@ -181,6 +181,12 @@ def sweep_points(sweep: Sweep, base: dict) -> list[dict]:
                             "nominal": v == nominal})
     except ValueError as exc:
         raise UsageError(f"sweep {sweep.label}: {exc}") from None
+    if not any(p["nominal"] for p in out):
+        # One at a time *around the nominal*: a tuned nominal outside the tested values is
+        # added, so every sweep shows the reference point it varies from.
+        out.append({"value": copy.deepcopy(nominal), "factor": 1.0 if sweep.factors else None,
+                    "params": copy.deepcopy(base), "nominal": True})
+        out.sort(key=_sort_key)
     return out
 
 
@@ -259,6 +265,8 @@ def _value_text(v) -> str:
 
 
 def _point_label(sweep: Sweep, pt: dict) -> str:
+    if pt["nominal"]:
+        return "nominal"
     if pt["factor"] is not None:
         return f"{sweep.label}={pt['factor']:g}x"
     return f"{sweep.label}={_value_text(pt['value'])}"

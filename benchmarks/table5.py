@@ -410,8 +410,10 @@ def footer_md(config: dict, records: list[dict]) -> list[str]:
     pk = ", ".join(f"{k} {v}" for k, v in prov["packages"].items() if v)
     git = prov["git"]
     revs: dict[str, int] = {}
+    cpus: dict[str, int] = {}
     for r in records:
         revs[str(r.get("git"))] = revs.get(str(r.get("git")), 0) + 1
+        cpus[str(r.get("cpu"))] = cpus.get(str(r.get("cpu")), 0) + 1
     over = json.dumps(sc["overrides"]) if sc["overrides"] else "none"
     lines = [
         "---",
@@ -424,7 +426,8 @@ def footer_md(config: dict, records: list[dict]) -> list[str]:
         + ", ".join(f"`{k}` ({v})" for k, v in sorted(revs.items())) + ".",
         f"- Machine: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable), {m['python']}, {m['os']}"
         + (f"; trials on Dask cluster `{config['executor']}`" if config.get("executor") else
-           f"; {config['jobs']} worker process(es)") + ".",
+           f"; {config['jobs']} worker process(es)") + "; trials ran on "
+        + ", ".join(f"{k} ({v})" for k, v in sorted(cpus.items())) + ".",
         f"- Packages: {pk}.",
     ]
     return lines

@@ -68,12 +68,13 @@ def test_sweep_spec_parsing_and_points():
     assert [p["nominal"] for p in pts] == [False, True, False]
     assert pts[0]["params"] == {"tracker": {"T1": 1.0, "b": 0.1}, "omega_n": [0.8, 0.8, 1.0]}
     assert base["tracker"]["b"] == 0.2                       # the base is not mutated
-    pts = table4.sweep_points(table4.Sweep("wn", "omega_n", factors=(0.75,)), base)
+    pts = table4.sweep_points(table4.Sweep("wn", "omega_n", factors=(0.75, 1.0)), base)
     assert pts[0]["value"] == [0.6, 0.6, 0.75]               # elementwise, cleanly rounded
     pts = table4.sweep_points(table4.Sweep("wn", "omega_n", values=(2.0,)), base)
-    assert pts[0]["value"] == [2.0, 2.0, 2.0]                # a scalar sets every entry
+    assert pts[1]["value"] == [2.0, 2.0, 2.0]                # a scalar sets every entry
+    assert pts[0]["nominal"] and pts[0]["value"] == [0.8, 0.8, 1.0]   # nominal added, sorted in
     pts = table4.sweep_points(table4.Sweep("psi", "omega_n.2", values=(3.0,)), base)
-    assert pts[0]["params"]["omega_n"] == [0.8, 0.8, 3.0]
+    assert pts[1]["params"]["omega_n"] == [0.8, 0.8, 3.0]
     with pytest.raises(UsageError, match="no parameter 'tracker.k2'"):
         table4.sweep_points(table4.Sweep("k", "tracker.k2", values=(1,)), base)
     for bad in ("T1", "T1=tracker.T1", "T1=tracker.T1:", "T1=tracker.T1:a,b", "T1=x*[1,2]"):
@@ -127,15 +128,19 @@ def test_default_sweeps_on_nested_params(tmp_path):
     """The article's five sweeps run on any controller with aptsmc-apf's parameter layout;
     b0 and gamma0 come from its get_params()."""
     out = tmp_path / "t4"
-    assert table4.main(["--controller", f"{ME}:FakeAPTSMCAPF", "--params", '{"apf": {"gamma": 2.0}}',
+    params = '{"apf": {"gamma": 2.0}, "tracker": {"T1": 1.1}}'
+    assert table4.main(["--controller", f"{ME}:FakeAPTSMCAPF", "--params", params,
                         "--quick", "--trials", "1", "--jobs", "1", "--out", str(out)]) == 0
     rows = read(out / "table4.csv")
-    assert [r["parameter"] for r in rows] == ["T1"] * 5 + ["T2"] * 5 + ["kappa2"] * 5 + ["b"] * 5 + ["gamma"] * 5
+    assert [r["parameter"] for r in rows] == ["T1"] * 6 + ["T2"] * 5 + ["kappa2"] * 5 + ["b"] * 5 + ["gamma"] * 5
+    t1 = [(json.loads(r["value"]), r["nominal"]) for r in rows if r["parameter"] == "T1"]
+    assert t1 == [(0.8, "0"), (0.9, "0"), (1.0, "0"), (1.1, "1"), (1.2, "0"), (1.5, "0")]
     gamma = [json.loads(r["value"]) for r in rows if r["parameter"] == "gamma"]
     assert gamma == [1.0, 1.5, 2.0, 3.0, 4.0]                # factors of gamma0 = 2.0 (--params)
     b = [json.loads(r["value"]) for r in rows if r["parameter"] == "b"]
     assert b == [0.025, 0.0375, 0.05, 0.075, 0.1]
-    assert len((out / TRIALS_FILE).read_text().splitlines()) == 21   # 25 points, nominal shared
+    # 26 points, the nominal shared by all five sweeps: 22 distinct controllers.
+    assert len((out / TRIALS_FILE).read_text().splitlines()) == 22
     md = (out / "table4.md").read_text()
     assert "smaller T1: faster sliding-phase convergence" in md     # the article's observation
     for lab in ("T1", "T2", "kappa2", "b", "gamma"):
