@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from . import provenance, runner
-from .runner import ControllerSpec, RunPlan, UsageError
+from .runner import ControllerSpec, UsageError
 from .table5 import (
     CSV_COLUMNS, DATA, OneLineParser, _pm, _num, add_common_arguments, failures_md, footer_md,
     make_config, out_dir, paired_tests, plan_records, report_incomplete, resolve_plan, summarize,
@@ -400,7 +400,10 @@ def main(argv: list[str] | None = None) -> int:
     import controllers
 
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a bad option (2, one line already printed)
+        return int(exc.code or 0)
     prog = "table4"
     try:
         plan, sc = resolve_plan(args, DEFAULT_TRIALS)

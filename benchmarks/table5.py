@@ -624,7 +624,10 @@ def report_incomplete(prog: str, outcome) -> int:
 def main(argv: list[str] | None = None) -> int:
     """``python -m benchmarks.table5``; returns the exit status."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a bad option (2, one line already printed)
+        return int(exc.code or 0)
     prog = "table5"
     try:
         plan, sc = resolve_plan(args, DEFAULT_TRIALS)

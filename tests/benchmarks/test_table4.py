@@ -4,7 +4,6 @@ stand-in for the nested-parameter ``aptsmc-apf``, resume, bad arguments."""
 import csv
 import json
 from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
 

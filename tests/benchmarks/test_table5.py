@@ -7,7 +7,6 @@ import them by that path, as they would a user's module.
 
 import csv
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -269,10 +268,7 @@ BAD = [
 
 @pytest.mark.parametrize("args,message", BAD, ids=[m for _a, m in BAD])
 def test_bad_arguments_exit_2_with_one_line(args, message, tmp_path, capsys):
-    with pytest.raises(SystemExit) if "--trials" in message or "--jobs" in message or "unrecognized" in message \
-            else _NoRaise() as ctx:
-        rc = table5.main(["--out", str(tmp_path / "o"), "--quick", *args])
-    rc = ctx.value.code if ctx is not None and hasattr(ctx, "value") else rc
+    rc = table5.main(["--out", str(tmp_path / "o"), "--quick", *args])
     err = capsys.readouterr().err
     assert rc == 2
     assert err.count("\n") == 1 and err.endswith("\n"), err
@@ -280,12 +276,9 @@ def test_bad_arguments_exit_2_with_one_line(args, message, tmp_path, capsys):
     assert not (tmp_path / "o").exists()              # nothing created on a bad argument
 
 
-class _NoRaise:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False
+def test_help_exits_0(capsys):
+    assert table5.main(["--help"]) == 0
+    assert "--controllers" in capsys.readouterr().out
 
 
 def test_unwritable_out_dir(tmp_path, capsys):
