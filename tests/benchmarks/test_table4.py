@@ -124,25 +124,33 @@ def test_table4_with_ctpd_gains(tmp_path, capsys):
 
 
 def test_default_sweeps_on_nested_params(tmp_path):
-    """The article's five sweeps run on any controller with aptsmc-apf's parameter layout;
-    b0 and gamma0 come from its get_params()."""
+    """The article's five sweeps resolve on any controller with aptsmc-apf's parameter layout
+    (b0 and gamma0 from its get_params(), --params applied) and run through the harness."""
+    from usvopt.model import VesselModel
+
+    base = FakeAPTSMCAPF(VesselModel(), 0.01, apf={"gamma": 2.0}, tracker={"T1": 1.1}).get_params()
+    pts = {s.label: table4.sweep_points(s, base) for s in table4.TABLE4}
+    assert [p["value"] for p in pts["T1"]] == [0.8, 0.9, 1.0, 1.1, 1.2, 1.5]   # nominal added
+    assert [p["nominal"] for p in pts["T1"]] == [False, False, False, True, False, False]
+    assert [p["value"] for p in pts["T2"]] == [0.8, 0.9, 1.0, 1.2, 1.5]
+    assert [p["value"] for p in pts["kappa2"]] == [0.2, 0.25, 0.3, 0.4, 0.5]
+    assert [p["value"] for p in pts["b"]] == [0.025, 0.0375, 0.05, 0.075, 0.1]
+    assert [p["value"] for p in pts["gamma"]] == [1.0, 1.5, 2.0, 3.0, 4.0]
+    assert pts["gamma"][0]["params"] == {"tracker": dict(base["tracker"]), "apf": {"gamma": 1.0}}
+
     out = tmp_path / "t4"
     params = '{"apf": {"gamma": 2.0}, "tracker": {"T1": 1.1}}'
-    assert table4.main(["--controller", f"{ME}:FakeAPTSMCAPF", "--params", params,
+    assert table4.main(["--controller", f"{ME}:FakeAPTSMCAPF", "--params", params, "--only", "T1,gamma",
                         "--quick", "--trials", "1", "--jobs", "1", "--out", str(out)]) == 0
     rows = read(out / "table4.csv")
-    assert [r["parameter"] for r in rows] == ["T1"] * 6 + ["T2"] * 5 + ["kappa2"] * 5 + ["b"] * 5 + ["gamma"] * 5
-    t1 = [(json.loads(r["value"]), r["nominal"]) for r in rows if r["parameter"] == "T1"]
-    assert t1 == [(0.8, "0"), (0.9, "0"), (1.0, "0"), (1.1, "1"), (1.2, "0"), (1.5, "0")]
-    gamma = [json.loads(r["value"]) for r in rows if r["parameter"] == "gamma"]
-    assert gamma == [1.0, 1.5, 2.0, 3.0, 4.0]                # factors of gamma0 = 2.0 (--params)
-    b = [json.loads(r["value"]) for r in rows if r["parameter"] == "b"]
-    assert b == [0.025, 0.0375, 0.05, 0.075, 0.1]
-    # 26 points, the nominal shared by all five sweeps: 22 distinct controllers.
-    assert len((out / TRIALS_FILE).read_text().splitlines()) == 22
+    assert [r["parameter"] for r in rows] == ["T1"] * 6 + ["gamma"] * 5
+    assert [json.loads(r["value"]) for r in rows if r["parameter"] == "gamma"] == [1.0, 1.5, 2.0, 3.0, 4.0]
+    # 11 points, the nominal shared by both sweeps: 10 distinct controllers.
+    assert len((out / TRIALS_FILE).read_text().splitlines()) == 10
     md = (out / "table4.md").read_text()
     assert "smaller T1: faster sliding-phase convergence" in md     # the article's observation
-    for lab in ("T1", "T2", "kappa2", "b", "gamma"):
+    assert "larger gamma: larger d_min" in md
+    for lab in ("T1", "gamma"):
         assert (out / f"table4_{lab}.png").exists()
 
 
