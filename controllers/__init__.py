@@ -16,6 +16,8 @@ __all__ = ["REGISTRY", "TABLE5_ROWS", "make", "resolve", "names", "table5_names"
 #: Stable controller names -> "module:Class".
 REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "ctpd": "controllers.ctpd:CTPD",
+    "nmpc": "controllers.nmpc:NMPC",
+    "nmpc-rti": "controllers.nmpc:NMPCRTI",
 })
 
 

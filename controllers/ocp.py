@@ -1,0 +1,1030 @@
+"""A reusable tracking OCP over the shared vessel model, its solvers and an MPC controller.
+
+Three layers, each usable alone:
+
+:class:`TrackingOCP`
+    The optimal control problem: horizon ``N`` stages of length ``h`` (the control period),
+    multiple shooting with RK4 on :meth:`usvopt.model.VesselModel.rk4_expr` (the shared model,
+    through a replaceable *dynamics hook*), least-squares cost terms, hard constraint terms,
+    and soft obstacle-clearance constraints with exact-penalty slacks for the ``K`` nearest
+    obstacles (constant-velocity prediction, the rest padded far away). Built once, in SX.
+:class:`IpoptSolver`, :class:`RTISolver`, :class:`FatropSolver`
+    The same problem solved by IPOPT (``nlpsol``), by one real-time SQP iteration per step
+    (Gauss-Newton Hessian, a CasADi QP solver with an iteration cap), or by fatrop
+    (structure-exploiting interior point). Each can be compiled to C once into an on-disk
+    cache keyed by a hash of the generated code (:func:`compile_cached`).
+:class:`MPCController`
+    A controller (``Cls(model, dt, **params)``, the usvopt contract) around an OCP and a
+    solver: parameter packing, nearest-K obstacle selection, primal-dual warm start by shift,
+    bounded solve time, fallback to the shifted previous plan on failure (never raising out of
+    ``step``), and telemetry. ``nmpc``, ``nmpc-rti`` and ``gpmpc`` are thin configurations.
+
+Decision variables and constraints are ordered stage by stage (``x_0, u_0, s_0, x_1, ...,
+x_N, s_N``; per stage its path constraints, then the gap-closing dynamics), the layout that
+fatrop's structure detection reads, and that keeps every Jacobian banded.
+
+References
+----------
+Diehl, Bock & Schloeder (2005), "A real-time iteration scheme for nonlinear optimization in
+optimal feedback control", SIAM J. Control Optim. 43(5). Rawlings, Mayne & Diehl, *Model
+Predictive Control*, 2nd ed., 2017, ch. 8 (multiple shooting, exact penalties).
+Fossen 2021, eq. (6.3) (the model).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fcntl
+import hashlib
+import json
+import os
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import casadi as ca
+import numpy as np
+
+from usvopt._validation import check_choice, check_int, check_range, check_vector
+from usvopt.angles import wrap
+from usvopt.fastcall import FastFunction
+from usvopt.interface import Command, Observation
+
+from .base import BaseController
+
+__all__ = [
+    "Stage", "TrackingOCP", "nominal_dynamics", "with_residual", "tracking_cost",
+    "input_cost", "input_rate_cost", "SolveResult", "IpoptSolver", "RTISolver", "FatropSolver",
+    "make_solver", "compile_cached", "cache_dir", "MPCParams", "MPCController", "STATUS_CODES",
+    "default_clearance",
+]
+
+NX, NU = 6, 3
+#: Parameters of one obstacle in the parameter vector: [p_x, p_y, v_x, v_y, r_req].
+OBS_SIZE = 5
+#: Where padded (absent) obstacles sit [m]: far enough that their constraint never binds.
+FAR_AWAY = 1.0e4
+
+
+# ============================================================================ problem
+@dataclass(frozen=True)
+class Stage:
+    """Symbols of one node of the horizon, handed to cost and constraint terms.
+
+    Attributes
+    ----------
+    k : int
+        Node index, 0 .. N.
+    N : int
+        Horizon length.
+    h : float
+        Stage length [s].
+    x : casadi.SX (6,)
+        Predicted state [x, y, psi, u, v, r].
+    u : casadi.SX (3,) or None
+        Force applied over stage k [N, N, N m] (None at the terminal node).
+    du : casadi.SX (3,) or None
+        u_k - u_{k-1} (u_{-1} the force applied before the solve).
+    eta_d, nu_d : casadi.SX (3,)
+        Reference pose and body velocity R(psi_d)^T eta_d_dot at node k.
+    p_user : casadi.SX
+        The user's extra parameters (see ``TrackingOCP(n_user_params=)``).
+    """
+
+    k: int
+    N: int
+    h: float
+    x: Any
+    u: Any
+    du: Any
+    eta_d: Any
+    nu_d: Any
+    p_user: Any
+
+    @property
+    def terminal(self) -> bool:
+        return self.k == self.N
+
+    def pose_error(self):
+        """[x - x_d, y - y_d, wrap(psi - psi_d)] (the heading error wrapped, smooth)."""
+        e = self.x[0:3] - self.eta_d
+        return ca.vertcat(e[0], e[1], wrap(e[2]))
+
+    def velocity_error(self):
+        """nu - nu_d [m/s, m/s, rad/s]."""
+        return self.x[3:6] - self.nu_d
+
+
+#: A cost term maps a Stage to a least-squares residual r (cost 1/2 |r|^2) or None.
+CostTerm = Callable[[Stage], Any]
+#: A hard constraint term maps a Stage to (expr, lb, ub) or None.
+ConstraintTerm = Callable[[Stage], Any]
+
+
+def tracking_cost(q_pose: Sequence[float], q_vel: Sequence[float], *, stages: str = "running",
+                  scale: float = 1.0) -> CostTerm:
+    """Weighted pose and velocity error, 1/2 (e^T Q e + e_nu^T Q_nu e_nu) * scale.
+
+    ``stages``: "running" (nodes 1 .. N-1; node 0 is the measured state, a constant) or
+    "terminal" (node N).
+    """
+    w = np.sqrt(np.concatenate([q_pose, q_vel]) * scale)
+
+    def term(s: Stage):
+        if (stages == "terminal") != s.terminal or s.k == 0:
+            return None
+        return ca.DM(w) * ca.vertcat(s.pose_error(), s.velocity_error())
+
+    return term
+
+
+def input_cost(r_tau: Sequence[float]) -> CostTerm:
+    """1/2 u^T R u on every stage with an input."""
+    w = ca.DM(np.sqrt(np.asarray(r_tau, dtype=float)))
+    return lambda s: None if s.u is None else w * s.u
+
+
+def input_rate_cost(r_rate: Sequence[float]) -> CostTerm:
+    """1/2 du^T R_d du, du = u_k - u_{k-1}, on every stage with an input."""
+    w = ca.DM(np.sqrt(np.asarray(r_rate, dtype=float)))
+    return lambda s: None if s.du is None else w * s.du
+
+
+def nominal_dynamics(model, h: float, n_sub: int = 1) -> Callable:
+    """The default dynamics hook: RK4 of the shared model over one stage, force held.
+
+    Returns ``f(x, u) -> x_next`` on SX (no disturbance, no current: the controller's nominal
+    model).
+    """
+    return lambda x, u: model.rk4_expr(x, u, h, n_sub=n_sub)
+
+
+def with_residual(model, h: float, residual: Callable, n_sub: int = 1) -> Callable:
+    """Dynamics hook for learned models: nominal RK4 plus a discrete velocity residual.
+
+    x_next = F_nominal(x, u) + [0, 0, 0, h * r(x, u)], where ``residual(x, u)`` returns the
+    (3,) body-acceleration residual [m/s^2, m/s^2, rad/s^2], i.e. the quantity
+    (nu_next measured - nu_next nominal) / h that GP-MPC learns (Hewing et al. 2020, eq. 3:
+    x+ = f(x, u) + B_d d(z)). Any SX expression works (a GP posterior mean, a network).
+    """
+    nominal = nominal_dynamics(model, h, n_sub)
+
+    def f(x, u):
+        r = ca.vec(residual(x, u))
+        return nominal(x, u) + ca.vertcat(ca.DM.zeros(3), h * r)
+
+    return f
+
+
+def default_clearance() -> tuple[float, float]:
+    """(d_safe, usv_radius) [m] of the Table 5 scenario ``sports-boundary-v1``.
+
+    The controller does not know which scenario it runs in; its defaults follow the Table 5
+    scenario, read from its definition so that a refinement there carries over.
+    """
+    from usvopt import scenarios
+
+    sc = scenarios.make("sports-boundary-v1")
+    return float(sc.d_safe), float(sc.usv_radius)
+
+
+class TrackingOCP:
+    """The tracking OCP with soft obstacle clearance, in stage-ordered multiple shooting.
+
+    min   sum_k 1/2 |r_k(x_k, u_k)|^2 + sum_k (l1 1^T s_k + 1/2 l2 |s_k|^2)
+    s.t.  x_0 = x_meas,  x_{k+1} = F(x_k, u_k),  -tau_max <= u_k <= tau_max,
+          |p_k - o_{j,k}| >= r_j + m_k - s_{j,k},  s >= 0   (j = 1..K, k = 0..N),
+          user constraints,
+
+    o_{j,k} = o_j + k h v_j (constant-velocity prediction), r_j = obstacle radius + USV radius
+    + d_safe, m_k an extra per-node margin (0 unless a caller tightens, e.g. GP-MPC's cautious
+    variant). With l1 above the constraint multipliers the penalty is exact: the soft problem
+    has the hard problem's solution whenever that is feasible (Rawlings et al. 2017, sec. 8.5).
+
+    Parameters
+    ----------
+    model : VesselModel
+        Nominal model (its ``tau_max`` gives the default input bounds).
+    horizon : int
+        N.
+    step : float
+        Stage length h [s] (the control period: the warm start shifts by one stage).
+    costs : sequence of CostTerm
+        Least-squares residual terms (:func:`tracking_cost`, :func:`input_cost`, ...).
+    constraints : sequence of ConstraintTerm
+        Hard constraints, (expr, lb, ub) per stage.
+    n_obstacles : int
+        K, the obstacles handled (nearest K; the rest ignored, absent ones padded).
+    slack_l1, slack_l2 : float
+        Exact (L1) and quadratic penalty weights on the clearance slacks [1/m, 1/m^2].
+    dynamics : callable, optional
+        ``f(x, u) -> x_next`` on SX; :func:`nominal_dynamics` when None.
+    n_sub : int
+        RK4 sub-steps per stage of the default dynamics.
+    n_user_params : int
+        Size of an extra parameter vector passed to terms as ``Stage.p_user``.
+
+    Attributes
+    ----------
+    nlp : dict
+        ``{"x", "p", "f", "g"}`` SX expressions for ``nlpsol``.
+    residual : casadi.SX
+        Stacked least-squares residuals (the Gauss-Newton part of f).
+    n_w, n_g, n_p : int
+    idx_x : ndarray (N + 1, 6), idx_u : ndarray (N, 3), idx_s : ndarray (N + 1, K)
+        Positions of states, inputs and slacks in w.
+    lbg, ubg : ndarray (n_g,)
+    equality : list of bool
+    stage_w, stage_g : ndarray (n_w,), (n_g,)
+        Stage of each variable / constraint (for the warm-start shift).
+    """
+
+    def __init__(self, model, *, horizon: int = 20, step: float = 0.1,
+                 costs: Sequence[CostTerm] = (), constraints: Sequence[ConstraintTerm] = (),
+                 n_obstacles: int = 3, slack_l1: float = 1e3, slack_l2: float = 1e2,
+                 dynamics: Callable | None = None, n_sub: int = 1, n_user_params: int = 0):
+        N = self.N = check_int("TrackingOCP", "horizon", horizon, low=1)
+        h = self.h = check_range("TrackingOCP", "step", step, low=0.0, low_open=True)
+        K = self.K = check_int("TrackingOCP", "n_obstacles", n_obstacles, low=0)
+        check_range("TrackingOCP", "slack_l1", slack_l1, low=0.0)
+        check_range("TrackingOCP", "slack_l2", slack_l2, low=0.0)
+        self.model = model
+        self.n_user = check_int("TrackingOCP", "n_user_params", n_user_params, low=0)
+        if dynamics is None:
+            dynamics = nominal_dynamics(model, h, n_sub)
+        x_sym, u_sym = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+        # One SX Function called N times: the graph holds N calls, expanded inline.
+        self.F = ca.Function("F", [x_sym, u_sym], [dynamics(x_sym, u_sym)], ["x", "u"], ["x_next"])
+
+        # ---- parameters: x0, u_prev, reference (6 x N+1), obstacles (5 x K), margin, user
+        x0 = ca.SX.sym("x0", NX)
+        u_prev = ca.SX.sym("u_prev", NU)
+        ref = ca.SX.sym("ref", 6, N + 1)
+        obs = ca.SX.sym("obs", OBS_SIZE, K)
+        margin = ca.SX.sym("margin", N + 1)
+        p_user = ca.SX.sym("p_user", self.n_user)
+        P = ca.vertcat(x0, u_prev, ca.vec(ref), ca.vec(obs), margin, p_user)
+        self.n_p = P.numel()
+        self.p_slices = {}
+        off = 0
+        for name, n in [("x0", NX), ("u_prev", NU), ("ref", 6 * (N + 1)), ("obs", OBS_SIZE * K),
+                        ("margin", N + 1), ("user", self.n_user)]:
+            self.p_slices[name] = slice(off, off + n)
+            off += n
+
+        X = [ca.SX.sym(f"x_{k}", NX) for k in range(N + 1)]
+        U = [ca.SX.sym(f"u_{k}", NU) for k in range(N)]
+        S = [ca.SX.sym(f"s_{k}", K) for k in range(N + 1)]
+        w, stage_w = [], []
+        g, lbg, ubg, stage_g, tag_g = [], [], [], [], []
+        res, lin = [], []
+
+        def add_g(expr, lb, ub, k, tag):
+            n = expr.numel()
+            g.append(expr)
+            lbg.append(np.broadcast_to(np.asarray(lb, float).ravel(), (n,)))
+            ubg.append(np.broadcast_to(np.asarray(ub, float).ravel(), (n,)))
+            stage_g.extend([k] * n)
+            tag_g.extend([f"{tag}{i}" for i in range(n)])
+
+        for k in range(N + 1):
+            term = k == N
+            w += [X[k]] + ([] if term else [U[k]]) + [S[k]]
+            stage_w += [k] * (NX + (0 if term else NU) + K)
+            du = None if term else U[k] - (u_prev if k == 0 else U[k - 1])
+            st = Stage(k=k, N=N, h=h, x=X[k], u=None if term else U[k], du=du,
+                       eta_d=ref[0:3, k], nu_d=ref[3:6, k], p_user=p_user)
+            # Path constraints of stage k, then its gap-closing constraint (fatrop's order).
+            if k == 0:
+                add_g(X[0] - x0, 0.0, 0.0, 0, "init")
+            for j in range(K):
+                d = X[k][0:2] - (obs[0:2, j] + (k * h) * obs[2:4, j])
+                # eps keeps the distance differentiable if an obstacle centre is hit exactly.
+                clear = ca.sqrt(ca.sumsqr(d) + 1e-6) - obs[4, j] - margin[k] + S[k][j]
+                add_g(clear, 0.0, np.inf, k, f"obs{j}_")
+            for c in constraints:
+                out = c(st)
+                if out is not None:
+                    expr, lb, ub = out
+                    add_g(ca.vec(ca.SX(expr)), lb, ub, k, f"user{id(c)}_")
+            if not term:
+                add_g(self.F(X[k], U[k]) - X[k + 1], 0.0, 0.0, k, "dyn")
+            for c in costs:
+                r = c(st)
+                if r is not None:
+                    res.append(ca.vec(r))
+            if K:
+                res.append(np.sqrt(slack_l2) * S[k])
+                lin.append(slack_l1 * ca.sum1(S[k]))
+
+        self.w = ca.vertcat(*w)
+        self.P = P
+        self.g = ca.vertcat(*g)
+        self.residual = ca.vertcat(*res) if res else ca.SX(0, 1)
+        self.linear_cost = ca.sum1(ca.vertcat(*lin)) if lin else ca.SX(0)
+        self.f = 0.5 * ca.sumsqr(self.residual) + self.linear_cost
+        self.nlp = {"x": self.w, "p": P, "f": self.f, "g": self.g}
+        self.n_w, self.n_g = self.w.numel(), self.g.numel()
+        self.lbg = np.concatenate(lbg) if lbg else np.zeros(0)
+        self.ubg = np.concatenate(ubg) if ubg else np.zeros(0)
+        self.equality = [bool(lo == up) for lo, up in zip(self.lbg, self.ubg)]
+        self.stage_w = np.asarray(stage_w)
+        self.stage_g = np.asarray(stage_g)
+
+        # Index maps (positions in w), from the symbols' own positions.
+        pos = {}
+        for i in range(self.n_w):
+            pos[self.w[i].name()] = i
+        self.idx_x = np.array([[pos[X[k][i].name()] for i in range(NX)] for k in range(N + 1)])
+        self.idx_u = np.array([[pos[U[k][i].name()] for i in range(NU)] for k in range(N)])
+        self.idx_s = np.array([[pos[S[k][j].name()] for j in range(K)] for k in range(N + 1)],
+                              dtype=int).reshape(N + 1, K)
+        self.shift_w = self._shift_map(self.stage_w, [self._tag_w(i) for i in range(self.n_w)])
+        self.shift_g = self._shift_map(self.stage_g, tag_g)
+        self.tau_max = np.asarray(model.tau_max, dtype=float)
+
+    def _tag_w(self, i: int) -> str:
+        # Variable names are "<kind>_<k>_<i>" (SX.sym vectors name elements "x_3_0").
+        name = self.w[i].name()
+        kind, _, rest = name.partition("_")
+        return kind + "_" + rest.partition("_")[2]
+
+    @staticmethod
+    def _shift_map(stages: np.ndarray, tags: Sequence[str]) -> np.ndarray:
+        """index map m with v_shifted = v[m]: stage k takes stage k+1's value of the same
+        entry; entries without a successor (the last stage, the initial-state constraint)
+        keep their own."""
+        where = {(int(k), t): i for i, (k, t) in enumerate(zip(stages, tags))}
+        return np.array([where.get((int(k) + 1, t), i) for i, (k, t) in enumerate(zip(stages, tags))],
+                        dtype=int)
+
+    # ------------------------------------------------------------------ helpers
+    def bounds(self, tau_max: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(lbw, ubw): |u| <= tau_max (the plant's limits), slacks >= 0, states free."""
+        tm = self.tau_max if tau_max is None else np.asarray(tau_max, dtype=float)
+        lbw = np.full(self.n_w, -np.inf)
+        ubw = np.full(self.n_w, np.inf)
+        lbw[self.idx_u] = -tm
+        ubw[self.idx_u] = tm
+        lbw[self.idx_s] = 0.0
+        return lbw, ubw
+
+    def initial_guess(self, x0: np.ndarray) -> np.ndarray:
+        """A cold start: zero force, the state rolled out by the OCP's own dynamics."""
+        w = np.zeros(self.n_w)
+        F = FastFunction(self.F)
+        x = np.asarray(x0, dtype=float).copy()
+        for k in range(self.N + 1):
+            w[self.idx_x[k]] = x
+            if k < self.N:
+                x = F(x, np.zeros(NU)).copy()
+        return w
+
+    def structure(self) -> dict:
+        """Per-stage sizes (nx, nu, ng) for fatrop's manual structure description."""
+        nx = [NX] * (self.N + 1)
+        nu = [NU + self.K] * self.N + [self.K]
+        ng = []
+        for k in range(self.N + 1):
+            sel = (self.stage_g == k)
+            ng.append(int(np.sum(sel)) - (NX if k < self.N else 0))
+        return {"nx": nx, "nu": nu, "ng": ng, "N": self.N}
+
+
+# ============================================================================ solvers
+@dataclass
+class SolveResult:
+    """What a solver returns for one solve."""
+
+    w: np.ndarray
+    lam_g: np.ndarray
+    lam_x: np.ndarray
+    ok: bool
+    status: int
+    iterations: int
+    cost: float
+
+
+#: Status codes in telemetry (a float per step): 0 success, > 0 kinds of failure.
+STATUS_CODES = {
+    "ok": 0, "max_iter": 1, "max_time": 2, "infeasible": 3, "nan": 4, "error": 5, "qp_fail": 6,
+    "forced": 7, "other": 8,
+}
+_IPOPT_STATUS = {
+    "Solve_Succeeded": "ok", "Solved_To_Acceptable_Level": "ok",
+    "Maximum_Iterations_Exceeded": "max_iter", "Maximum_WallTime_Exceeded": "max_time",
+    "Maximum_CpuTime_Exceeded": "max_time", "Infeasible_Problem_Detected": "infeasible",
+    "Invalid_Number_Detected": "nan",
+}
+
+
+def cache_dir() -> Path:
+    """Where compiled solvers are kept: ``$USVOPT_CACHE`` or ``~/.cache/usvopt``."""
+    root = os.environ.get("USVOPT_CACHE")
+    return Path(root) if root else Path.home() / ".cache" / "usvopt"
+
+
+#: C compiler flags of the cached builds (part of the cache key).
+CFLAGS = ("-O2", "-fPIC", "-shared")
+
+
+def compile_cached(generate: Callable[[str], None], name: str, *, cc: str = "gcc") -> Path:
+    """Generate C code, compile it once, and return the shared library from the cache.
+
+    ``generate(path)`` writes the C file. The key is a hash of the generated source, the
+    compiler flags and the CasADi version, so an unchanged problem is compiled once and then
+    reused across worker processes and runs; a file lock stops two workers compiling the same
+    key at once, and the library is renamed into place atomically.
+
+    Returns
+    -------
+    Path
+        The ``.so`` file.
+    """
+    root = cache_dir()
+    root.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=root) as tmp:
+        src = Path(tmp) / f"{name}.c"
+        cwd = os.getcwd()
+        os.chdir(tmp)  # CasADi's generators write relative to the working directory
+        try:
+            generate(src.name)
+        finally:
+            os.chdir(cwd)
+        code = src.read_bytes()
+        key = hashlib.sha256(code + repr((CFLAGS, ca.__version__)).encode()).hexdigest()[:16]
+        so = root / f"{name}_{key}.so"
+        if so.exists():
+            return so
+        with open(root / f"{name}_{key}.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            if not so.exists():
+                part = Path(tmp) / f"{name}.so"
+                subprocess.run([cc, *CFLAGS, str(src), "-o", str(part), "-lm"], check=True,
+                               capture_output=True)
+                os.replace(part, so)
+    return so
+
+
+class _BufferedSolver(FastFunction):
+    """A FastFunction over an nlpsol that also returns the solver's statistics of the last
+    call (they live in the buffer's memory, not in the Function's default one)."""
+
+    __slots__ = ()
+
+    def stats(self) -> dict:
+        return self._buf.stats()
+
+
+class _SolverBase:
+    """Common interface: ``solve(w0, lam_g0, lam_x0, p, lbw, ubw) -> SolveResult``."""
+
+    iterative = True
+
+    def __init__(self, ocp: TrackingOCP):
+        self.ocp = ocp
+        self.lbg = ca.DM(ocp.lbg)
+        self.ubg = ca.DM(ocp.ubg)
+
+
+class IpoptSolver(_SolverBase):
+    """IPOPT on the OCP, SX-expanded, warm-started primal and dual.
+
+    Parameters
+    ----------
+    ocp : TrackingOCP
+    max_iter : int
+        Iteration cap (the limit that binds in normal operation: deterministic).
+    max_wall_time : float
+        Wall-time cap per solve [s] (a safety net, set well above normal solve times, since a
+        binding wall-time cap makes results depend on machine load).
+    tol : float
+        IPOPT's convergence tolerance.
+    compile : bool
+        Generate C for the NLP callbacks and compile once into the cache.
+    options : dict, optional
+        Extra IPOPT options (``{"mu_init": ...}``), override the defaults.
+    """
+
+    name = "ipopt"
+
+    def __init__(self, ocp: TrackingOCP, *, max_iter: int = 50, max_wall_time: float = 1.0,
+                 tol: float = 1e-6, compile: bool = False, options: dict | None = None):
+        super().__init__(ocp)
+        ipopt = {
+            "print_level": 0, "sb": "yes", "max_iter": int(max_iter),
+            "max_wall_time": float(max_wall_time), "tol": tol,
+            "acceptable_tol": 1e-4, "acceptable_iter": 5,
+            # Warm start: keep the shifted primal-dual guess where it is (tiny bound pushes)
+            # and start the barrier small; a cold mu_init=0.1 throws the guess away.
+            "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
+            "warm_start_bound_frac": 1e-6, "warm_start_slack_bound_push": 1e-6,
+            "warm_start_slack_bound_frac": 1e-6, "warm_start_mult_bound_push": 1e-6,
+            "mu_init": 1e-3, "mu_strategy": "adaptive", "nlp_scaling_method": "none",
+            "linear_solver": "mumps",
+        }
+        ipopt.update(options or {})
+        opts = {"ipopt": ipopt, "print_time": False, "error_on_fail": False,
+                "calc_lam_p": False}
+        if compile:
+            probe = ca.nlpsol("nlp_probe", "ipopt", ocp.nlp, opts)
+            so = compile_cached(lambda fn: probe.generate_dependencies(fn), "usvopt_ipopt")
+            self.solver = ca.nlpsol("nlp", "ipopt", str(so), opts)
+        else:
+            self.solver = ca.nlpsol("nlp", "ipopt", ocp.nlp, opts)
+        self._fast = _BufferedSolver(self.solver)
+        self.compiled = compile
+
+    def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw) -> SolveResult:
+        w, f, _g, lam_x, lam_g, _lp = self._fast(w0, p, lbw, ubw, self.ocp.lbg, self.ocp.ubg,
+                                                 lam_x0, lam_g0)
+        st = self._fast.stats()
+        status = STATUS_CODES[_IPOPT_STATUS.get(st.get("return_status", ""), "other")]
+        ok = bool(st.get("success", False)) and status == 0 and np.all(np.isfinite(w))
+        return SolveResult(w.copy(), lam_g.copy(), lam_x.copy(), ok, status,
+                           int(st.get("iter_count", -1)), f.item())
+
+
+class FatropSolver(_SolverBase):
+    """fatrop (structure-exploiting interior point) on the OCP, stage structure given.
+
+    The OCP's stage-ordered layout (states, then inputs and slacks per stage; path
+    constraints then gap-closing dynamics) is what fatrop needs; the per-stage sizes are
+    passed (``structure_detection="manual"``).
+    """
+
+    name = "fatrop"
+
+    def __init__(self, ocp: TrackingOCP, *, max_iter: int = 50, max_wall_time: float = 1.0,
+                 tol: float = 1e-6, compile: bool = False, options: dict | None = None):
+        super().__init__(ocp)
+        fat = {"print_level": 0, "max_iter": int(max_iter), "tol": tol,
+               "mu_init": 1e-3, "warm_start_init_point": True}
+        fat.update(options or {})
+        opts = {"structure_detection": "manual", **ocp.structure(), "fatrop": fat,
+                "print_time": False, "error_on_fail": False, "equality": ocp.equality,
+                "calc_lam_p": False}
+        if compile:
+            probe = ca.nlpsol("nlp_probe", "fatrop", ocp.nlp, opts)
+            so = compile_cached(lambda fn: probe.generate_dependencies(fn), "usvopt_fatrop")
+            self.solver = ca.nlpsol("nlp", "fatrop", str(so), opts)
+        else:
+            self.solver = ca.nlpsol("nlp", "fatrop", ocp.nlp, opts)
+        self._fast = _BufferedSolver(self.solver)
+        self.max_wall_time = max_wall_time
+        self.compiled = compile
+
+    def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw) -> SolveResult:
+        w, f, _g, lam_x, lam_g, _lp = self._fast(w0, p, lbw, ubw, self.ocp.lbg, self.ocp.ubg,
+                                                 lam_x0, lam_g0)
+        st = self._fast.stats()
+        ok = bool(st.get("success", False)) and np.all(np.isfinite(w))
+        rs = str(st.get("return_status", ""))
+        status = 0 if ok else STATUS_CODES["max_iter" if "iter" in rs.lower() else "other"]
+        return SolveResult(w.copy(), lam_g.copy(), lam_x.copy(), ok, status,
+                           int(st.get("iter_count", -1)), f.item())
+
+
+class RTISolver(_SolverBase):
+    """One real-time SQP iteration per control step (Diehl et al. 2005).
+
+    At the shifted guess w the QP
+
+        min 1/2 dw^T (J_r^T J_r) dw + grad f^T dw
+        s.t. lbg - g(w) <= J_g dw <= ubg - g(w),  lbw - w <= dw <= ubw - w
+
+    (Gauss-Newton Hessian from the least-squares residuals: positive semidefinite by
+    construction, and independent of the multipliers; with the exact Hessian RTI can step into
+    an obstacle) is built and solved inside one CasADi Function, so a step costs one call.
+    The QP solver's iteration cap bounds the time; a QP result that violates its own
+    constraints (cap reached mid-way, breakdown) or is not finite counts as a failure.
+
+    Parameters
+    ----------
+    ocp : TrackingOCP
+    qp_solver : {"qrqp", "osqp", "hpipm"}
+    qp_max_iter : int
+        QP iteration cap.
+    compile : bool
+        Generate the whole step (linearisation and QP solver; qrqp only) as C and compile
+        once into the cache.
+    qp_options : dict, optional
+    """
+
+    name = "rti"
+    iterative = False
+
+    def __init__(self, ocp: TrackingOCP, *, qp_solver: str = "qrqp", qp_max_iter: int = 50,
+                 compile: bool = False, qp_options: dict | None = None, feas_tol: float = 1e-2,
+                 hess_reg: float = 1e-8):
+        super().__init__(ocp)
+        check_choice("RTISolver", "qp_solver", ("qrqp", "osqp", "hpipm"), qp_solver)
+        w, P = ocp.w, ocp.P
+        Jr = ca.jacobian(ocp.residual, w)
+        H = ca.mtimes(Jr.T, Jr)
+        # A tiny diagonal keeps the reduced Hessian regular on variables without a residual
+        # (x_0, fixed by its equality anyway).
+        H = H + hess_reg * ca.SX.eye(ocp.n_w)
+        grad = ca.gradient(ocp.f, w)
+        A = ca.jacobian(ocp.g, w)
+        lin = ca.Function("rti_lin", [w, P], [H, grad, ocp.g, A, ocp.f]).expand()
+        qopts = {"error_on_fail": False}
+        if qp_solver == "qrqp":
+            qopts.update({"max_iter": int(qp_max_iter), "print_iter": False,
+                          "print_header": False, "print_info": False})
+        elif qp_solver == "osqp":
+            qopts.update({"osqp": {"max_iter": int(qp_max_iter), "verbose": False,
+                                   "eps_abs": 1e-5, "eps_rel": 1e-5, "polish": True},
+                          "warm_start_primal": True, "warm_start_dual": True})
+        else:
+            qopts.update({"hpipm": {"iter_max": int(qp_max_iter)}})
+        qopts.update(qp_options or {})
+        self._lin, self._qp_solver, self._qopts = lin, qp_solver, qopts
+        self._H_sp, self._A_sp = H.sparsity(), A.sparsity()
+        if compile:
+            if qp_solver != "qrqp":
+                raise ValueError(f"RTISolver.compile needs qp_solver='qrqp'; got {qp_solver!r}")
+            fn = self._build_step()
+            so = compile_cached(lambda name: fn.generate(name, {"with_header": False}),
+                                "usvopt_rti")
+            self.step_fn = ca.external("usvopt_rti", str(so))
+            self.compiled = True
+        else:
+            self.step_fn = self._build_step()
+            self.compiled = False
+        self._fast = FastFunction(self.step_fn)
+        self.feas_tol = feas_tol
+        self.infeas = np.nan
+
+    def _build_step(self) -> ca.Function:
+        """The step Function: linearisation, QP, update (one call per control step)."""
+        ocp, lin = self.ocp, self._lin
+        qp = ca.conic("rti_qp", self._qp_solver, {"h": self._H_sp, "a": self._A_sp}, self._qopts)
+        wm, pm = ca.MX.sym("w", ocp.n_w), ca.MX.sym("p", ocp.n_p)
+        lbw, ubw = ca.MX.sym("lbw", ocp.n_w), ca.MX.sym("ubw", ocp.n_w)
+        lbg, ubg = ca.MX.sym("lbg", ocp.n_g), ca.MX.sym("ubg", ocp.n_g)
+        lam_x0, lam_g0 = ca.MX.sym("lam_x0", ocp.n_w), ca.MX.sym("lam_g0", ocp.n_g)
+        Hm, gm, gv, Am, fv = lin(wm, pm)
+        sol = qp(h=Hm, g=gm, a=Am, lba=lbg - gv, uba=ubg - gv, lbx=lbw - wm, ubx=ubw - wm,
+                 lam_a0=lam_g0, lam_x0=lam_x0)
+        dw = sol["x"]
+        Adw = ca.mtimes(Am, dw)
+        # Violation of the QP's own constraints by its result: > tol means the QP failed.
+        viol = ca.mmax(ca.vertcat(ca.fmax(lbg - gv - Adw, 0), ca.fmax(Adw - ubg + gv, 0),
+                                  ca.fmax(lbw - wm - dw, 0), ca.fmax(dw - ubw + wm, 0)))
+        # Infeasibility of the linearisation point (RTI's running convergence measure).
+        gap = ca.mmax(ca.vertcat(ca.fmax(lbg - gv, 0), ca.fmax(gv - ubg, 0)))
+        return ca.Function(
+            "usvopt_rti", [wm, pm, lbw, ubw, lbg, ubg, lam_x0, lam_g0],
+            [wm + dw, sol["lam_x"], sol["lam_a"], fv, viol, gap],
+            ["w", "p", "lbw", "ubw", "lbg", "ubg", "lam_x0", "lam_g0"],
+            ["w_next", "lam_x", "lam_g", "f", "qp_viol", "infeas"],
+        )
+
+    def reset(self) -> None:
+        """Fresh QP solver memory: OSQP keeps its data scaling and step size from the first
+        QP it saw, so a run would depend on the runs before it. qrqp keeps nothing."""
+        if self._qp_solver == "osqp" and not self.compiled:
+            self.step_fn = self._build_step()
+            self._fast = FastFunction(self.step_fn)
+
+    def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw) -> SolveResult:
+        w, lam_x, lam_g, f, viol, infeas = self._fast(w0, p, lbw, ubw, self.ocp.lbg,
+                                                      self.ocp.ubg, lam_x0, lam_g0)
+        self.infeas = infeas.item()
+        finite = bool(np.all(np.isfinite(w)))
+        ok = finite and viol.item() <= self.feas_tol
+        status = 0 if ok else STATUS_CODES["nan" if not finite else "qp_fail"]
+        return SolveResult(w.copy(), lam_g.copy(), lam_x.copy(), ok, status, 1, f.item())
+
+
+def make_solver(kind: str, ocp: TrackingOCP, **options):
+    """Build a solver by name: ``"ipopt"``, ``"rti"`` or ``"fatrop"``."""
+    cls = {"ipopt": IpoptSolver, "rti": RTISolver, "fatrop": FatropSolver}.get(kind)
+    if cls is None:
+        raise ValueError(f"make_solver: solver must be one of 'ipopt', 'rti', 'fatrop'; got {kind!r}")
+    return cls(ocp, **options)
+
+
+# ============================================================================ controller
+_NAN = float("nan")
+
+
+@dataclass(frozen=True, kw_only=True)
+class MPCParams:
+    """Parameters of an :class:`MPCController` (defaults: the ``nmpc`` row of Table 5).
+
+    Attributes
+    ----------
+    horizon : int
+        N stages of one control period each (default 20 x 0.1 s = 2 s: at the course's 0.3 m/s
+        the vessel covers 0.6 m, and the surge/sway/yaw responses of CyberShip II under the
+        actuator limits settle within about 1-2 s, so a longer horizon adds little to tracking;
+        obstacles are seen earlier through the terminal cost, and a clearance disc of about
+        1.2 m enters a 2 s horizon some 4 s before the closest approach).
+    period_steps : int
+        Control period in scenario base steps (10 x 0.01 s = 10 Hz).
+    n_sub : int
+        RK4 sub-steps per stage of the prediction model.
+    q_pose : tuple of 3 float
+        Weights on the pose error [x, y, psi] [1/m^2, 1/m^2, 1/rad^2].
+    q_vel : tuple of 3 float
+        Weights on the velocity error [u, v, r].
+    r_tau : tuple of 3 float
+        Weights on the force [1/N^2, 1/N^2, 1/(N m)^2].
+    r_rate : tuple of 3 float
+        Weights on the force change per stage.
+    terminal_scale : float
+        Terminal weight = terminal_scale * [q_pose, q_vel] (a cost-to-go surrogate).
+    n_obstacles : int
+        K: the nearest obstacles (by predicted clearance over the horizon) in the OCP.
+    d_safe, usv_radius : float, optional
+        Safety distance and USV disc radius of the clearance constraint [m]; None takes the
+        Table 5 scenario's values (:func:`default_clearance`).
+    slack_l1, slack_l2 : float
+        Exact and quadratic penalty on clearance slacks.
+    solver : {"ipopt", "rti", "fatrop"}
+    max_iter : int
+        Iteration cap of IPOPT / fatrop (the deterministic limit that binds).
+    max_wall_time : float
+        Wall-time cap per solve [s] (safety net only; see :class:`IpoptSolver`).
+    qp_solver : {"qrqp", "osqp", "hpipm"}
+        QP solver of the RTI variant.
+    qp_max_iter : int
+        Its iteration cap.
+    compile : bool
+        Compile the solver to C once into the on-disk cache (:func:`compile_cached`).
+    """
+
+    horizon: int = 20
+    period_steps: int = 10
+    n_sub: int = 1
+    q_pose: tuple[float, float, float] = (10.0, 10.0, 2.0)
+    q_vel: tuple[float, float, float] = (1.0, 1.0, 0.2)
+    r_tau: tuple[float, float, float] = (0.01, 0.01, 0.01)
+    r_rate: tuple[float, float, float] = (0.1, 0.1, 0.1)
+    terminal_scale: float = 10.0
+    n_obstacles: int = 3
+    d_safe: float | None = None
+    usv_radius: float | None = None
+    slack_l1: float = 1e3
+    slack_l2: float = 1e2
+    solver: str = "ipopt"
+    max_iter: int = 50
+    max_wall_time: float = 1.0
+    qp_solver: str = "qrqp"
+    qp_max_iter: int = 50
+    compile: bool = False
+
+    def __post_init__(self):
+        check_int(self, "horizon", low=2, high=500)
+        check_int(self, "period_steps", low=1)
+        check_int(self, "n_sub", low=1, high=20)
+        for name in ("q_pose", "q_vel", "r_tau", "r_rate"):
+            object.__setattr__(self, name, tuple(float(v) for v in check_vector(self, name, size=3, low=0.0)))
+        check_range(self, "terminal_scale", low=0.0)
+        check_int(self, "n_obstacles", low=0, high=50)
+        if self.d_safe is None or self.usv_radius is None:
+            d_safe, radius = default_clearance()
+            if self.d_safe is None:
+                object.__setattr__(self, "d_safe", d_safe)
+            if self.usv_radius is None:
+                object.__setattr__(self, "usv_radius", radius)
+        check_range(self, "d_safe", low=0.0)
+        check_range(self, "usv_radius", low=0.0)
+        check_range(self, "slack_l1", low=0.0)
+        check_range(self, "slack_l2", low=0.0)
+        check_choice(self, "solver", ("ipopt", "rti", "fatrop"))
+        check_int(self, "max_iter", low=1)
+        check_range(self, "max_wall_time", low=0.0, low_open=True)
+        check_choice(self, "qp_solver", ("qrqp", "osqp", "hpipm"))
+        check_int(self, "qp_max_iter", low=1)
+        if not isinstance(self.compile, bool):
+            raise ValueError(f"MPCParams.compile must be True or False; got {self.compile!r}")
+
+
+class MPCController(BaseController):
+    """Receding-horizon controller over a :class:`TrackingOCP` and a solver.
+
+    Subclasses configure it by overriding hooks, each a few lines:
+
+    * :meth:`costs` - the cost terms (default: tracking, input, input rate, terminal);
+    * :meth:`constraints` - hard constraint terms (default: none);
+    * :meth:`dynamics` - the prediction model ``f(x, u) -> x_next`` (default: nominal RK4 of
+      the shared model; GP-MPC returns :func:`with_residual`);
+    * :meth:`clearance_margin` - per-node extra clearance (default: 0);
+    * :meth:`build_solver` - another solver.
+
+    Per step: the reference is sampled over the horizon, the K obstacles nearest to the
+    previous plan (constant-velocity prediction) are packed, the previous primal-dual solution
+    is shifted by one stage as the warm start, and the solver runs under its iteration cap.
+    If it fails (cap reached, infeasible, NaN, exception), the shifted previous plan is
+    applied and becomes the next warm start; the status goes to telemetry and ``step`` never
+    raises. Telemetry keys: ``solver_ok``, ``solver_status`` (:data:`STATUS_CODES`),
+    ``iterations``, ``fallback``, ``fallbacks`` (cumulative since reset), ``cost``,
+    ``slack_max`` [m], ``clearance_pred`` [m] (minimum predicted clearance over the plan,
+    beyond the required distance), ``solve_ms``.
+    """
+
+    Params = MPCParams
+    name = "mpc"
+
+    def __init__(self, model, dt, **params):
+        super().__init__(model, dt, **params)
+        pr = self.params
+        self.ocp = self.build_ocp()
+        self.solver = self.build_solver(self.ocp)
+        N = self.ocp.N
+        self._tk = self.period * np.arange(N + 1)
+        self._lbw, self._ubw = self.ocp.bounds(model.tau_max)
+        self._tau_max = np.asarray(model.tau_max, dtype=float).copy()
+        self._ref_fns: dict = {}
+        self._p = np.zeros(self.ocp.n_p)
+        self._sl = self.ocp.p_slices
+        self._r_extra = pr.d_safe + pr.usv_radius
+        self._pad = np.tile(np.array([FAR_AWAY, FAR_AWAY, 0.0, 0.0, 0.0])[:, None], (1, self.ocp.K))
+        self._F = FastFunction(self.ocp.F)
+        self.reset()
+
+    # ------------------------------------------------------------------ hooks
+    def costs(self) -> list:
+        """Cost terms of the OCP (override to change the objective)."""
+        pr = self.params
+        return [
+            tracking_cost(pr.q_pose, pr.q_vel),
+            tracking_cost(pr.q_pose, pr.q_vel, stages="terminal", scale=pr.terminal_scale),
+            input_cost(pr.r_tau),
+            input_rate_cost(pr.r_rate),
+        ]
+
+    def constraints(self) -> list:
+        """Hard constraint terms (none by default)."""
+        return []
+
+    def dynamics(self):
+        """Prediction model ``f(x, u) -> x_next`` on SX; None: nominal RK4."""
+        return None
+
+    def n_user_params(self) -> int:
+        """Size of the extra parameter vector of user terms."""
+        return 0
+
+    def user_params(self, obs: Observation) -> np.ndarray:
+        """Values of the extra parameters at this step."""
+        return np.zeros(0)
+
+    def clearance_margin(self, obs: Observation, plan: np.ndarray | None) -> np.ndarray | None:
+        """Extra clearance per node (N + 1,) [m], or None for none (e.g. GP-MPC's cautious
+        tightening from the previous ``plan``'s predicted uncertainty)."""
+        return None
+
+    def build_ocp(self) -> TrackingOCP:
+        pr = self.params
+        return TrackingOCP(
+            self.model, horizon=pr.horizon, step=self.period, costs=self.costs(),
+            constraints=self.constraints(), n_obstacles=pr.n_obstacles, slack_l1=pr.slack_l1,
+            slack_l2=pr.slack_l2, dynamics=self.dynamics(), n_sub=pr.n_sub,
+            n_user_params=self.n_user_params(),
+        )
+
+    def build_solver(self, ocp: TrackingOCP):
+        pr = self.params
+        if pr.solver == "rti":
+            return RTISolver(ocp, qp_solver=pr.qp_solver, qp_max_iter=pr.qp_max_iter,
+                             compile=pr.compile)
+        cls = IpoptSolver if pr.solver == "ipopt" else FatropSolver
+        return cls(ocp, max_iter=pr.max_iter, max_wall_time=pr.max_wall_time, compile=pr.compile)
+
+    # ------------------------------------------------------------------ state
+    def reset(self, *, seed: int | None = None) -> None:
+        """Forget the warm start and the counters."""
+        self._w = None
+        self._lam_g, self._lam_x = self._cold_duals()
+        self._fallbacks = 0
+        self._fail_run = 0
+        self.last_result: SolveResult | None = None
+        if callable(getattr(self.solver, "reset", None)):
+            self.solver.reset()
+
+    def _cold_duals(self) -> tuple[np.ndarray, np.ndarray]:
+        """Multipliers of a cold start: the slacks' lower bounds active at the penalty weight.
+
+        An active-set QP solver (qrqp) started with every bound inactive adds one bound per
+        iteration, so a cold start with K (N + 1) slacks at zero would use up its cap.
+        """
+        lam_x = np.zeros(self.ocp.n_w)
+        lam_x[self.ocp.idx_s] = -self.params.slack_l1
+        return np.zeros(self.ocp.n_g), lam_x
+
+    @property
+    def plan(self) -> dict | None:
+        """The current plan: predicted states (N + 1, 6), forces (N, 3), slacks (N + 1, K)."""
+        if self._w is None:
+            return None
+        o = self.ocp
+        return {"x": self._w[o.idx_x].copy(), "u": self._w[o.idx_u].copy(),
+                "s": self._w[o.idx_s].copy()}
+
+    def _reference(self, reference):
+        fn = self._ref_fns.get(reference)
+        if fn is None:
+            t = ca.SX.sym("t")
+            eta, eta_dot, _ = reference.expr(t)
+            c, s = ca.cos(eta[2]), ca.sin(eta[2])
+            nu_d = ca.vertcat(c * eta_dot[0] + s * eta_dot[1], -s * eta_dot[0] + c * eta_dot[1],
+                              eta_dot[2])
+            one = ca.Function("ref1", [t], [ca.vertcat(eta, nu_d)])
+            t0 = ca.SX.sym("t0")
+            cols = [one(t0 + tk) for tk in self._tk]
+            fn = FastFunction(ca.Function("ref_horizon", [t0], [ca.horzcat(*cols)]))
+            self._ref_fns[reference] = fn
+        return fn
+
+    def _obstacles(self, obs: Observation, path: np.ndarray) -> np.ndarray:
+        K = self.ocp.K
+        out = self._pad.copy()
+        ob = obs.obstacles
+        n = len(ob)
+        if n == 0 or K == 0:
+            return out
+        r_req = np.asarray(ob.radius, dtype=float) + self._r_extra
+        pred = ob.p[:, None, :] + self._tk[None, :, None] * ob.v[:, None, :]
+        d = np.sqrt(np.sum((pred - path[None, :, :]) ** 2, axis=2)).min(axis=1) - r_req
+        sel = np.argsort(d, kind="stable")[:K]
+        m = len(sel)
+        out[0:2, :m] = ob.p[sel].T
+        out[2:4, :m] = ob.v[sel].T
+        out[4, :m] = r_req[sel]
+        return out
+
+    # ------------------------------------------------------------------ step
+    def step(self, obs: Observation) -> Command:
+        o = self.ocp
+        x = np.array(obs.x, dtype=float)
+        if self._w is not None:
+            w0 = self._w[o.shift_w]
+            lam_g0 = self._lam_g[o.shift_g]
+            lam_x0 = self._lam_x[o.shift_w]
+            # The measured heading is wrapped; the plan's is continuous: unwrap toward it.
+            psi_plan = w0[o.idx_x[0, 2]]
+            x[2] = psi_plan + wrap(x[2] - psi_plan)
+        else:
+            w0 = o.initial_guess(x)
+            lam_g0, lam_x0 = self._lam_g, self._lam_x
+        w0[o.idx_x[0]] = x
+        tm = np.asarray(obs.tau_max, dtype=float)
+        if not np.array_equal(tm, self._tau_max):
+            self._tau_max = tm.copy()
+            self._lbw, self._ubw = o.bounds(tm)
+        p = self._p
+        sl = self._sl
+        p[sl["x0"]] = x
+        p[sl["u_prev"]] = obs.tau_applied
+        p[sl["ref"]] = self._reference(obs.reference)(obs.t).ravel(order="F")
+        obs_par = self._obstacles(obs, w0[o.idx_x[:, 0:2]])
+        p[sl["obs"]] = obs_par.ravel(order="F")
+        margin = self.clearance_margin(obs, self._w)
+        p[sl["margin"]] = 0.0 if margin is None else margin
+        if o.n_user:
+            p[sl["user"]] = self.user_params(obs)
+
+        t0 = time.perf_counter()
+        try:
+            res = self.solver.solve(w0, lam_g0, lam_x0, p, self._lbw, self._ubw)
+        except Exception:  # noqa: BLE001 - a solver exception is a failed solve, not a crash
+            res = SolveResult(w0, lam_g0, lam_x0, False, STATUS_CODES["error"], 0, _NAN)
+        solve_ms = (time.perf_counter() - t0) * 1e3
+        self.last_result = res
+        if res.ok:
+            self._w, self._lam_g, self._lam_x = res.w, res.lam_g, res.lam_x
+            self._fail_run = 0
+        else:
+            self._fallbacks += 1
+            self._fail_run += 1
+            if self._fail_run > o.N:
+                # The shifted plan is used up: start over from a cold guess next time.
+                self._w = None
+                self._lam_g, self._lam_x = self._cold_duals()
+            else:
+                self._w, self._lam_g, self._lam_x = w0, lam_g0, lam_x0
+        if self._w is not None:
+            tau = self._w[o.idx_u[0]].copy()
+        else:
+            tau = np.zeros(NU)
+        tau = np.clip(tau, -self._tau_max, self._tau_max)
+        info = {
+            "solver_ok": float(res.ok), "solver_status": float(res.status),
+            "iterations": float(res.iterations), "fallback": float(not res.ok),
+            "fallbacks": float(self._fallbacks), "cost": res.cost, "solve_ms": solve_ms,
+            "slack_max": _NAN, "clearance_pred": _NAN,
+        }
+        if self._w is not None and o.K:
+            info["slack_max"] = float(self._w[o.idx_s].max())
+            path = self._w[o.idx_x[:, 0:2]]
+            pred = obs_par[0:2].T[:, None, :] + self._tk[None, :, None] * obs_par[2:4].T[:, None, :]
+            d = np.sqrt(np.sum((pred - path[None]) ** 2, axis=2)) - obs_par[4][:, None]
+            info["clearance_pred"] = float(d[:, 1:].min())
+        return Command(tau, info)
