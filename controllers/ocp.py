@@ -8,11 +8,11 @@ Three layers, each usable alone:
     through a replaceable *dynamics hook*), least-squares cost terms, hard constraint terms,
     and soft obstacle-clearance constraints with exact-penalty slacks for the ``K`` nearest
     obstacles (constant-velocity prediction, the rest padded far away). Built once, in SX.
-:class:`IpoptSolver`, :class:`RTISolver`, :class:`FatropSolver`
-    The same problem solved by IPOPT (``nlpsol``), by one real-time SQP iteration per step
-    (Gauss-Newton Hessian, a CasADi QP solver with an iteration cap), or by fatrop
-    (structure-exploiting interior point). Each can be compiled to C once into an on-disk
-    cache keyed by a hash of the generated code (:func:`compile_cached`).
+:class:`IpoptSolver`, :class:`RTISolver`
+    The same problem solved by IPOPT (``nlpsol``) or by one real-time SQP iteration per step
+    (Gauss-Newton Hessian, a CasADi QP solver with an iteration cap). Each can be compiled to
+    C once into an on-disk cache keyed by a hash of the generated code
+    (:func:`compile_cached`). (fatrop was tried and is not offered: see ``structure``.)
 :class:`MPCController`
     A controller (``Cls(model, dt, **params)``, the usvopt contract) around an OCP and a
     solver: parameter packing, nearest-K obstacle selection, primal-dual warm start by shift,
@@ -20,8 +20,8 @@ Three layers, each usable alone:
     ``step``), and telemetry. ``nmpc``, ``nmpc-rti`` and ``gpmpc`` are thin configurations.
 
 Decision variables and constraints are ordered stage by stage (``x_0, u_0, s_0, x_1, ...,
-x_N, s_N``; per stage its path constraints, then the gap-closing dynamics), the layout that
-fatrop's structure detection reads, and that keeps every Jacobian banded.
+x_N, s_N``; per stage its path constraints, then the gap-closing dynamics), which keeps
+every Jacobian banded.
 
 References
 ----------
@@ -57,9 +57,9 @@ from .base import BaseController
 
 __all__ = [
     "Stage", "TrackingOCP", "nominal_dynamics", "with_residual", "tracking_cost",
-    "input_cost", "input_rate_cost", "SolveResult", "IpoptSolver", "RTISolver", "FatropSolver",
+    "input_cost", "input_rate_cost", "SolveResult", "IpoptSolver", "RTISolver",
     "make_solver", "compile_cached", "cache_dir", "MPCParams", "MPCController", "STATUS_CODES",
-    "default_clearance",
+    "default_clearance", "select_obstacles",
 ]
 
 NX, NU = 6, 3
@@ -297,7 +297,7 @@ class TrackingOCP:
             du = None if term else U[k] - (u_prev if k == 0 else U[k - 1])
             st = Stage(k=k, N=N, h=h, x=X[k], u=None if term else U[k], du=du,
                        eta_d=ref[0:3, k], nu_d=ref[3:6, k], p_user=p_user)
-            # Path constraints of stage k, then its gap-closing constraint (fatrop's order).
+            # Path constraints of stage k, then its gap-closing constraint (banded Jacobian).
             if k == 0:
                 add_g(X[0] - x0, 0.0, 0.0, 0, "init")
             for j in range(K):
@@ -384,7 +384,13 @@ class TrackingOCP:
         return w
 
     def structure(self) -> dict:
-        """Per-stage sizes (nx, nu, ng) for fatrop's manual structure description."""
+        """Per-stage sizes (nx, nu, ng) as structure-exploiting solvers describe an OCP.
+
+        fatrop (CasADi 3.8.2) rejects this layout with these sizes ("structure of A does not
+        correspond"), and its automatic detection wants each stage to start with its
+        gap-closing constraint and x_0 fixed by bounds; with both changed it builds but its
+        solve raised inside the solver here, so fatrop is not offered (see the issue notes).
+        """
         nx = [NX] * (self.N + 1)
         nu = [NU + self.K] * self.N + [self.K]
         ng = []
@@ -548,46 +554,6 @@ class IpoptSolver(_SolverBase):
                            int(st.get("iter_count", -1)), f.item())
 
 
-class FatropSolver(_SolverBase):
-    """fatrop (structure-exploiting interior point) on the OCP, stage structure given.
-
-    The OCP's stage-ordered layout (states, then inputs and slacks per stage; path
-    constraints then gap-closing dynamics) is what fatrop needs; the per-stage sizes are
-    passed (``structure_detection="manual"``).
-    """
-
-    name = "fatrop"
-
-    def __init__(self, ocp: TrackingOCP, *, max_iter: int = 50, max_wall_time: float = 1.0,
-                 tol: float = 1e-6, compile: bool = False, options: dict | None = None):
-        super().__init__(ocp)
-        fat = {"print_level": 0, "max_iter": int(max_iter), "tol": tol,
-               "mu_init": 1e-3, "warm_start_init_point": True}
-        fat.update(options or {})
-        opts = {"structure_detection": "manual", **ocp.structure(), "fatrop": fat,
-                "print_time": False, "error_on_fail": False, "equality": ocp.equality,
-                "calc_lam_p": False}
-        if compile:
-            probe = ca.nlpsol("nlp_probe", "fatrop", ocp.nlp, opts)
-            so = compile_cached(lambda fn: probe.generate_dependencies(fn), "usvopt_fatrop")
-            self.solver = ca.nlpsol("nlp", "fatrop", str(so), opts)
-        else:
-            self.solver = ca.nlpsol("nlp", "fatrop", ocp.nlp, opts)
-        self._fast = _BufferedSolver(self.solver)
-        self.max_wall_time = max_wall_time
-        self.compiled = compile
-
-    def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw) -> SolveResult:
-        w, f, _g, lam_x, lam_g, _lp = self._fast(w0, p, lbw, ubw, self.ocp.lbg, self.ocp.ubg,
-                                                 lam_x0, lam_g0)
-        st = self._fast.stats()
-        ok = bool(st.get("success", False)) and np.all(np.isfinite(w))
-        rs = str(st.get("return_status", ""))
-        status = 0 if ok else STATUS_CODES["max_iter" if "iter" in rs.lower() else "other"]
-        return SolveResult(w.copy(), lam_g.copy(), lam_x.copy(), ok, status,
-                           int(st.get("iter_count", -1)), f.item())
-
-
 class RTISolver(_SolverBase):
     """One real-time SQP iteration per control step (Diehl et al. 2005).
 
@@ -702,11 +668,50 @@ class RTISolver(_SolverBase):
 
 
 def make_solver(kind: str, ocp: TrackingOCP, **options):
-    """Build a solver by name: ``"ipopt"``, ``"rti"`` or ``"fatrop"``."""
-    cls = {"ipopt": IpoptSolver, "rti": RTISolver, "fatrop": FatropSolver}.get(kind)
+    """Build a solver by name: ``"ipopt"`` or ``"rti"``."""
+    cls = {"ipopt": IpoptSolver, "rti": RTISolver}.get(kind)
     if cls is None:
-        raise ValueError(f"make_solver: solver must be one of 'ipopt', 'rti', 'fatrop'; got {kind!r}")
+        raise ValueError(f"make_solver: solver must be one of 'ipopt', 'rti'; got {kind!r}")
     return cls(ocp, **options)
+
+
+def select_obstacles(snapshot, path: np.ndarray, tk: np.ndarray, K: int,
+                     r_extra: float) -> np.ndarray:
+    """The K obstacles nearest to a predicted path, as OCP parameters (5, K).
+
+    Nearness is the smallest predicted clearance over the horizon, each obstacle moving at
+    its measured velocity; absent ones are padded far away with zero radius.
+
+    Parameters
+    ----------
+    snapshot : ObstacleSnapshot
+    path : ndarray (N + 1, 2)
+        Predicted USV positions (the shifted previous plan) [m].
+    tk : ndarray (N + 1,)
+        Prediction times [s].
+    K : int
+    r_extra : float
+        d_safe + USV radius, added to each obstacle radius [m].
+
+    Returns
+    -------
+    ndarray (5, K)
+        Columns [p_x, p_y, v_x, v_y, r_req].
+    """
+    out = np.tile(np.array([FAR_AWAY, FAR_AWAY, 0.0, 0.0, 0.0])[:, None], (1, K))
+    n = len(snapshot)
+    if n == 0 or K == 0:
+        return out
+    p, v = np.asarray(snapshot.p, dtype=float), np.asarray(snapshot.v, dtype=float)
+    r_req = np.asarray(snapshot.radius, dtype=float) + r_extra
+    pred = p[:, None, :] + tk[None, :, None] * v[:, None, :]
+    d = np.sqrt(np.sum((pred - path[None, :, :]) ** 2, axis=2)).min(axis=1) - r_req
+    sel = np.argsort(d, kind="stable")[:K]
+    m = len(sel)
+    out[0:2, :m] = p[sel].T
+    out[2:4, :m] = v[sel].T
+    out[4, :m] = r_req[sel]
+    return out
 
 
 # ============================================================================ controller
@@ -746,9 +751,9 @@ class MPCParams:
         Table 5 scenario's values (:func:`default_clearance`).
     slack_l1, slack_l2 : float
         Exact and quadratic penalty on clearance slacks.
-    solver : {"ipopt", "rti", "fatrop"}
+    solver : {"ipopt", "rti"}
     max_iter : int
-        Iteration cap of IPOPT / fatrop (the deterministic limit that binds).
+        Iteration cap of IPOPT (the deterministic limit that binds).
     max_wall_time : float
         Wall-time cap per solve [s] (safety net only; see :class:`IpoptSolver`).
     qp_solver : {"qrqp", "osqp", "hpipm"}
@@ -757,6 +762,9 @@ class MPCParams:
         Its iteration cap.
     compile : bool
         Compile the solver to C once into the on-disk cache (:func:`compile_cached`).
+    warm_start : bool
+        Start each solve from the shifted previous solution (False: a cold start every step,
+        for ablations).
     """
 
     horizon: int = 20
@@ -778,6 +786,7 @@ class MPCParams:
     qp_solver: str = "qrqp"
     qp_max_iter: int = 50
     compile: bool = False
+    warm_start: bool = True
 
     def __post_init__(self):
         check_int(self, "horizon", low=2, high=500)
@@ -797,13 +806,14 @@ class MPCParams:
         check_range(self, "usv_radius", low=0.0)
         check_range(self, "slack_l1", low=0.0)
         check_range(self, "slack_l2", low=0.0)
-        check_choice(self, "solver", ("ipopt", "rti", "fatrop"))
+        check_choice(self, "solver", ("ipopt", "rti"))
         check_int(self, "max_iter", low=1)
         check_range(self, "max_wall_time", low=0.0, low_open=True)
         check_choice(self, "qp_solver", ("qrqp", "osqp", "hpipm"))
         check_int(self, "qp_max_iter", low=1)
-        if not isinstance(self.compile, bool):
-            raise ValueError(f"MPCParams.compile must be True or False; got {self.compile!r}")
+        for name in ("compile", "warm_start"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"MPCParams.{name} must be True or False; got {getattr(self, name)!r}")
 
 
 class MPCController(BaseController):
@@ -845,7 +855,6 @@ class MPCController(BaseController):
         self._p = np.zeros(self.ocp.n_p)
         self._sl = self.ocp.p_slices
         self._r_extra = pr.d_safe + pr.usv_radius
-        self._pad = np.tile(np.array([FAR_AWAY, FAR_AWAY, 0.0, 0.0, 0.0])[:, None], (1, self.ocp.K))
         self._F = FastFunction(self.ocp.F)
         self.reset()
 
@@ -895,8 +904,8 @@ class MPCController(BaseController):
         if pr.solver == "rti":
             return RTISolver(ocp, qp_solver=pr.qp_solver, qp_max_iter=pr.qp_max_iter,
                              compile=pr.compile)
-        cls = IpoptSolver if pr.solver == "ipopt" else FatropSolver
-        return cls(ocp, max_iter=pr.max_iter, max_wall_time=pr.max_wall_time, compile=pr.compile)
+        return IpoptSolver(ocp, max_iter=pr.max_iter, max_wall_time=pr.max_wall_time,
+                           compile=pr.compile)
 
     # ------------------------------------------------------------------ state
     def reset(self, *, seed: int | None = None) -> None:
@@ -943,27 +952,14 @@ class MPCController(BaseController):
             self._ref_fns[reference] = fn
         return fn
 
-    def _obstacles(self, obs: Observation, path: np.ndarray) -> np.ndarray:
-        K = self.ocp.K
-        out = self._pad.copy()
-        ob = obs.obstacles
-        n = len(ob)
-        if n == 0 or K == 0:
-            return out
-        r_req = np.asarray(ob.radius, dtype=float) + self._r_extra
-        pred = ob.p[:, None, :] + self._tk[None, :, None] * ob.v[:, None, :]
-        d = np.sqrt(np.sum((pred - path[None, :, :]) ** 2, axis=2)).min(axis=1) - r_req
-        sel = np.argsort(d, kind="stable")[:K]
-        m = len(sel)
-        out[0:2, :m] = ob.p[sel].T
-        out[2:4, :m] = ob.v[sel].T
-        out[4, :m] = r_req[sel]
-        return out
 
     # ------------------------------------------------------------------ step
     def step(self, obs: Observation) -> Command:
         o = self.ocp
         x = np.array(obs.x, dtype=float)
+        if self._w is not None and not self.params.warm_start:
+            self._w = None
+            self._lam_g, self._lam_x = self._cold_duals()
         if self._w is not None:
             w0 = self._w[o.shift_w]
             lam_g0 = self._lam_g[o.shift_g]
@@ -984,7 +980,8 @@ class MPCController(BaseController):
         p[sl["x0"]] = x
         p[sl["u_prev"]] = obs.tau_applied
         p[sl["ref"]] = self._reference(obs.reference)(obs.t).ravel(order="F")
-        obs_par = self._obstacles(obs, w0[o.idx_x[:, 0:2]])
+        obs_par = select_obstacles(obs.obstacles, w0[o.idx_x[:, 0:2]], self._tk, o.K,
+                                   self._r_extra)
         p[sl["obs"]] = obs_par.ravel(order="F")
         margin = self.clearance_margin(obs, self._w)
         p[sl["margin"]] = 0.0 if margin is None else margin
