@@ -140,9 +140,13 @@ class DoMPCController:
         self.mpc = mpc
         self._first = True
         self._psi = None
+        self._used = False
 
     def reset(self, *, seed=None):
-        self._build()
+        # do-mpc keeps its previous solution and input inside the MPC object: a fresh build
+        # is the reliable reset (skipped if nothing ran since the last build).
+        if self._used:
+            self._build()
 
     def step(self, obs: Observation) -> Command:
         from controllers.ocp import select_obstacles
@@ -168,6 +172,7 @@ class DoMPCController:
             if K:
                 pos = sel[0:2] + self._tk[k] * sel[2:4]
                 self._tvp["_tvp", k, "obs"] = np.vstack([pos, sel[4:5]]).ravel(order="F")
+        self._used = True
         self.mpc.x0 = x
         if self._first:
             self.mpc.set_initial_guess()
@@ -219,7 +224,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.trials < 1:
         parser.error(f"--trials must be >= 1; got {args.trials}")
     if args.quick:
-        args.trials, args.duration = 1, 10.0
+        args.trials = 1
+        args.duration = 10.0 if args.duration is None else args.duration
     over = {} if args.duration is None else {"duration": args.duration}
     try:
         sc = scenarios.make(args.scenario, **over)

@@ -948,7 +948,7 @@ class MPCController(BaseController):
             one = ca.Function("ref1", [t], [ca.vertcat(eta, nu_d)])
             t0 = ca.SX.sym("t0")
             cols = [one(t0 + tk) for tk in self._tk]
-            fn = FastFunction(ca.Function("ref_horizon", [t0], [ca.horzcat(*cols)]))
+            fn = FastFunction(ca.Function("ref_horizon", [t0], [ca.densify(ca.horzcat(*cols))]))
             self._ref_fns[reference] = fn
         return fn
 
@@ -994,6 +994,9 @@ class MPCController(BaseController):
         except Exception:  # noqa: BLE001 - a solver exception is a failed solve, not a crash
             res = SolveResult(w0, lam_g0, lam_x0, False, STATUS_CODES["error"], 0, _NAN)
         solve_ms = (time.perf_counter() - t0) * 1e3
+        # Whatever the solver says, a non-finite plan is a failure (user solvers included).
+        if res.ok and not np.all(np.isfinite(res.w)):
+            res = dataclasses.replace(res, ok=False, status=STATUS_CODES["nan"])
         self.last_result = res
         if res.ok:
             self._w, self._lam_g, self._lam_x = res.w, res.lam_g, res.lam_x

@@ -1,0 +1,225 @@
+"""The OCP builder, its solvers and the nmpc / nmpc-rti controllers."""
+
+import re
+import sys
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from controllers import ocp as O
+from controllers.base import check_controller
+from controllers.nmpc import NMPC, NMPCRTI
+from usvopt import metrics, scenarios
+from usvopt.model import VesselModel
+from usvopt.obstacles import StaticObstacle
+from usvopt.reference import WavePath
+from usvopt.scenarios import ObstacleLayout
+from usvopt.simulate import simulate
+
+MODEL = VesselModel()
+README = Path(__file__).resolve().parents[2] / "README.md"
+
+
+def straight(duration, obstacles=None):
+    """Straight line x = 0.3 t, y = 0, calm water, exact plant: the reference answer is known."""
+    return scenarios.make(
+        "wave-v1", reference=WavePath(speed=0.3, amplitude=0.0), disturbance=None,
+        duration=duration, obstacles=obstacles, initial_error={"position": (-0.3, 0.4), "heading": 0.2},
+    )
+
+
+# ---------------------------------------------------------------------------- the OCP itself
+def test_ocp_dynamics_is_the_shared_rk4():
+    ocp = O.TrackingOCP(MODEL, horizon=5, step=0.1, n_obstacles=2)
+    x = np.array([1.0, -2.0, 0.3, 0.2, -0.05, 0.1])
+    u = np.array([1.0, -0.5, 0.2])
+    ref = MODEL.rk4_step(0.1)(x, u, np.zeros(3), np.zeros(2))
+    np.testing.assert_allclose(np.asarray(ocp.F(x, u)).ravel(), np.asarray(ref).ravel(), atol=1e-14)
+
+
+def test_residual_hook_adds_h_times_residual_to_velocities():
+    h = 0.1
+    nominal = O.nominal_dynamics(MODEL, h)
+    learned = O.with_residual(MODEL, h, lambda x, u: ca.vertcat(0.5, -0.2, 0.1) + 0 * x[3])
+    x, u = ca.SX.sym("x", 6), ca.SX.sym("u", 3)
+    f = ca.Function("f", [x, u], [learned(x, u) - nominal(x, u)])
+    d = np.asarray(f([0, 0, 0.4, 0.3, 0, 0], [1, 0, 0])).ravel()
+    np.testing.assert_allclose(d, [0, 0, 0, 0.05, -0.02, 0.01], atol=1e-15)
+    ocp = O.TrackingOCP(MODEL, horizon=3, step=h, dynamics=learned, n_obstacles=0)
+    np.testing.assert_allclose(np.asarray(ocp.F([0, 0, 0.4, 0.3, 0, 0], [1, 0, 0])).ravel(),
+                               np.asarray(nominal(ca.DM([0, 0, 0.4, 0.3, 0, 0]), ca.DM([1, 0, 0]))).ravel()
+                               + [0, 0, 0, 0.05, -0.02, 0.01], atol=1e-14)
+
+
+def test_layout_and_shift_maps():
+    N, K = 4, 2
+    ocp = O.TrackingOCP(MODEL, horizon=N, step=0.1, n_obstacles=K)
+    assert ocp.n_w == (N + 1) * (6 + K) + N * 3
+    # Stage-ordered: x_k, u_k, s_k, x_{k+1}, ...
+    assert ocp.idx_x[1, 0] == 6 + 3 + K
+    w = np.arange(ocp.n_w, dtype=float)
+    ws = w[ocp.shift_w]
+    np.testing.assert_array_equal(ws[ocp.idx_x[:-1]], w[ocp.idx_x[1:]])
+    np.testing.assert_array_equal(ws[ocp.idx_u[:-1]], w[ocp.idx_u[1:]])
+    np.testing.assert_array_equal(ws[ocp.idx_x[-1]], w[ocp.idx_x[-1]])  # last stage repeated
+    np.testing.assert_array_equal(ws[ocp.idx_s[:-1]], w[ocp.idx_s[1:]])
+    assert ocp.n_g == 6 + N * 6 + (N + 1) * K
+    lbw, ubw = ocp.bounds()
+    np.testing.assert_array_equal(ubw[ocp.idx_u[0]], MODEL.tau_max)
+    assert np.all(lbw[ocp.idx_s] == 0.0) and np.all(np.isinf(lbw[ocp.idx_x]))
+
+
+def test_select_obstacles_nearest_k_and_padding():
+    from usvopt.obstacles import ObstacleSnapshot
+
+    tk = 0.1 * np.arange(21)
+    path = np.column_stack([0.3 * tk, np.zeros_like(tk)])
+    snap = ObstacleSnapshot(p=np.array([[10.0, 0.0], [0.5, 1.0], [3.0, 0.0]]),
+                            v=np.array([[0.0, 0.0], [0.0, -0.5], [0.0, 0.0]]),
+                            radius=np.array([0.2, 0.3, 0.2]))
+    out = O.select_obstacles(snap, path, tk, 2, 0.85)
+    # The crossing one (closest approach ~0) first, then the static one at 3 m; 10 m dropped.
+    np.testing.assert_allclose(out[:, 0], [0.5, 1.0, 0.0, -0.5, 1.15])
+    np.testing.assert_allclose(out[:, 1], [3.0, 0.0, 0.0, 0.0, 1.05])
+    pad = O.select_obstacles(snap, path, tk, 5, 0.85)
+    np.testing.assert_allclose(pad[:, 3:], np.array([[O.FAR_AWAY, O.FAR_AWAY, 0, 0, 0]] * 2).T)
+    empty = ObstacleSnapshot(np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0))
+    assert O.select_obstacles(empty, path, tk, 3, 0.85)[0, 0] == O.FAR_AWAY
+
+
+def test_params_validated_and_clearance_from_scenario():
+    sc = scenarios.make("sports-boundary-v1")
+    p = NMPC(MODEL, 0.01).params
+    assert (p.d_safe, p.usv_radius) == (sc.d_safe, sc.usv_radius)
+    with pytest.raises(ValueError, match=r"NMPCParams.horizon must be an integer in \[2, 500\]; got 1"):
+        NMPC(MODEL, 0.01, horizon=1)
+    with pytest.raises(ValueError, match=r"NMPCParams.solver must be one of 'ipopt', 'rti'; got 'x'"):
+        NMPC(MODEL, 0.01, solver="x")
+    with pytest.raises(ValueError, match=r"NMPC: unknown parameter 'Q'"):
+        NMPC(MODEL, 0.01, Q=1.0)
+
+
+# ---------------------------------------------------------------------------- closed loop
+@pytest.mark.parametrize("cls", [NMPC, NMPCRTI])
+def test_straight_line_converges(cls):
+    sc = straight(14.0)
+    res = simulate(sc, cls(MODEL, sc.dt))
+    assert res.ok
+    e = res.position_error
+    assert e[0] > 0.45
+    assert e[res.t >= 11.0].max() < 0.01
+    assert e[-1] < 0.005
+    assert np.all(res.telemetry["solver_ok"] == 1.0)
+    # The plant saturates tau; the controller never asks for more than the limits.
+    assert np.all(np.abs(res.tau_cmd) <= MODEL.tau_max + 1e-9)
+
+
+def test_static_obstacle_on_path_keeps_clearance():
+    buoy = StaticObstacle(position=(3.0, 0.1), radius=0.2)
+    sc = straight(22.0, ObstacleLayout(static=(buoy,)))
+    ref_clear = np.hypot(sc.ref.eta[:, 0] - 3.0, sc.ref.eta[:, 1] - 0.1) - 0.2 - sc.usv_radius
+    assert ref_clear.min() < 0.0  # the reference runs through the buoy
+    ctrl = NMPC(MODEL, sc.dt)
+    res = simulate(sc, ctrl)
+    assert res.ok
+    m = metrics.evaluate(res, sc)
+    tel = res.telemetry
+    assert m["dmin"] >= sc.d_safe - 0.02  # closed loop: the clearance holds (soft, sampled)
+    assert np.nanmin(tel["clearance_pred"]) >= -1e-3  # and in every prediction
+    assert np.nanmax(tel["slack_max"]) < 1e-3
+    assert res.position_error[-1] < 0.1  # and it returns to the path
+
+
+def test_warm_start_reduces_iterations():
+    sc = straight(5.0)
+    warm = simulate(sc, NMPC(MODEL, sc.dt)).telemetry["iterations"]
+    cold = simulate(sc, NMPC(MODEL, sc.dt, warm_start=False)).telemetry["iterations"]
+    assert warm[0] == cold[0]  # the first solve is cold for both
+    assert np.mean(warm[1:]) < 0.5 * np.mean(cold[1:])
+
+
+def test_forced_failure_falls_back_to_shifted_plan():
+    sc = straight(3.0)
+    ctrl = NMPC(MODEL, sc.dt)
+    calls = {"n": 0}
+    solve = ctrl.solver.solve
+    plans = []
+
+    def flaky(*args):
+        calls["n"] += 1
+        if calls["n"] in (6, 7):
+            raise RuntimeError("solver crashed")
+        if calls["n"] == 9:
+            r = solve(*args)
+            r.w[:] = np.nan
+            return r
+        return solve(*args)
+
+    ctrl.solver.solve = flaky
+    orig_step = ctrl.step
+
+    def step(obs):
+        plans.append(None if ctrl.plan is None else ctrl.plan["u"].copy())
+        return orig_step(obs)
+
+    ctrl.step = step
+    res = simulate(sc, ctrl)
+    assert res.ok
+    tel = res.telemetry
+    np.testing.assert_array_equal(tel["fallback"][4:9], [0, 1, 1, 0, 1])
+    assert tel["solver_status"][5] == O.STATUS_CODES["error"]
+    assert tel["solver_status"][8] == O.STATUS_CODES["nan"]
+    assert tel["fallbacks"][-1] == 3
+    # Step 5 applies the previous plan's second input, step 6 its third.
+    np.testing.assert_allclose(res.tau_cmd[5 * 10], plans[5][1])
+    np.testing.assert_allclose(res.tau_cmd[6 * 10], plans[5][2])
+
+
+def test_iteration_cap_failure_is_reported_not_raised():
+    sc = straight(2.0)
+    res = simulate(sc, NMPC(MODEL, sc.dt, max_iter=1))
+    assert res.ok
+    assert np.all(res.telemetry["solver_status"] == O.STATUS_CODES["max_iter"])
+    assert np.all(np.isfinite(res.tau_cmd))
+
+
+# ---------------------------------------------------------------------------- README plug-in
+def _readme_example() -> str:
+    text = README.read_text()
+    m = re.search(r"<!-- plug-in-optimal-example -->\s*```python\n(.*?)```", text, re.S)
+    assert m, "README lost its plug-in optimal-controller example"
+    return m.group(1)
+
+
+def test_readme_plugin_example_conforms_and_runs(tmp_path, monkeypatch):
+    code = _readme_example()
+    assert len(code.strip().splitlines()) < 40
+    (tmp_path / "my_mpc.py").write_text(code)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    sys.modules.pop("my_mpc", None)
+    summary = check_controller("my_mpc:CrossTrackMPC")
+    assert summary["period_steps"] == 10
+    import controllers
+
+    sc = straight(8.0)
+    res = simulate(sc, controllers.make("my_mpc:CrossTrackMPC", MODEL, sc.dt))
+    assert res.ok and res.position_error[-1] < 0.02
+
+
+# ---------------------------------------------------------------------------- compiled (slow)
+@pytest.mark.slow
+def test_compiled_rti_matches_and_is_cached(tmp_path, monkeypatch):
+    monkeypatch.setenv("USVOPT_CACHE", str(tmp_path))
+    sc = straight(4.0)
+    plain = simulate(sc, NMPCRTI(MODEL, sc.dt, qp_solver="qrqp"))
+    comp = NMPCRTI(MODEL, sc.dt, qp_solver="qrqp", compile=True)
+    assert comp.solver.compiled
+    libs = sorted(tmp_path.glob("usvopt_rti_*.so"))
+    assert len(libs) == 1
+    res = simulate(sc, comp)
+    np.testing.assert_allclose(res.tau_cmd, plain.tau_cmd, atol=1e-8)
+    mtime = libs[0].stat().st_mtime
+    NMPCRTI(MODEL, sc.dt, qp_solver="qrqp", compile=True)  # reuses the cached library
+    assert libs[0].stat().st_mtime == mtime and len(list(tmp_path.glob("*.so"))) == 1
