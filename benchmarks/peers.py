@@ -270,6 +270,9 @@ def main(argv: list[str] | None = None) -> int:
                 "fallbacks": float(np.nansum(1.0 - tel.get("solver_ok", np.ones(1)))),
                 "iterations_mean": float(np.nanmean(tel.get("iterations", np.full(1, np.nan)))),
                 "wall_s": wall,
+                # Python glue around our solvers: the step's time minus the solve's.
+                "glue_ms_median": (float(np.median(res.compute_time * 1e3 - tel["solve_ms"]))
+                                   if "solve_ms" in tel else float("nan")),
             })
             times[name].append(res.compute_time * 1e3)
             print(f"trial {i} {name:9s} cost {rows[-1]['cost']:.4g} e_rms {ev['e_rms']:.3f} "
@@ -288,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
             "dmin_min": float(np.nanmin([r["dmin"] for r in mine])),
             "fallbacks": float(np.sum([r["fallbacks"] for r in mine])),
             "failed_trials": int(sum(r["status"] != "ok" for r in mine)),
+            "glue_ms_median": float(np.median([r["glue_ms_median"] for r in mine])),
         }
     if "do-mpc" in summary:
         ref = summary["do-mpc"]

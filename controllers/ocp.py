@@ -36,7 +36,6 @@ from __future__ import annotations
 import dataclasses
 import fcntl
 import hashlib
-import json
 import os
 import subprocess
 import tempfile

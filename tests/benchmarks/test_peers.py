@@ -51,3 +51,4 @@ def test_quick_run_writes_results(tmp_path):
     cfg = json.loads((tmp_path / "config.json").read_text())
     assert cfg["seed"] == 0 and cfg["scenario"] == "sports-boundary-v1" and cfg["git_revision"]
     assert (tmp_path / "trials.csv").read_text().count("\n") == 4
+    assert 0 < summary["nmpc"]["glue_ms_median"] < summary["nmpc"]["step_ms_median"]
