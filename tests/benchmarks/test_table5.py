@@ -231,7 +231,8 @@ def test_failing_controllers_are_counted_not_fatal(tmp_path):
 def test_paired_normalisation_with_asmc_row(tmp_path, monkeypatch):
     """With ASMC and APTSMC-APF registered (stand-ins here), the defaults run the Table 5 rows
     in the article's order, normalise J by ASMC and pair against APTSMC-APF."""
-    reg = dict(controllers.REGISTRY, **{"asmc-apf": PD, "aptsmc-apf": "controllers.ctpd:CTPD"})
+    # Only the two stand-ins are Table 5 rows here, whatever else is registered today.
+    reg = {"ctpd": controllers.REGISTRY["ctpd"], "asmc-apf": PD, "aptsmc-apf": "controllers.ctpd:CTPD"}
     monkeypatch.setattr(controllers, "REGISTRY", reg)
     assert table5.main(["--out", str(tmp_path), "--jobs", "1", "--quick", "--trials", "2"]) == 0
     rows = read_csv(tmp_path / "table5.csv")
