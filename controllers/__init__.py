@@ -17,6 +17,8 @@ __all__ = ["REGISTRY", "TABLE5_ROWS", "make", "resolve", "names", "table5_names"
 REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "ctpd": "controllers.ctpd:CTPD",
     "ctpd-apf": "controllers.apf_wrap:CTPDAPF",
+    "nmpc": "controllers.nmpc:NMPC",
+    "nmpc-rti": "controllers.nmpc:NMPCRTI",
 })
 
 

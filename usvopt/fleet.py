@@ -69,6 +69,7 @@ def simulate_fleet(scenario: FleetScenario, controllers: Sequence, seed: int = 0
     names = scenario.vessel_names
     radii = np.array([v.usv_radius for v in views])
     loops = [_Loop(views[j], controllers[j], trials[j]) for j in range(nv)]
+    frozen = [t.obstacles.frozen() for t in trials]  # cheap read-only snapshots
     n = scenario.n_steps
     next_call = [0] * nv
     failed: int | None = None
@@ -81,7 +82,7 @@ def simulate_fleet(scenario: FleetScenario, controllers: Sequence, seed: int = 0
             if next_call[j] != i:
                 continue
             others = [o for o in range(nv) if o != j]
-            snap = trials[j].obstacles.snapshot(i)
+            snap = frozen[j].snapshot(i)
             snap = ObstacleSnapshot(np.vstack([snap.p, p_all[others]]),
                                     np.vstack([snap.v, v_all[others]]),
                                     np.concatenate([snap.radius, radii[others]]))

@@ -11,6 +11,7 @@ returns a malformed command, ends early with ``status = "failed: <reason>"``; it
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -156,6 +157,7 @@ class _Loop:
         self.status = "ok"
         self.last_tau = np.zeros(3)
         self.applied = np.zeros(3)
+        self.lo, self.hi = -self.tau_max, self.tau_max
         self.i = 0
         self.j = 0
         controller.reset(seed=trial.controller_seed)
@@ -163,7 +165,7 @@ class _Loop:
     def measured(self) -> np.ndarray:
         """The measured state at the current index (noisy, heading wrapped)."""
         meas = self.x[self.i] + self.trial.noise[self.i]
-        meas[2] = wrap(meas[2])
+        meas[2] = wrap(float(meas[2]))
         return meas
 
     def control(self, obstacles) -> bool:
@@ -172,19 +174,19 @@ class _Loop:
         obs = Observation(
             t=float(sc.t[i]), x=self.measured(), eta_d=ref.eta[i], eta_d_dot=ref.eta_dot[i],
             eta_d_ddot=ref.eta_ddot[i], reference=sc.reference, obstacles=obstacles,
-            tau_applied=self.last_tau.copy(), tau_max=self.tau_max,
+            tau_applied=self.last_tau, tau_max=self.tau_max,
         )
         try:
             t0 = time.perf_counter()
             out = self.controller.step(obs)
             self.compute[j] = time.perf_counter() - t0
-            cmd = as_command(out)
+            cmd = out if type(out) is Command else as_command(out)
             tau = np.asarray(cmd.tau, dtype=float).reshape(-1)
         except Exception as exc:  # noqa: BLE001 - a failing controller is a failed trial
             self.status = f"failed: controller raised {type(exc).__name__}: {exc}"
             return False
         self.t_ctrl[j] = sc.t[i]
-        if tau.shape != (3,) or not np.all(np.isfinite(tau)):
+        if tau.shape != (3,) or not math.isfinite(tau[0] + tau[1] + tau[2]):
             self.status = f"failed: controller returned tau {np.array2string(tau, precision=3)} (need 3 finite values)"
             return False
         for key, val in cmd.info.items():
@@ -192,11 +194,11 @@ class _Loop:
             if arr is None:
                 arr = self.info_log[key] = np.full(self.m, np.nan)
             try:
-                arr[j] = float(val)
+                arr[j] = val
             except (TypeError, ValueError):
                 pass
         self.tau = tau
-        self.applied = np.clip(tau, -self.tau_max, self.tau_max)
+        self.applied = np.minimum(np.maximum(tau, self.lo), self.hi)
         self.j += 1
         return True
 
@@ -209,16 +211,19 @@ class _Loop:
                 plant_step_function(self.trial.plant_params, sc.dt, sc.n_sub, hold)
             )
         X = plant(self.x[i], self.applied, self.trial.W[i:i + hold].T)
-        self.x[i + 1:i + 1 + hold] = X.T if X.ndim == 2 else X.reshape(1, -1)
+        if hold == 1:
+            self.x[i + 1] = X
+        else:
+            self.x[i + 1:i + 1 + hold] = X.T
         self.tau_cmd[i:i + hold] = self.tau
         self.tau_app[i:i + hold] = self.applied
         self.last_tau = self.applied
         i = self.i = i + hold
         end = self.x[i]
-        if not np.all(np.isfinite(end)):
+        if not math.isfinite(end[0] + end[1] + end[2] + end[3] + end[4] + end[5]):
             self.status = f"failed: state became non-finite at t = {sc.t[i]:.2f} s"
             return False
-        err = np.hypot(end[0] - self.ref.eta[i, 0], end[1] - self.ref.eta[i, 1])
+        err = math.hypot(end[0] - self.ref.eta[i, 0], end[1] - self.ref.eta[i, 1])
         if err > sc.divergence_limit:
             self.status = (f"failed: diverged (position error {err:.1f} m > {sc.divergence_limit:g} m) "
                            f"at t = {sc.t[i]:.2f} s")
@@ -272,8 +277,10 @@ def simulate(scenario: Scenario, controller, seed: int = 0, *, index: int = 0,
         trial = scenario.draw(seed, index)
     loop = _Loop(scenario, controller, trial)
     n = scenario.n_steps
+    # Read-only obstacles: their snapshots are cheap views no controller can modify.
+    obstacles = trial.obstacles.frozen()
     while loop.i < n:
-        if not loop.control(trial.obstacles.snapshot(loop.i)):
+        if not loop.control(obstacles.snapshot(loop.i)):
             break
         if not loop.advance(min(loop.k, n - loop.i)):
             break
