@@ -32,18 +32,27 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
 from benchmarks import seeds
 
 __all__ = [
-    "FIGURES", "layout", "fig10", "fig11", "apf_gamma", "ensure_runs", "gamma_encounters",
+    "FIGURES", "Made", "layout", "fig10", "fig11", "apf_gamma", "ensure_runs", "gamma_encounters",
     "layer_cost", "main", "build_parser",
 ]
 
 SNAPSHOTS = (40.0, 60.0, 90.0, 120.0)
+
+
+class Made(NamedTuple):
+    """What a figure function returns: the PNG it wrote, its caption, its numbers, the Figure."""
+
+    path: Path
+    caption: str
+    numbers: dict
+    figure: Any
 GAMMA_TRIALS = 8
 
 
@@ -250,7 +259,7 @@ def _clearance(result, usv_radius: float) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- the figures
-def layout(out_dir: Path) -> tuple[Path, str, dict]:
+def layout(out_dir: Path) -> Made:
     """The sports-boundary scene: course, USV2's lane, obstacles with the sampler's ranges."""
     from matplotlib.patches import Circle
 
@@ -313,10 +322,10 @@ def layout(out_dir: Path) -> tuple[Path, str, dict]:
                f"are closest to the nominal reference; the sampler shifts every obstacle by up "
                f"to {lay.position_jitter:g} m, scales speeds by +-{100 * lay.speed_jitter:g} % "
                f"and shifts start times by +-{lay.time_jitter:g} s.")
-    return path, caption, {"fingerprint": sc.fingerprint()}
+    return Made(path, caption, {"fingerprint": sc.fingerprint()}, fig)
 
 
-def fig10(out_dir: Path, runs: dict, tracker: str) -> tuple[Path, str, dict]:
+def fig10(out_dir: Path, runs: dict, tracker: str) -> Made:
     """Two USVs, snapshots at t = 40, 60, 90, 120 s (article Fig. 10)."""
     from usvopt import metrics, scenarios
     from usvopt.plotting import new_figure
@@ -364,10 +373,10 @@ def fig10(out_dir: Path, runs: dict, tracker: str) -> tuple[Path, str, dict]:
                f"far; dashed: nominal references; dashed rings: bounding discs). Measured: closest "
                f"approach {'; '.join(worst)}; between the USVs {mutual:.2f} m; e_max "
                f"{ev[0]['e_max']:.2f} / {ev[1]['e_max']:.2f} m.")
-    return path, caption, nums
+    return Made(path, caption, nums, fig)
 
 
-def fig11(out_dir: Path, runs: dict, tracker: str) -> tuple[Path, str, dict]:
+def fig11(out_dir: Path, runs: dict, tracker: str) -> Made:
     """Time-labelled trajectories, minimum-distance curve against d_safe, error inset."""
     from usvopt import scenarios
     from usvopt.plotting import new_figure
@@ -433,7 +442,7 @@ def fig11(out_dir: Path, runs: dict, tracker: str) -> tuple[Path, str, dict]:
                f"except for a fraction {below[0]:.3f} (USV1) / {below[1]:.3f} (USV2) of the time; "
                f"min {dmin[0]:.2f} / {dmin[1]:.2f} m. The inset shows the error to the nominal "
                f"path: it grows while the layer is active and returns once the threat is gone.")
-    return path, caption, {"dmin": dmin, "time_below_dsafe": below}
+    return Made(path, caption, {"dmin": dmin, "time_below_dsafe": below}, fig)
 
 
 def _encounter_numbers(r, sc) -> dict:
@@ -451,7 +460,7 @@ def _encounter_numbers(r, sc) -> dict:
             "corr_accel_max": float(np.hypot(*acc.T).max()), "j_ch": ev["j_ch"]}
 
 
-def apf_gamma(out_dir: Path, runs: dict, tracker: str) -> tuple[Path, str, dict]:
+def apf_gamma(out_dir: Path, runs: dict, tracker: str) -> Made:
     """Velocity-modulated against classical (gamma = 0) APF on the same encounters."""
     from usvopt.apf import APFParams
     from usvopt.plotting import new_figure
@@ -534,7 +543,7 @@ def apf_gamma(out_dir: Path, runs: dict, tracker: str) -> tuple[Path, str, dict]
     caption = ("Velocity-modulated (first number) against classical APF (second), same layer "
                "otherwise (onset: first time the correction exceeds 5 cm; deviation: e_max to "
                "the nominal path). " + "; ".join(lines) + ".")
-    return path, caption, nums
+    return Made(path, caption, nums, fig)
 
 
 FIGURE_FUNCS: dict[str, Callable] = {"fig10": fig10, "fig11": fig11, "apf_gamma": apf_gamma}
@@ -614,20 +623,12 @@ def _figure_specs():
         from benchmarks.figures import Drawn, FigureSpec
     except ImportError:
         return ()
-    import matplotlib.image as mpimg
-
-    from usvopt.plotting import new_figure
-
     def adapt(fid):
         def draw(_runs):
             out = Path("results/figures")
             runs = ensure_runs(out / "runs", "aptsmc", only=_NEEDS[fid])
-            path, caption, nums = FIGURE_FUNCS[fid](out, runs, "aptsmc")
-            fig = new_figure(figsize=(13, 9))
-            ax = fig.add_axes([0, 0, 1, 1])
-            ax.imshow(mpimg.imread(path))
-            ax.axis("off")
-            return Drawn(fig, caption, nums)
+            made = FIGURE_FUNCS[fid](out, runs, "aptsmc")
+            return Drawn(made.figure, made.caption, made.numbers)
         return draw
 
     titles = {"fig10": "Two USVs, snapshots (article Fig. 10)",
@@ -685,9 +686,9 @@ def main(argv: list[str] | None = None) -> int:
                        rerun=args.rerun, only=need, argv=argv) if need else {}
     for fid in ids:
         if fid == "sports_layout":
-            path, caption, nums = layout(out)
+            path, caption, nums, _ = layout(out)
         else:
-            path, caption, nums = FIGURE_FUNCS[fid](out, runs, args.tracker)
+            path, caption, nums, _ = FIGURE_FUNCS[fid](out, runs, args.tracker)
         numbers[fid] = {"tracker": args.tracker if fid != "sports_layout" else None,
                         "caption": caption, "numbers": nums}
         print(f"wrote {path}")
