@@ -121,7 +121,8 @@ def test_static_obstacle_on_path_keeps_clearance():
     sc = straight(22.0, ObstacleLayout(static=(buoy,)))
     ref_clear = np.hypot(sc.ref.eta[:, 0] - 3.0, sc.ref.eta[:, 1] - 0.1) - 0.2 - sc.usv_radius
     assert ref_clear.min() < 0.0  # the reference runs through the buoy
-    ctrl = NMPC(MODEL, sc.dt)
+    # This scenario's clearance (the defaults are sports-boundary-v1's, USV radius 0.65 m).
+    ctrl = NMPC(MODEL, sc.dt, d_safe=sc.d_safe, usv_radius=sc.usv_radius)
     res = simulate(sc, ctrl)
     assert res.ok
     m = metrics.evaluate(res, sc)
