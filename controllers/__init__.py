@@ -16,6 +16,10 @@ __all__ = ["REGISTRY", "TABLE5_ROWS", "make", "resolve", "names", "table5_names"
 #: Stable controller names -> "module:Class".
 REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "ctpd": "controllers.ctpd:CTPD",
+    "aptsmc": "controllers.aptsmc:APTSMC",
+    "asmc": "controllers.asmc:ASMC",
+    "nftsmc": "controllers.nftsmc:NFTSMC",
+    "fsmc": "controllers.fsmc:FSMC",
 })
 
 

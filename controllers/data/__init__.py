@@ -1,0 +1,1 @@
+"""Tuned default gains (JSON), written by ``python -m benchmarks.tune``."""

@@ -1,0 +1,198 @@
+"""Fractional-order sliding-mode control, FSMC, with a Grunwald-Letnikov short memory.
+
+The article names FSMC as a baseline without equations; this is the standard fractional
+PI^lambda-type surface (DESIGN.md sec. 4), elementwise on the error channels, 0 < alpha < 1:
+
+    s   = x2 + l1 x1 + l2 D^(alpha-1) x1
+    a   = -l1 x2 - l2 D^alpha x1 - k s - K_hat sgn(s)
+    tau = G_e^-1 (a - f_e)
+
+so that s_dot = -k s - K_hat sgn(s) + d with a perfect model. D^(alpha-1) is a fractional
+integral of order 1 - alpha, D^alpha a fractional derivative, both by the Grunwald-Letnikov sum
+over the last ``memory`` seconds of error samples (Podlubny's short-memory principle):
+
+    D^q f(t_n) ~ h^-q sum_{j=0}^{L} w_j^(q) f(t_{n-j}),   w_0 = 1,  w_j = w_{j-1} (1 - (q + 1) / j)
+
+with h the control period and the history before the first sample taken as zero (lower
+terminal at the start of the run). The L past samples live in a fixed-length ring buffer
+(:class:`GLMemory`; no growing history) and the weights are computed once. K_hat starts at K;
+gamma > 0 makes it adaptive under the shared options.
+
+References
+----------
+Podlubny, *Fractional Differential Equations*, 1999, sec. 7.2-7.3 (GL, short memory);
+Monje et al., *Fractional-order Systems and Controls*, 2010, ch. 12; Efe 2011 (fractional SMC).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from usvopt._validation import check_int, check_range
+
+from .smc import SMCController, SMCOptions, load_tuned, switch
+
+__all__ = ["FSMC", "FSMCParams", "GLMemory", "gl_weights", "TUNED"]
+
+#: Gains chosen by the committed tuning run (``controllers/data/fsmc.json``).
+TUNED = load_tuned("fsmc")
+
+
+def gl_weights(q: float, n: int) -> np.ndarray:
+    """Grunwald-Letnikov weights w_0..w_{n-1} of order q, w_j = (-1)^j binom(q, j).
+
+    By the recursion w_j = w_{j-1} (1 - (q + 1) / j) (Podlubny 1999, eq. 7.23), which is exact
+    in exact arithmetic and stable in floating point.
+    """
+    n = check_int("gl_weights", "n", n, low=1)
+    j = np.arange(1, n)
+    return np.concatenate([[1.0], np.cumprod(1.0 - (q + 1.0) / j)])
+
+
+class GLMemory:
+    """Fixed-length Grunwald-Letnikov memory of a vector signal, for several orders at once.
+
+    Keeps the last ``n`` samples in a doubled ring buffer (each sample written twice, so the
+    window is always one contiguous slice: O(1) push, one matrix product per query).
+
+    Parameters
+    ----------
+    orders : sequence of float
+        Orders q (negative: fractional integral).
+    h : float
+        Sampling period [s].
+    n : int
+        Number of past samples kept (the memory is n h seconds).
+    dim : int
+        Signal dimension.
+    """
+
+    def __init__(self, orders, h: float, n: int, dim: int = 3):
+        self.orders = tuple(float(q) for q in orders)
+        self.h = float(h)
+        self.n = int(n)
+        self.dim = int(dim)
+        w = [gl_weights(q, self.n + 1) for q in self.orders]
+        #: h^-q w_0 per order: the weight of the current sample.
+        self.w0 = np.array([self.h ** (-q) * wq[0] for q, wq in zip(self.orders, w)])
+        # Past weights h^-q w_j for j = n..1, matching the window's oldest-to-newest order.
+        self._w_past = np.array([self.h ** (-q) * wq[1:][::-1] for q, wq in zip(self.orders, w)])
+        self._buf = np.zeros((2 * self.n, self.dim))
+        self._pos = 0
+        self._hist = np.zeros((len(self.orders), self.dim))
+
+    def reset(self) -> None:
+        """Forget the history (zero past: lower terminal at the next sample)."""
+        self._buf[:] = 0.0
+        self._pos = 0
+        self._hist[:] = 0.0
+
+    def push(self, x) -> None:
+        """Append one sample and update the past sums for the next query."""
+        i = self._pos
+        self._buf[i] = x
+        self._buf[i + self.n] = x
+        self._pos = (i + 1) % self.n
+        np.matmul(self._w_past, self._buf[self._pos:self._pos + self.n], out=self._hist)
+
+    @property
+    def past(self) -> np.ndarray:
+        """(n_orders, dim): sum over j >= 1 of h^-q w_j x_{n-j} for the next sample n."""
+        return self._hist
+
+    def derivative(self, x) -> np.ndarray:
+        """D^q x at the current sample x (not pushed), per order (n_orders, dim)."""
+        return self._hist + self.w0[:, None] * np.asarray(x)[None, :]
+
+    @property
+    def buffer_shape(self) -> tuple[int, int]:
+        return self._buf.shape
+
+
+@dataclass(frozen=True, kw_only=True)
+class FSMCParams(SMCOptions):
+    """FSMC gains (defaults from the tuning run, :data:`TUNED`); options in :class:`SMCOptions`.
+
+    Attributes
+    ----------
+    l1 : float
+        Proportional surface gain [1/s].
+    l2 : float
+        Fractional-integral surface gain [1/s^(2-alpha)].
+    alpha : float
+        Fractional order in (0, 1) [-].
+    k : float
+        Linear reaching gain [1/s].
+    K : float
+        Switching gain (initial K_hat) [m/s^2, rad/s^2].
+    gamma : float
+        Adaptation gain (0: fixed K) [1/s].
+    memory : float
+        Grunwald-Letnikov memory length [s] (ring buffer of memory / period samples).
+    """
+
+    l1: float = TUNED.get("l1", 0.5)
+    l2: float = TUNED.get("l2", 0.1)
+    alpha: float = TUNED.get("alpha", 0.5)
+    k: float = TUNED.get("k", 1.0)
+    K: float = TUNED.get("K", 0.01)
+    gamma: float = TUNED.get("gamma", 0.0)
+    memory: float = TUNED.get("memory", 5.0)
+    phi: float = TUNED.get("phi", 0.05)
+
+    def __post_init__(self):
+        super().__post_init__()
+        check_range(self, "l1", low=0.0, low_open=True)
+        check_range(self, "l2", low=0.0)
+        check_range(self, "alpha", low=0.0, high=1.0, low_open=True, high_open=True)
+        check_range(self, "k", low=0.0)
+        check_range(self, "K", low=0.0)
+        check_range(self, "gamma", low=0.0)
+        check_range(self, "memory", low=0.0, low_open=True, high=600.0)
+
+
+class FSMC(SMCController):
+    """Fractional-order SMC (telemetry as :class:`~controllers.aptsmc.APTSMC`).
+
+    Attributes
+    ----------
+    memory : GLMemory
+        The error history (orders alpha - 1 and alpha).
+    """
+
+    Params = FSMCParams
+    name = "fsmc"
+
+    def _prepare(self):
+        p = self.params
+        n = max(1, int(round(p.memory / self.period)))
+        self.memory = GLMemory((p.alpha - 1.0, p.alpha), self.period, n)
+
+    def _extra_inputs(self):
+        return [("hist_int", 3), ("hist_der", 3)]
+
+    def _extra_args(self):
+        return (self.memory.past[0], self.memory.past[1])
+
+    def _after_step(self, x1):
+        self.memory.push(x1)
+
+    def _reset_memory(self):
+        self.memory.reset()
+
+    def _law(self, x1, x2, K, hist_int, hist_der):
+        p = self.params
+        w0_int, w0_der = self.memory.w0
+        d_int = hist_int + w0_int * x1          # D^(alpha-1) x1
+        d_der = hist_der + w0_der * x1          # D^alpha x1
+        s = x2 + p.l1 * x1 + p.l2 * d_int
+        a = -p.l1 * x2 - p.l2 * d_der - p.k * s - K * switch(s, p.boundary, p.phi)
+        return a, s
+
+    def _adapt_gain(self) -> float:
+        return self.params.gamma
+
+    def _K_init(self) -> float:
+        return self.params.K

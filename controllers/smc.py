@@ -1,0 +1,303 @@
+"""What the sliding-mode family (APTSMC, ASMC, NFTSMC, FSMC) shares.
+
+Every law here is written as a virtual acceleration ``a(x1, x2, K_hat, ...)`` on the error
+dynamics x1_dot = x2, x2_dot = f_e + G_e tau + d (DESIGN.md sections 3-4), elementwise over the
+three channels [x, y, psi], and realised by the one shared map
+``tau = G_e^-1 (a - f_e)`` of :class:`usvopt.errordyn.ErrorDynamics`. :class:`SMCController`
+builds, once per instance:
+
+* ``error_law`` - SX Function ``(x1, x2, K_hat, frozen, *extra) -> (a, s, K_next)``, the law on
+  the error coordinates (used by the predefined-time study and the cross-check tests);
+* the full law - SX Function ``(x, eta_d, eta_d_dot, eta_d_ddot, tau_max, K_hat, *extra) ->
+  (tau, K_next, s, x1, saturated)``, called each step through
+  :class:`usvopt.fastcall.FastFunction`. The adaptive gain's update is an output of the same
+  Function (one call per step), integrated by forward Euler over the control period.
+
+Practical options, shared by the four controllers (all fields of :class:`SMCOptions`):
+
+``boundary`` / ``phi``
+    How sgn(s) is realised: ``"none"`` the bare discontinuous sign (the article's form),
+    ``"sat"`` the boundary layer sat(s / phi), ``"tanh"`` tanh(s / phi). phi [m/s or rad/s] is
+    the layer's half width in units of s.
+``adapt_deadzone``
+    No adaptation while |s| <= adapt_deadzone (Slotine & Li 1991, sec. 8.2): sensor noise alone
+    cannot pump K_hat.
+``adapt_leakage``
+    sigma-modification (Ioannou & Kokotovic): K_hat_dot = gain |s| - leakage (K_hat - K_init),
+    so K_hat stays bounded, by about K_init + gain |s|_max / leakage, under persistent |s|.
+``adapt_freeze``
+    Hold K_hat while the current command exceeds the plant's limits (``obs.tau_max``): a
+    saturated actuator cannot realise a larger switching gain, so integrating it only winds it
+    up (the anti-windup of integral action).
+``K_max``
+    Projection of K_hat onto [0, K_max] (None: unbounded, the bare form).
+
+The bare form of the article (or of DESIGN.md's baselines) is ``boundary="none",
+adapt_deadzone=0, adapt_leakage=0, adapt_freeze=False, K_max=None``; :data:`BARE` holds it.
+
+References
+----------
+Slotine & Li, *Applied Nonlinear Control*, 1991, sec. 7.1-7.2 (boundary layer), 8.2
+(dead-zone). Ioannou & Sun, *Robust Adaptive Control*, 1996, sec. 8.4 (leakage). Xie, Liu & Li,
+Drones 2026, 10(6):441, eq. (8)-(17).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from importlib import resources
+from types import MappingProxyType
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from usvopt._validation import check_choice, check_int, check_range
+from usvopt.errordyn import ErrorDynamics
+from usvopt.fastcall import FastFunction
+from usvopt.interface import Command, Observation
+
+from .base import BaseController
+
+__all__ = [
+    "BOUNDARIES", "BARE", "SMCOptions", "SMCController", "sig", "switch", "adapt_update",
+    "CHANNELS", "load_tuned",
+]
+
+#: Realisations of sgn(s).
+BOUNDARIES = ("none", "sat", "tanh")
+
+#: Channel suffixes of the telemetry keys.
+CHANNELS = ("x", "y", "psi")
+
+#: The options that give the article's bare law (no boundary layer, unbounded adaptation).
+BARE: MappingProxyType[str, Any] = MappingProxyType({
+    "boundary": "none", "adapt_deadzone": 0.0, "adapt_leakage": 0.0, "adapt_freeze": False,
+    "K_max": None,
+})
+
+
+def load_tuned(name: str) -> dict:
+    """Tuned default gains of controller ``name`` from ``controllers/data/<name>.json``.
+
+    The files are written by ``python -m benchmarks.tune`` (the run's config, candidates and
+    scores are in ``results/tuning/``); an untuned controller gets an empty dict and keeps its
+    hand-set defaults.
+    """
+    try:
+        text = resources.files("controllers.data").joinpath(f"{name}.json").read_text()
+    except (FileNotFoundError, ModuleNotFoundError):
+        return {}
+    return dict(json.loads(text)["params"])
+
+
+def sig(x, p):
+    """sig^p(x) = |x|^p sgn(x), elementwise (SX/MX/DM)."""
+    return ca.fabs(x) ** p * ca.sign(x)
+
+
+def switch(s, boundary: str, phi: float):
+    """The realisation of sgn(s) chosen by ``boundary`` (see the module docstring)."""
+    if boundary == "none":
+        return ca.sign(s)
+    if boundary == "sat":
+        return ca.fmin(1.0, ca.fmax(-1.0, s / phi))
+    if boundary == "tanh":
+        return ca.tanh(s / phi)
+    raise ValueError(f"boundary must be one of {BOUNDARIES}; got {boundary!r}")
+
+
+def adapt_update(K, s, frozen, *, gain: float, K_init: float, h: float, deadzone: float,
+                 leakage: float, K_max: float | None):
+    """One forward-Euler step of the adaptive switching gain, elementwise.
+
+    K_hat_dot = gain |s| [|s| > deadzone] - leakage (K_hat - K_init), held at zero while
+    ``frozen`` is 1, and K_next projected onto [0, K_max].
+
+    Parameters
+    ----------
+    K, s : casadi.SX (3,)
+        Current estimate [m/s^2 or rad/s^2] and sliding variable.
+    frozen : casadi.SX scalar
+        1 to hold K (plant saturated), 0 to adapt.
+    gain : float
+        Adaptation gain (the article's b) [1/s].
+    K_init : float
+        Initial value and leakage target.
+    h : float
+        Control period [s].
+    deadzone, leakage : float
+        See :class:`SMCOptions`.
+    K_max : float or None
+    """
+    grow = gain * ca.fabs(s)
+    if deadzone > 0.0:
+        grow = ca.if_else(ca.fabs(s) > deadzone, grow, 0.0)
+    K_dot = grow - leakage * (K - K_init) if leakage > 0.0 else grow
+    K_next = K + h * (1.0 - frozen) * K_dot
+    K_next = ca.fmax(K_next, 0.0)
+    if K_max is not None:
+        K_next = ca.fmin(K_next, K_max)
+    return K_next
+
+
+@dataclass(frozen=True, kw_only=True)
+class SMCOptions:
+    """Options every SMC here shares (the practical ones the article leaves open).
+
+    Attributes
+    ----------
+    boundary : {"none", "sat", "tanh"}
+        Realisation of sgn(s).
+    phi : float
+        Boundary-layer half width [units of s: m/s, rad/s].
+    adapt_deadzone : float
+        |s| below which the switching gain does not adapt [units of s].
+    adapt_leakage : float
+        Leakage rate of the switching gain towards its initial value [1/s].
+    adapt_freeze : bool
+        Hold the switching gain while the command saturates the plant.
+    K_max : float or None
+        Upper bound of the switching gain [m/s^2, rad/s^2]; None for unbounded. The default
+        0.1 is about the surge thruster's authority (2 N / 25.8 kg = 0.078 m/s^2): a larger
+        switching gain cannot be realised by CyberShip II's actuators anyway.
+    period_steps : int
+        Control period in scenario base steps (1: every base step, 100 Hz at dt = 0.01 s:
+        the laws are continuous-time designs, and the fastest rate keeps the sampling-induced
+        chatter smallest).
+    """
+
+    boundary: str = "sat"
+    phi: float = 0.05
+    adapt_deadzone: float = 0.0
+    adapt_leakage: float = 0.0
+    adapt_freeze: bool = True
+    K_max: float | None = 0.1
+    period_steps: int = 1
+
+    def __post_init__(self):
+        check_choice(self, "boundary", BOUNDARIES)
+        check_range(self, "phi", low=0.0, low_open=True)
+        check_range(self, "adapt_deadzone", low=0.0)
+        check_range(self, "adapt_leakage", low=0.0)
+        if not isinstance(self.adapt_freeze, bool):
+            raise ValueError(
+                f"{type(self).__name__}.adapt_freeze must be True or False; got {self.adapt_freeze!r}"
+            )
+        if self.K_max is not None:
+            check_range(self, "K_max", low=0.0, low_open=True)
+        check_int(self, "period_steps", low=1)
+        # Normalise numbers to plain floats so get_params() round-trips exactly.
+        for f in self.__dataclass_fields__.values():
+            v = getattr(self, f.name)
+            if isinstance(v, (int, float, np.floating, np.integer)) and not isinstance(v, bool) \
+                    and f.name != "period_steps":
+                object.__setattr__(self, f.name, float(v))
+
+
+class SMCController(BaseController):
+    """Base of the sliding-mode controllers: builds the law once, keeps K_hat and memories.
+
+    Subclasses set ``Params`` (a subclass of :class:`SMCOptions`) and implement
+    :meth:`_law` (the virtual acceleration and sliding variable), and :meth:`_adapt_gain`,
+    :meth:`_K_init`; controllers with memories (FSMC) override :meth:`_extra_inputs`,
+    :meth:`_extra_args` and :meth:`_after_step`.
+
+    Attributes
+    ----------
+    error_law : casadi.Function
+        ``(x1, x2, K_hat, frozen, *extra) -> (a, s, K_next)`` on the error coordinates.
+    law : casadi.Function
+        ``(x, eta_d, eta_d_dot, eta_d_ddot, tau_max, K_hat, *extra) -> (tau, K_next, s, x1,
+        saturated)``.
+    K_hat : ndarray (3,)
+        Current switching-gain estimate per channel [m/s^2, m/s^2, rad/s^2].
+    """
+
+    name = "smc"
+
+    def __init__(self, model, dt, **params):
+        super().__init__(model, dt, **params)
+        self._prepare()
+        p = self.params
+        h = self.period
+        x1 = ca.SX.sym("x1", 3)
+        x2 = ca.SX.sym("x2", 3)
+        K = ca.SX.sym("K_hat", 3)
+        frozen = ca.SX.sym("frozen")
+        extra_names = [name for name, _ in self._extra_inputs()]
+        extra = [ca.SX.sym(name, size) for name, size in self._extra_inputs()]
+        a, s = self._law(x1, x2, K, *extra)
+        adapt = dict(gain=self._adapt_gain(), K_init=self._K_init(), h=h,
+                     deadzone=p.adapt_deadzone, leakage=p.adapt_leakage, K_max=p.K_max)
+        K_next = adapt_update(K, s, frozen, **adapt)
+        self.error_law = ca.Function(
+            f"{self.name}_error_law", [x1, x2, K, frozen, *extra], [a, s, K_next],
+            ["x1", "x2", "K_hat", "frozen", *extra_names], ["a", "s", "K_next"],
+        )
+
+        ed = ErrorDynamics(model)
+        tau_max = ca.SX.sym("tau_max", 3)
+        a_x, s_x, _ = self.error_law(ed.x1, ed.x2, K, 0.0, *extra)
+        tau = ca.substitute(ed.tau_of_a, ed.a, a_x)
+        # Saturated when any channel of this command exceeds the plant's limit.
+        saturated = ca.mmax(ca.fabs(tau) - tau_max) >= 0.0
+        frz = saturated if p.adapt_freeze else ca.SX(0.0)
+        _, _, K_next_x = self.error_law(ed.x1, ed.x2, K, frz, *extra)
+        self.law = ca.Function(
+            self.name, [*ed.inputs, tau_max, K, *extra], [tau, K_next_x, s_x, ed.x1, saturated],
+            [*ed.IN_NAMES, "tau_max", "K_hat", *extra_names],
+            ["tau", "K_next", "s", "x1", "saturated"],
+        )
+        self._fast = FastFunction(self.law)
+        self._K0 = np.full(3, self._K_init())
+        self.K_hat = self._K0.copy()
+        self._keys = ([f"s_{c}" for c in CHANNELS] + [f"K_{c}" for c in CHANNELS]
+                      + ["saturated"])
+
+    # ------------------------------------------------------------------ subclass hooks
+    def _law(self, x1, x2, K, *extra):  # pragma: no cover - abstract
+        """(a, s) as SX expressions of the error symbols."""
+        raise NotImplementedError
+
+    def _adapt_gain(self) -> float:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _K_init(self) -> float:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _prepare(self) -> None:
+        """Set up what the law's construction needs (memories); params are validated."""
+
+    def _extra_inputs(self) -> list[tuple[str, int]]:
+        """(name, size) of additional inputs of the law (memories); none by default."""
+        return []
+
+    def _extra_args(self) -> tuple:
+        """Their current numeric values, in order."""
+        return ()
+
+    def _after_step(self, x1: np.ndarray) -> None:
+        """Update memories with this step's error x1."""
+
+    def _reset_memory(self) -> None:
+        """Clear memories."""
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self, *, seed: int | None = None) -> None:
+        """Restore K_hat to its initial value and clear memories (the laws are deterministic)."""
+        self.K_hat = self._K0.copy()
+        self._reset_memory()
+
+    def step(self, obs: Observation) -> Command:
+        tau, K_next, s, x1, sat = self._fast(
+            obs.x, obs.eta_d, obs.eta_d_dot, obs.eta_d_ddot, obs.tau_max, self.K_hat,
+            *self._extra_args(),
+        )
+        K = self.K_hat
+        info = dict(zip(self._keys, (float(s[0]), float(s[1]), float(s[2]),
+                                     float(K[0]), float(K[1]), float(K[2]), float(sat[0]))))
+        self.K_hat = K_next.copy()
+        self._after_step(x1)
+        return Command(tau.copy(), info)
