@@ -18,9 +18,12 @@ RL_CHECK_SEED = 2003
 GP_TRAIN_SEED = 3003
 #: GP held-out validation data.
 GP_VALID_SEED = 3004
+#: Random initial errors of the predefined-time study (benchmarks.predefined_time).
+PREDEFINED_TIME_SEED = 4004
 
 ALL = {
     "EVAL_SEED": EVAL_SEED, "TUNE_SEED": TUNE_SEED, "RL_TRAIN_SEED": RL_TRAIN_SEED,
     "RL_CHECK_SEED": RL_CHECK_SEED, "GP_TRAIN_SEED": GP_TRAIN_SEED, "GP_VALID_SEED": GP_VALID_SEED,
+    "PREDEFINED_TIME_SEED": PREDEFINED_TIME_SEED,
 }
 assert len(set(ALL.values())) == len(ALL)
