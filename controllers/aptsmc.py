@@ -21,13 +21,24 @@ Choosing sigma with the period in mind
 --------------------------------------
 Inside |x| <= sigma zeta is linear with slope
 ``pi / (2 k1 T1 sqrt(a1 b1)) (2^(k1/2) a1 r1 + 2 sqrt(a1 b1))``, r1 = (1 + k1) sigma^-k1: about
-95 1/s at the nominal gains and sigma = 1e-3, 180 1/s at 1e-4, 350 1/s at 1e-5. The sliding
-motion x1_dot = -zeta(x1), sampled at h, is an explicit-Euler-like recursion that oscillates once
-slope * h > 2 (h = 0.01 s: sigma below about 1e-4). sigma therefore has a lower limit set by
-the period, not by the theory ("arbitrarily small"). Far above that limit it trades noise
-amplification (the slope multiplies position noise into s) against the size of the
-neighbourhood; the default comes from the tuning run (``results/tuning/``), see
-:data:`TUNED`. :func:`inner_slope` gives the slope for any parameters.
+95 1/s at the nominal gains and sigma = 1e-3, 180 1/s at 1e-4, 350 1/s at 1e-5
+(:func:`inner_slope`). The sliding motion x1_dot = -zeta(x1), sampled at h, is an
+explicit-Euler-like recursion that oscillates once slope * h > 2; the whole sampled loop
+(surface and reaching law together) rings earlier: at h = 0.01 s it settles cleanly for
+sigma >= 1e-3 (slope * h <= 0.95), rings for seconds at 1e-4 (1.8) and no longer stays inside
+sigma below about 3e-5 (``results/predefined_time/``, sigma sweep). So sigma has a lower limit set
+by the period, not by the theory ("arbitrarily small"); the tuning box is [1e-3, 0.1] (the upper
+end the scenarios' 0.1 m settling band) and the default is the tuning run's choice
+(:data:`TUNED`).
+
+Sensor noise
+------------
+Whatever sigma, zeta's slope near 0 is at least pi / (k1 T1) ~ 10.5 1/s (its linear term alone)
+(about 20-30 1/s in practice) at the nominal T1 = 1 s, and it multiplies the position noise into
+s; xi then multiplies s by another ~10 1/s plus the |s|^(1-k2) term of infinite slope at 0. With
+1 cm position noise (``sports-boundary-v1``) the commanded force is tens of newtons of noise, far
+beyond CyberShip II's 2 N: the command saturates on almost every step. This is a property of
+the article's gains on this vessel, not of the implementation; ``results/tuning/`` quantifies it.
 
 References
 ----------

@@ -1,0 +1,365 @@
+"""Fair gain tuning of the sliding-mode family: ``python -m benchmarks.tune``.
+
+One procedure and one budget for every controller (APTSMC, ASMC, NFTSMC, FSMC):
+
+1. Stage 1 - a Latin-hypercube sample (scipy.stats.qmc, seeded) of ``--candidates`` points in
+   each controller's search box (log-uniform for gains), plus the hand-set starting point as
+   candidate 0, each scored on the same ``--trials`` tuning trials.
+2. Stage 2 - the ``--refine`` best candidates are scored on ``--refine-trials`` further trials;
+   the winner is the best mean score over all its trials.
+
+Objective (lower is better), per trial, averaged:
+``e_rms [m] + W_CH * J_ch [N/s]`` with ``W_CH = 1e-3 m s / N``: 1 N/s of chattering (total
+variation of the applied force per second, ``usvopt.metrics.chattering``) costs as much as 1 mm
+of RMS error; a failed trial scores ``FAIL_SCORE``.
+
+Scenario: ``sports-boundary-v1`` with ``obstacles=None`` (tracking only; avoidance is a separate
+layer, so the obstacle layout, which the avoidance engineer may still refine, does not enter),
+waves, bias, current, sensor noise, plant perturbation and actuator saturation as registered.
+Trials come from ``benchmarks.seeds.TUNE_SEED`` only (indices 0.. for stage 1, the next ones
+for stage 2); Table 5's ``EVAL_SEED`` is never touched.
+
+What is tuned: each baseline's gains and boundary layer; for APTSMC only what the article leaves
+open (b, sigma, phi), its T1 = T2 = 1, k1 = k2 = 0.3, a1 = a2 = 2, b1 = b2 = 1 stay at the
+article's nominal. All share the options at their defaults (sat boundary layer, freeze while
+saturated, K_max). NFTSMC and FSMC keep the standard fixed switching gain (gamma = 0) and tune K.
+
+Writes ``--out`` (default ``results/tuning/``): ``config.json`` (command, seeds, budget, search
+spaces, scenario fingerprint, versions, git revision, winners and scores), ``evals.jsonl``
+(every (candidate, trial) evaluation; a rerun skips those already there), ``summary.md``; and
+with ``--write-defaults`` the winners to ``controllers/data/<name>.json``, which the
+controllers load as their defaults.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import multiprocessing as mp
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks import seeds
+from benchmarks._smc_common import run_info, write_json
+
+__all__ = ["SPACES", "BASE", "HAND", "W_CH", "FAIL_SCORE", "score", "main", "build_parser",
+           "candidates", "scenario"]
+
+#: Weight of J_ch in the objective [m s / N].
+W_CH = 1e-3
+#: Score of a failed (diverged, non-finite) trial [m].
+FAIL_SCORE = 10.0
+SCENARIO_ID = "sports-boundary-v1"
+
+#: Search boxes: name -> {param: (low, high, scale)}; scale "log" or "lin".
+SPACES: dict[str, dict[str, tuple[float, float, str]]] = {
+    # sigma: from 1e-3 (inner slope * dt ~ 0.95, below the sampling limit 2 with margin) to the
+    # scenario's settling band 0.1 m (a wider neighbourhood would make Theorem 1 vacuous for T_s).
+    "aptsmc": {"b": (0.01, 10.0, "log"), "sigma": (1e-3, 0.1, "log"), "phi": (1e-3, 1.0, "log")},
+    "asmc": {"lam": (0.1, 3.0, "log"), "k": (0.1, 10.0, "log"), "gamma": (0.01, 10.0, "log"),
+             "phi": (1e-3, 1.0, "log")},
+    "nftsmc": {"alpha": (0.1, 10.0, "log"), "beta": (0.1, 10.0, "log"), "g2": (1.1, 1.9, "lin"),
+               "k1": (0.1, 10.0, "log"), "k2": (0.01, 1.0, "log"), "K": (1e-3, 0.3, "log"),
+               "phi": (1e-3, 1.0, "log")},
+    "fsmc": {"l1": (0.1, 3.0, "log"), "l2": (0.01, 3.0, "log"), "alpha": (0.1, 0.9, "lin"),
+             "k": (0.1, 10.0, "log"), "K": (1e-3, 0.3, "log"), "phi": (1e-3, 1.0, "log")},
+}
+
+_OPTIONS = {"boundary": "sat", "adapt_deadzone": 0.0, "adapt_leakage": 0.0, "adapt_freeze": True,
+            "K_max": 0.1, "period_steps": 1}
+
+#: Fixed (not tuned) parameters, given explicitly so a rerun never depends on earlier winners.
+BASE: dict[str, dict] = {
+    "aptsmc": {"T1": 1.0, "T2": 1.0, "k1": 0.3, "k2": 0.3, "a1": 2.0, "a2": 2.0, "b1": 1.0,
+               "b2": 1.0, "K0": 0.0, **_OPTIONS},
+    "asmc": {"K0": 0.0, **_OPTIONS},
+    "nftsmc": {"g1": 2.0, "rho": 0.5, "gamma": 0.0, **_OPTIONS},
+    "fsmc": {"gamma": 0.0, "memory": 5.0, **_OPTIONS},
+}
+
+#: Predefined-time constants T1 = T2 of the APTSMC diagnostic (not used for the defaults).
+DIAGNOSTIC_T = (1.0, 2.0, 5.0, 10.0, 20.0)
+
+#: Hand-set starting points (candidate 0).
+HAND: dict[str, dict] = {
+    "aptsmc": {"b": 0.1, "sigma": 0.01, "phi": 0.05},
+    "asmc": {"lam": 0.5, "k": 1.0, "gamma": 0.1, "phi": 0.05},
+    "nftsmc": {"alpha": 1.0, "beta": 1.0, "g2": 1.5, "k1": 0.5, "k2": 0.1, "K": 0.01, "phi": 0.05},
+    "fsmc": {"l1": 0.5, "l2": 0.1, "alpha": 0.5, "k": 1.0, "K": 0.01, "phi": 0.05},
+}
+
+
+def scenario(duration: float | None = None):
+    """The tuning scenario (obstacles removed; optionally shortened)."""
+    from usvopt import scenarios
+
+    kw = {"obstacles": None}
+    if duration is not None:
+        kw["duration"] = duration
+    return scenarios.make(SCENARIO_ID, **kw)
+
+
+def candidates(name: str, n: int, seed: int) -> list[dict]:
+    """Candidate 0 (hand-set) plus ``n`` Latin-hypercube points of ``SPACES[name]``."""
+    from scipy.stats import qmc
+
+    space = SPACES[name]
+    keys = list(space)
+    # One stream per controller, derived from the root seed (adding a controller changes none).
+    sub = int.from_bytes(hashlib.sha256(name.encode()).digest()[:4], "little")
+    u = qmc.LatinHypercube(d=len(keys), seed=np.random.default_rng([seed, sub])).random(n)
+    out = [dict(HAND[name])]
+    for row in u:
+        c = {}
+        for k, ui in zip(keys, row):
+            lo, hi, scale = space[k]
+            v = lo * (hi / lo) ** ui if scale == "log" else lo + (hi - lo) * ui
+            c[k] = float(f"{v:.4g}")
+        out.append(c)
+    return out
+
+
+def score(m: dict | None) -> float:
+    """Objective of one trial's metrics (None: failed)."""
+    if m is None or not all(math.isfinite(m[k]) for k in ("e_rms", "j_ch")):
+        return FAIL_SCORE
+    return float(m["e_rms"] + W_CH * m["j_ch"])
+
+
+_SC_CACHE: dict = {}
+
+
+def _evaluate(task: tuple) -> dict:
+    """Worker: one (controller, params, trial) run -> metrics record."""
+    import controllers
+    from usvopt import metrics
+    from usvopt.model import VesselModel
+    from usvopt.simulate import simulate
+
+    name, cid, params, index, duration = task
+    sc = _SC_CACHE.get(duration)
+    if sc is None:
+        sc = _SC_CACHE[duration] = scenario(duration)
+    t0 = time.perf_counter()
+    ctrl = controllers.make(name, VesselModel(), sc.dt, **params)
+    res = simulate(sc, ctrl, seed=seeds.TUNE_SEED, index=index)
+    m = metrics.evaluate(res, sc) if res.ok else None
+    return {"controller": name, "candidate": cid, "key": _key(name, params, index, duration),
+            "index": index, "params": params, "status": res.status,
+            "metrics": None if m is None else {k: m[k] for k in ("e_rms", "e_max", "ts", "j_ch", "j_tau", "compute_ms_mean")},
+            "score": score(m), "wall_s": time.perf_counter() - t0}
+
+
+def code_hash() -> str:
+    """Hash of the library and controller sources: cached evaluations of other code are redone."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for f in sorted([*root.glob("usvopt/*.py"), *root.glob("controllers/*.py")]):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
+_CODE = code_hash()
+
+
+def _key(name: str, params: dict, index: int, duration: float | None) -> str:
+    blob = json.dumps([name, params, index, duration, _CODE], sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m benchmarks.tune", description=__doc__.split("\n")[0])
+    p.add_argument("--controllers", default="aptsmc,asmc,nftsmc,fsmc",
+                   help="comma-separated subset of: " + ", ".join(SPACES))
+    p.add_argument("--candidates", type=int, default=40, help="Latin-hypercube points per controller")
+    p.add_argument("--trials", type=int, default=3, help="tuning trials per candidate (stage 1)")
+    p.add_argument("--refine", type=int, default=5, help="best candidates re-scored in stage 2")
+    p.add_argument("--refine-trials", type=int, default=6, help="extra trials per refined candidate")
+    p.add_argument("--duration", type=float, default=None, help="shorten the scenario [s]")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--out", default="results/tuning")
+    p.add_argument("--write-defaults", action="store_true",
+                   help="write the winners to controllers/data/<name>.json (the controllers' defaults)")
+    p.add_argument("--quick", action="store_true",
+                   help="smoke run: 2 candidates x 1 trial, 1 refined x 1 trial, 10 s scenario")
+    return p
+
+
+def _run(tasks, workers, done, log_path):
+    """Evaluate tasks not in ``done`` (dict key -> record), appending each to the log."""
+    todo = [t for t in tasks if _key(t[0], t[2], t[3], t[4]) not in done]
+    if not todo:
+        return
+    with open(log_path, "a") as log:
+        if workers > 1:
+            with mp.get_context("fork").Pool(workers) as pool:
+                for rec in pool.imap_unordered(_evaluate, todo):
+                    done[rec["key"]] = rec
+                    log.write(json.dumps(rec) + "\n")
+                    log.flush()
+        else:
+            for t in todo:
+                rec = _evaluate(t)
+                done[rec["key"]] = rec
+                log.write(json.dumps(rec) + "\n")
+                log.flush()
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+    bad = [n for n in names if n not in SPACES]
+    if bad:
+        parser.exit(2, f"tune: unknown controller {bad[0]!r}; choose from {', '.join(SPACES)}\n")
+    if args.quick:
+        args.candidates, args.trials, args.refine, args.refine_trials = 2, 1, 1, 1
+        args.duration = args.duration or 10.0
+    for flag in ("candidates", "trials", "refine", "refine_trials", "workers"):
+        if getattr(args, flag) < (0 if flag == "refine_trials" else 1):
+            parser.exit(2, f"tune: --{flag.replace('_', '-')} must be a positive integer\n")
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    log_path = out / "evals.jsonl"
+    done: dict[str, dict] = {}
+    if log_path.exists():
+        for line in log_path.read_text().splitlines():
+            if line.strip():
+                rec = json.loads(line)
+                done[rec["key"]] = rec
+
+    t_start = time.perf_counter()
+    info = run_info("benchmarks.tune", argv)      # git revision of the code being tuned
+    stage1 = list(range(args.trials))
+    stage2 = list(range(args.trials, args.trials + args.refine_trials))
+    cands = {n: candidates(n, args.candidates, seeds.TUNE_SEED) for n in names}
+    full = {n: [{**BASE[n], **c} for c in cands[n]] for n in names}
+    tasks = [(n, i, p, k, args.duration) for n in names for i, p in enumerate(full[n]) for k in stage1]
+    _run(tasks, args.workers, done, log_path)
+
+    def mean_score(n, i, trials):
+        return float(np.mean([done[_key(n, full[n][i], k, args.duration)]["score"] for k in trials]))
+
+    best = {}
+    for n in names:
+        s1 = [mean_score(n, i, stage1) for i in range(len(full[n]))]
+        best[n] = [int(i) for i in np.argsort(s1, kind="stable")[:args.refine]]
+    tasks = [(n, i, full[n][i], k, args.duration) for n in names for i in best[n] for k in stage2]
+    _run(tasks, args.workers, done, log_path)
+
+    summary = {}
+    for n in names:
+        allk = stage1 + stage2
+        ranked = sorted(best[n], key=lambda i: (mean_score(n, i, allk), i))
+        win = ranked[0]
+        recs = [done[_key(n, full[n][win], k, args.duration)] for k in allk]
+        ok = [r["metrics"] for r in recs if r["metrics"] is not None]
+        summary[n] = {
+            "winner": win, "params": cands[n][win], "full_params": full[n][win],
+            "score": mean_score(n, win, allk),
+            "hand_score_stage1": mean_score(n, 0, stage1),
+            "stage1_scores": [mean_score(n, i, stage1) for i in range(len(full[n]))],
+            "refined": {str(i): mean_score(n, i, allk) for i in best[n]},
+            "failed_trials": sum(r["metrics"] is None for r in recs),
+            "mean_metrics": {k: float(np.nanmean([m[k] for m in ok])) for k in ("e_rms", "e_max", "ts", "j_ch")} if ok else {},
+        }
+    diagnostic = {}
+    if "aptsmc" in names and not args.quick:
+        # How far the article's T1 = T2 = 1 is from what the tuning scenario would pick: the
+        # winner with T1 = T2 = T on the stage-1 trials. Reported only; the defaults keep T = 1.
+        win = full["aptsmc"][summary["aptsmc"]["winner"]]
+        diag = {T: {**win, "T1": T, "T2": T} for T in DIAGNOSTIC_T}
+        _run([("aptsmc", -1, p, k, args.duration) for p in diag.values() for k in stage1],
+             args.workers, done, log_path)
+        for T, p in diag.items():
+            recs = [done[_key("aptsmc", p, k, args.duration)] for k in stage1]
+            ok = [r["metrics"] for r in recs if r["metrics"] is not None]
+            diagnostic[str(T)] = {"score": float(np.mean([r["score"] for r in recs])),
+                                  **({k: float(np.nanmean([m[k] for m in ok])) for k in ("e_rms", "ts", "j_ch")} if ok else {})}
+    wall = time.perf_counter() - t_start
+
+    sc = scenario(args.duration)
+    config = {
+        **info,
+        "seed": {"TUNE_SEED": seeds.TUNE_SEED, "stage1_trials": stage1, "stage2_trials": stage2},
+        "budget": {"candidates": args.candidates + 1, "trials": args.trials, "refine": args.refine,
+                   "refine_trials": args.refine_trials, "workers": args.workers,
+                   "runs_per_controller": (args.candidates + 1) * args.trials + args.refine * args.refine_trials},
+        "objective": f"mean over trials of e_rms + {W_CH:g} * j_ch; failed trial = {FAIL_SCORE:g}",
+        "scenario": {"id": SCENARIO_ID, "overrides": {"obstacles": None, "duration": args.duration},
+                     "fingerprint": sc.fingerprint()},
+        "spaces": SPACES, "base": {n: BASE[n] for n in names}, "hand": {n: HAND[n] for n in names},
+        "results": summary, "aptsmc_T_diagnostic": diagnostic, "code_hash": _CODE,
+        "wall_time_s": wall,
+    }
+    write_json(out / "config.json", config)
+    _write_summary(out / "summary.md", config, names)
+    if args.write_defaults:
+        data = Path(__file__).resolve().parents[1] / "controllers" / "data"
+        for n in names:
+            write_json(data / f"{n}.json", {
+                "controller": n, "params": summary[n]["params"],
+                "source": "python -m benchmarks.tune (results/tuning/config.json)",
+                "score": summary[n]["score"], "git_revision": config["git_revision"],
+            })
+    for n in names:
+        print(f"{n}: winner {summary[n]['winner']} {summary[n]['params']} score {summary[n]['score']:.4f} "
+              f"(hand {summary[n]['hand_score_stage1']:.4f})")
+    print(f"wrote {out} in {wall:.0f} s")
+    return 0
+
+
+def _write_summary(path: Path, cfg: dict, names: list[str]) -> None:
+    b = cfg["budget"]
+    lines = [
+        "# Gain tuning of the sliding-mode family",
+        "",
+        f"Command: `{cfg['command']}` (git {cfg['git_revision']}, {cfg['wall_time_s']:.0f} s wall "
+        "on a shared 2-core machine).",
+        "",
+        f"Scenario `{cfg['scenario']['id']}` (fingerprint {cfg['scenario']['fingerprint']}) without "
+        "obstacles: tracking only, so a later refinement of the obstacle layout does not affect it. "
+        f"Trials from TUNE_SEED = {cfg['seed']['TUNE_SEED']} only: stage 1 indices "
+        f"{cfg['seed']['stage1_trials']}, stage 2 indices {cfg['seed']['stage2_trials']}.",
+        "",
+        f"Budget, the same for every controller: {b['candidates']} candidates (hand-set start + "
+        f"{b['candidates'] - 1} Latin-hypercube points) x {b['trials']} trials, then the best "
+        f"{b['refine']} x {b['refine_trials']} more trials ({b['runs_per_controller']} runs each).",
+        "",
+        f"Objective: {cfg['objective']} (lower is better).",
+        "",
+        "| controller | tuned parameters | score | hand-set score (stage 1) | e_rms [m] | e_max [m] | T_s [s] | J_ch [N/s] | failed trials |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for n in names:
+        r = cfg["results"][n]
+        mm = r["mean_metrics"]
+        par = ", ".join(f"{k} = {v:g}" for k, v in r["params"].items())
+        lines.append(
+            f"| {n} | {par} | {r['score']:.4f} | {r['hand_score_stage1']:.4f} | "
+            f"{mm.get('e_rms', float('nan')):.4f} | {mm.get('e_max', float('nan')):.3f} | "
+            f"{mm.get('ts', float('nan')):.2f} | {mm.get('j_ch', float('nan')):.1f} | {r['failed_trials']} |"
+        )
+    diag = cfg.get("aptsmc_T_diagnostic") or {}
+    if diag:
+        lines += ["", "Diagnostic (not used for the defaults): APTSMC's winner with T1 = T2 = T on the "
+                  "stage-1 trials, to show how the article's T = 1 s fares on this scenario.", "",
+                  "| T1 = T2 [s] | score | e_rms [m] | T_s [s] | J_ch [N/s] |", "|---|---|---|---|---|"]
+        for T, d in diag.items():
+            lines.append(f"| {float(T):g} | {d['score']:.4f} | {d.get('e_rms', float('nan')):.4f} | "
+                         f"{d.get('ts', float('nan')):.2f} | {d.get('j_ch', float('nan')):.1f} |")
+    lines += ["", "Metrics are means over the winner's stage 1 + stage 2 trials. Search boxes:", ""]
+    for n in names:
+        box = ", ".join(f"{k} in [{lo:g}, {hi:g}] ({sc})" for k, (lo, hi, sc) in cfg["spaces"][n].items())
+        lines.append(f"- {n}: {box}; fixed: " + ", ".join(f"{k} = {v}" for k, v in cfg["base"][n].items()))
+    path.write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
