@@ -58,9 +58,11 @@ SCENARIO_ID = "sports-boundary-v1"
 
 #: Search boxes: name -> {param: (low, high, scale)}; scale "log" or "lin".
 SPACES: dict[str, dict[str, tuple[float, float, str]]] = {
-    # sigma: from 1e-3 (inner slope * dt ~ 0.95, below the sampling limit 2 with margin) to the
+    # sigma: from 1e-2, where zeta's inner slope * dt is 0.53 at T1 = 1 s and 1.06 at T1 = 0.5 s
+    # (the sampled loop rings from about 1.8 on, see results/predefined_time/; the slope scales
+    # with 1 / T1, so the default must survive the Table 4 sweep and the T grid), to the
     # scenario's settling band 0.1 m (a wider neighbourhood would make Theorem 1 vacuous for T_s).
-    "aptsmc": {"b": (0.01, 10.0, "log"), "sigma": (1e-3, 0.1, "log"), "phi": (1e-3, 1.0, "log")},
+    "aptsmc": {"b": (0.01, 10.0, "log"), "sigma": (1e-2, 0.1, "log"), "phi": (1e-3, 1.0, "log")},
     "asmc": {"lam": (0.1, 3.0, "log"), "k": (0.1, 10.0, "log"), "gamma": (0.01, 10.0, "log"),
              "phi": (1e-3, 1.0, "log")},
     "nftsmc": {"alpha": (0.1, 10.0, "log"), "beta": (0.1, 10.0, "log"), "g2": (1.1, 1.9, "lin"),
@@ -87,7 +89,7 @@ DIAGNOSTIC_T = (1.0, 2.0, 5.0, 10.0, 20.0)
 
 #: Hand-set starting points (candidate 0).
 HAND: dict[str, dict] = {
-    "aptsmc": {"b": 0.1, "sigma": 0.01, "phi": 0.05},
+    "aptsmc": {"b": 0.1, "sigma": 0.02, "phi": 0.05},
     "asmc": {"lam": 0.5, "k": 1.0, "gamma": 0.1, "phi": 0.05},
     "nftsmc": {"alpha": 1.0, "beta": 1.0, "g2": 1.5, "k1": 0.5, "k2": 0.1, "K": 0.01, "phi": 0.05},
     "fsmc": {"l1": 0.5, "l2": 0.1, "alpha": 0.5, "k": 1.0, "K": 0.01, "phi": 0.05},

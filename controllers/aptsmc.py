@@ -27,9 +27,10 @@ explicit-Euler-like recursion that oscillates once slope * h > 2; the whole samp
 (surface and reaching law together) rings earlier: at h = 0.01 s it settles cleanly for
 sigma >= 1e-3 (slope * h <= 0.95), rings for seconds at 1e-4 (1.8) and no longer stays inside
 sigma below about 3e-5 (``results/predefined_time/``, sigma sweep). So sigma has a lower limit set
-by the period, not by the theory ("arbitrarily small"); the tuning box is [1e-3, 0.1] (the upper
-end the scenarios' 0.1 m settling band) and the default is the tuning run's choice
-(:data:`TUNED`).
+by the period, not by the theory ("arbitrarily small"). As the slope scales with 1 / T1, the
+tuning box is [1e-2, 0.1]: slope * h <= 1.06 down to T1 = 0.5 s (the upper end is the scenarios'
+0.1 m settling band), and the default is the tuning run's choice (:data:`TUNED`). The same
+sampling limit bounds T1 and T2 from below: at h = 0.01 s, T1 = T2 = 0.3 s no longer settles.
 
 Sensor noise
 ------------
@@ -131,7 +132,7 @@ class APTSMCParams(SMCOptions):
     b1: float = 1.0
     b2: float = 1.0
     b: float = TUNED.get("b", 0.1)
-    sigma: float = TUNED.get("sigma", 0.01)
+    sigma: float = TUNED.get("sigma", 0.02)
     K0: float = 0.0
     phi: float = TUNED.get("phi", 0.05)
 
