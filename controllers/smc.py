@@ -30,7 +30,8 @@ Practical options, shared by the four controllers (all fields of :class:`SMCOpti
     saturated actuator cannot realise a larger switching gain, so integrating it only winds it
     up (the anti-windup of integral action).
 ``K_max``
-    Projection of K_hat onto [0, K_max] (None: unbounded, the bare form).
+    Projection of K_hat onto [0, max(K_max, K_init)] (None: unbounded, the bare form): it bounds
+    what adaptation adds and never cuts a fixed gain set above it.
 
 The bare form of the article (or of DESIGN.md's baselines) is ``boundary="none",
 adapt_deadzone=0, adapt_leakage=0, adapt_freeze=False, K_max=None``; :data:`BARE` holds it.
@@ -113,7 +114,7 @@ def adapt_update(K, s, frozen, *, gain: float, K_init: float, h: float, deadzone
     """One forward-Euler step of the adaptive switching gain, elementwise.
 
     K_hat_dot = gain |s| [|s| > deadzone] - leakage (K_hat - K_init), held at zero while
-    ``frozen`` is 1, and K_next projected onto [0, K_max].
+    ``frozen`` is 1, and K_next projected onto [0, max(K_max, K_init)].
 
     Parameters
     ----------
@@ -138,7 +139,8 @@ def adapt_update(K, s, frozen, *, gain: float, K_init: float, h: float, deadzone
     K_next = K + h * (1.0 - frozen) * K_dot
     K_next = ca.fmax(K_next, 0.0)
     if K_max is not None:
-        K_next = ca.fmin(K_next, K_max)
+        # The bound limits what adaptation adds; it never cuts a larger initial (or fixed) gain.
+        K_next = ca.fmin(K_next, max(K_max, K_init))
     return K_next
 
 
@@ -159,9 +161,11 @@ class SMCOptions:
     adapt_freeze : bool
         Hold the switching gain while the command saturates the plant.
     K_max : float or None
-        Upper bound of the switching gain [m/s^2, rad/s^2]; None for unbounded. The default
-        0.1 is about the surge thruster's authority (2 N / 25.8 kg = 0.078 m/s^2): a larger
-        switching gain cannot be realised by CyberShip II's actuators anyway.
+        Upper bound of the adapted switching gain [m/s^2, rad/s^2]; None for unbounded. The
+        default 0.1 is of the order of CyberShip II's translational authority (surge
+        2 N / 25.8 kg = 0.078 m/s^2, sway 1.5 N / 33.8 kg = 0.044 m/s^2; yaw 0.54 rad/s^2):
+        a larger switching gain could not be realised, and adaptation driven by noise stops
+        there (with ``adapt_freeze`` it also stops where the command saturates).
     period_steps : int
         Control period in scenario base steps (1: every base step, 100 Hz at dt = 0.01 s:
         the laws are continuous-time designs, and the fastest rate keeps the sampling-induced

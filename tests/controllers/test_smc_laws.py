@@ -273,6 +273,10 @@ def test_K_max_projection():
     c = ASMC(MODEL, DT, gamma=1e4, K_max=0.07, adapt_freeze=False)
     _, _, K = c.error_law(np.ones(3), np.ones(3), np.zeros(3), 0.0)
     np.testing.assert_allclose(np.asarray(K).ravel(), 0.07)
+    # A fixed switching gain above K_max is not cut by the projection.
+    f = NFTSMC(MODEL, DT, K=0.25, gamma=0.0, K_max=0.1)
+    _, _, K = f.error_law(np.ones(3), np.ones(3), np.full(3, 0.25), 0.0)
+    np.testing.assert_allclose(np.asarray(K).ravel(), 0.25)
 
 
 @pytest.mark.parametrize("boundary, expect", [("none", [-1, 0, 1, 1]), ("sat", [-1, 0, 0.5, 1]),
