@@ -6,8 +6,8 @@ tracking error of APTSMC reaches the sigma-neighbourhood of the origin within T1
 Settling time, as measured here: the first sample time t_k after which the error vector stays
 in the sigma-neighbourhood, ``max(|e_x|, |e_y|, |e_psi|) <= sigma`` (infinity norm over the
 three channels, [m, m, rad], the heading error wrapped; sigma the controller's switching
-radius, per channel as in the theorem), for every later sample up to the horizon. NaN if the
-error is outside at the horizon. Samples are at the base period dt = 0.01 s, so a measured
+radius, per channel as in the theorem), for every later sample up to the horizon, and for at
+least the last :data:`HOLD` second of it. NaN (not settled) otherwise. Samples are at the base period dt = 0.01 s, so a measured
 time can exceed the continuous one by up to one period: tests compare with the bound + dt.
 
 Studies (all with APTSMC's default options unless "bare"):
@@ -44,7 +44,11 @@ from benchmarks import seeds
 from benchmarks._smc_common import run_info, write_json
 
 __all__ = ["error_loop", "settling_times", "draw_initial", "vessel_settling", "main",
-           "build_parser", "bound", "sharp_bound"]
+           "build_parser", "bound", "sharp_bound", "HOLD"]
+
+#: The error must stay inside sigma for at least this long before the horizon ends [s]; every
+#: horizon is at least the claimed bound + HOLD.
+HOLD = 1.0
 
 
 def bound(T1: float, T2: float) -> float:
@@ -118,7 +122,7 @@ def error_loop(ctrl, x1_0: np.ndarray, x2_0: np.ndarray, horizon: float) -> tupl
     return np.arange(n + 1) * h, X1
 
 
-def settling_times(t: np.ndarray, X1: np.ndarray, radius: float) -> np.ndarray:
+def settling_times(t: np.ndarray, X1: np.ndarray, radius: float, hold: float = 0.0) -> np.ndarray:
     """First time after which max_i |x1_i| <= radius up to the end, per trial (NaN if never).
 
     Parameters
@@ -126,6 +130,9 @@ def settling_times(t: np.ndarray, X1: np.ndarray, radius: float) -> np.ndarray:
     t : ndarray (n + 1,)
     X1 : ndarray (n + 1, 3, N) or (n + 1, 3)
     radius : float
+    hold : float
+        Minimum time [s] the error must then stay inside before the end of the horizon; a
+        later entry counts as not settled (NaN), so chattering in and out is never "settled".
     """
     X1 = X1 if X1.ndim == 3 else X1[..., None]
     out = np.max(np.abs(X1), axis=1) > radius           # (n + 1, N)
@@ -138,6 +145,7 @@ def settling_times(t: np.ndarray, X1: np.ndarray, radius: float) -> np.ndarray:
             ts[j] = np.nan
         else:
             ts[j] = t[idx[-1] + 1]
+    ts[ts > t[-1] - hold + 1e-9] = np.nan
     return ts
 
 
@@ -176,7 +184,7 @@ def vessel_settling(params: dict, x1_0: np.ndarray, horizon: float, *, disturban
         res = simulate(sc, controllers.make("aptsmc", model, sc.dt, **params),
                        seed=seeds.PREDEFINED_TIME_SEED, index=j)
         e = np.c_[res.x[:, :2] - res.eta_d[:, :2], wrap(res.x[:, 2] - res.eta_d[:, 2])]
-        out["ts"].append(float(settling_times(res.t, e, sigma)[0]) if res.ok else float("nan"))
+        out["ts"].append(float(settling_times(res.t, e, sigma, HOLD)[0]) if res.ok else float("nan"))
         out["peak_tau"].append(float(np.max(np.abs(res.tau_cmd))) if len(res.tau_cmd) else float("nan"))
         out["peak_speed"].append(float(np.max(np.hypot(res.x[:, 3], res.x[:, 4]))))
         last = res.t >= res.t[-1] - 1.0
@@ -253,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
             ctrl = controllers.make("aptsmc", model, 0.01, T1=T1, T2=T2, **opts)
             for set_name, (a1, a2) in (("normal", (x1_n, x2_n)), ("extreme", (x1_x, x2_x))):
                 t, X1 = error_loop(ctrl, a1, a2, horizon)
-                ts = settling_times(t, X1, ctrl.params.sigma)
+                ts = settling_times(t, X1, ctrl.params.sigma, HOLD)
                 row[f"{label}_{set_name}_worst"] = _worst(ts)
                 row[f"{label}_{set_name}_median"] = float(np.nanmedian(ts)) if np.any(np.isfinite(ts)) else float("nan")
                 row[f"{label}_{set_name}_settled"] = float(np.mean(np.isfinite(ts)))
@@ -266,7 +274,7 @@ def main(argv: list[str] | None = None) -> int:
         for label, opts in (("default", {}), ("bare", dict(BARE))):
             ctrl = controllers.make("aptsmc", model, 0.01, sigma=sg, **opts)
             t, X1 = error_loop(ctrl, x1_n, x2_n, 2.0 * bound(1.0, 1.0) + 1.0)
-            ts = settling_times(t, X1, sg)
+            ts = settling_times(t, X1, sg, HOLD)
             tail = np.max(np.abs(X1[t >= t[-1] - 1.0]), axis=(0, 1))
             sweep.append({"sigma": sg, "options": label, "slope_dt": inner_slope(sigma=sg) * 0.01,
                           "worst": _worst(ts), "settled": float(np.mean(np.isfinite(ts))),
@@ -285,6 +293,7 @@ def main(argv: list[str] | None = None) -> int:
                        "failed": sum(s != "ok" for s in r["status"])})
         if (T1, T2) == (1.0, 1.0):
             keep["vessel_ts"] = r["ts"]
+            keep["vessel_mag"] = np.max(np.abs(x1_v), axis=0)
     diag = [(T, T) for T in Ts]
     rows_c = []
     for dist in disturbances:
@@ -303,6 +312,7 @@ def main(argv: list[str] | None = None) -> int:
             r = vessel_settling({**p0, **opts, "T1": T1, "T2": T2}, x1_v, args.sat_horizon,
                                saturation=True, n_sub=args.n_sub)
             rows_d.append({"options": label, "T1": T1, "T2": T2, "bound": bound(T1, T2),
+                           "horizon": args.sat_horizon,
                            "worst": _worst(r["ts"]), "median": float(np.nanmedian(r["ts"])) if np.any(np.isfinite(r["ts"])) else float("nan"),
                            "settled": float(np.mean(np.isfinite(r["ts"]))),
                            "final_err_max": float(np.max(r["final_err"])),
@@ -323,7 +333,8 @@ def main(argv: list[str] | None = None) -> int:
                  "pos_max_m": args.pos_max, "rate_max": 1.0, "extreme": "log-uniform 1e-2..1e3",
                  "sat_horizon_s": args.sat_horizon, "dt": 0.01, "vessel_n_sub": args.n_sub},
         "aptsmc_default_params": p0, "bare_options": dict(BARE),
-        "settling": "first sample time after which max(|e_x|, |e_y|, |e_psi|) <= sigma until the horizon",
+        "settling": ("first sample time after which max(|e_x|, |e_y|, |e_psi|) <= sigma until the "
+                     f"horizon, and for at least the last {HOLD:g} s of it"),
         "wall_time_s": wall,
     }
     write_json(out / "config.json", config)
@@ -356,9 +367,13 @@ def _plot(path, rows_a, sweep, keep, sigma):
 
     t, X1, ts, x1_0 = keep["normal"]
     mag = np.max(np.abs(x1_0), axis=0)
-    ax[0, 1].semilogx(mag, ts, ".", ms=3, label="error dynamics, |e| <= 5 m")
     t_x, _, ts_x, x1_x = keep["extreme"]
-    ax[0, 1].semilogx(np.max(np.abs(x1_x), axis=0), ts_x, ".", ms=3, label="error dynamics, extreme")
+    ax[0, 1].semilogx(np.max(np.abs(x1_x), axis=0), ts_x, ".", ms=3, color="tab:orange",
+                      label="error dynamics, extreme set")
+    ax[0, 1].semilogx(mag, ts, ".", ms=3, color="tab:blue", label="error dynamics, |e| <= 5 m")
+    if "vessel_ts" in keep:
+        ax[0, 1].semilogx(keep["vessel_mag"], keep["vessel_ts"], "k^", ms=5, mfc="none",
+                          label="CyberShip II plant (B)")
     ax[0, 1].axhline(3.0, color="k", ls="--", lw=1, label="T1 + 2 T2 = 3 s")
     ax[0, 1].axhline(sharp_bound(1, 1), color="k", ls=":", lw=1, label="2 (T1 + T2) / pi")
     ax[0, 1].set_xlabel("initial error max(|e_x|, |e_y|, |e_psi|) [m or rad]")
@@ -372,6 +387,7 @@ def _plot(path, rows_a, sweep, keep, sigma):
     ax[1, 0].axhline(sigma, color="k", ls="--", lw=1, label=f"sigma = {sigma:g}")
     ax[1, 0].axvline(3.0, color="r", ls="--", lw=1, label="T1 + 2 T2")
     ax[1, 0].set_ylim(1e-8, 20)
+    ax[1, 0].set_xlim(0, 3.5)
     ax[1, 0].set_xlabel("t [s]")
     ax[1, 0].set_ylabel("max(|e_x|, |e_y|, |e_psi|) [m or rad]")
     ax[1, 0].set_title("A: 30 error trajectories, T1 = T2 = 1")
@@ -396,6 +412,56 @@ def _plot(path, rows_a, sweep, keep, sigma):
     fig.savefig(path, dpi=120)
 
 
+def _findings(s) -> list[str]:
+    """The headline numbers, computed from the summary (so the text cannot drift from them)."""
+    A = s["A_error_dynamics"]
+    r = max(A, key=lambda r: r["default_normal_worst"] / r["bound"])
+    rx = max(A, key=lambda r: (r["default_extreme_worst"] if np.isfinite(r["default_extreme_worst"]) else 0) / r["bound"])
+    all_a = all(r["default_normal_settled"] == 1.0 and r["default_extreme_settled"] == 1.0 for r in A)
+    bare_bad = [f"({q['T1']:g}, {q['T2']:g})" for q in A if q["bare_extreme_settled"] < 1.0]
+    bare_normal_ok = all(q["bare_normal_settled"] == 1.0 for q in A)
+    worst_both = [(max(q["default_normal_worst"], q["default_extreme_worst"]), q) for q in A]
+    holds = all_a and all(w <= q["bound"] + 0.01 for w, q in worst_both)
+    holds_sharp = all_a and all(w <= q["sharp"] + 0.01 for w, q in worst_both)
+    B = s["B_vessel_nominal"]
+    rb = max(B, key=lambda r: (r["worst"] if np.isfinite(r["worst"]) else np.inf) / r["bound"])
+    C = s["C_vessel_disturbed"]
+    D = s["D_vessel_saturated"]
+    dd = [q for q in D if q["options"] == "default"]
+    db = [q for q in D if q["options"] == "bare"]
+    out = [
+        f"- Nominal error dynamics: {'every' if all_a else 'not every'} trial of the grid settled with the "
+        f"default options. Worst case relative to the bound: {_fmt(r['default_normal_worst'])} s against "
+        f"T1 + 2 T2 = {r['bound']:g} s at (T1, T2) = ({r['T1']:g}, {r['T2']:g}) "
+        f"({r['default_normal_worst'] / r['bound']:.0%} of it) for errors up to 5 m / pi rad; "
+        f"{_fmt(rx['default_extreme_worst'])} s against {rx['bound']:g} s for errors up to 1e3 m. "
+        f"T1 + 2 T2 {'holds' if holds else 'is violated'} on the whole grid (both sets, default options); "
+        f"the sharper 2 (T1 + T2) / pi {'holds' if holds_sharp else 'is violated'} too.",
+        "- The article's bare law (sgn, unbounded K_hat) settles from the normal set "
+        + ("everywhere" if bare_normal_ok else "not everywhere") + "; "
+        + (f"from the extreme set not always, at (T1, T2) = {', '.join(bare_bad)}: K_hat grows with the huge "
+           "initial |s| and its sampled sgn then chatters beyond sigma." if bare_bad else "from the extreme set too."),
+        f"- On the CyberShip II plant (unsaturated) the worst case is {_fmt(rb['worst'])} s against "
+        f"{rb['bound']:g} s at ({rb['T1']:g}, {rb['T2']:g}), bought with commanded forces up to "
+        f"{max(q['peak_tau'] for q in B):.2g} N and speeds up to {max(q['peak_speed'] for q in B):.3g} m/s "
+        "(the actuators give 2 N; the model ship cruises at 0.3 m/s).",
+        "- With disturbance (unsaturated): " + "; ".join(
+            f"{d}: {min(q['settled'] for q in C if q['disturbance'] == d):.0%} to "
+            f"{max(q['settled'] for q in C if q['disturbance'] == d):.0%} of the runs settled, worst "
+            f"{_fmt(max((q['worst'] for q in C if q['disturbance'] == d and np.isfinite(q['worst'])), default=np.nan))} s, "
+            f"final error up to {max(q['final_err_max'] for q in C if q['disturbance'] == d):.1e}"
+            for d in dict.fromkeys(q["disturbance"] for q in C)) + " (no bound is promised).",
+        "- With actuator saturation no bound holds: within "
+        f"{s['D_vessel_saturated'][0].get('horizon', 60):g} s, " + ", ".join(
+            f"{q['settled']:.0%} (T = {q['T1']:g})" for q in dd) + " of the runs settled with the default "
+        "options (median " + ", ".join(_fmt(q["median"], 0) + " s" for q in dd) + "), "
+        + ", ".join(f"{q['settled']:.0%}" for q in db) + " with the bare law (no freeze: K_hat integrates the large |s| of the saturated transient).",
+        "- The sampling period limits sigma from below (sigma sweep) and T1, T2 from below "
+        "(the inner slope scales with 1 / T1).",
+    ]
+    return out
+
+
 def _write_md(path, cfg, s, sigma):
     g = cfg["grid"]
     L = [
@@ -415,21 +481,29 @@ def _write_md(path, cfg, s, sigma):
         "supremum for these zeta and xi (see `sharp_bound`), reached only as the initial error "
         "goes to infinity.",
         "",
+        "## Summary",
+        "",
+        *_findings(s),
+        "",
         f"## A. Nominal error dynamics (the theorem's system), {g['n_error_dynamics']} initial errors per point",
         "",
         f"Initial errors: e_x, e_y uniform in +-{g['pos_max_m']:g} m, e_psi in (-pi, pi], rates in "
         "+-1 m/s (rad/s); extreme: magnitudes log-uniform in 1e-2..1e3. The control is held "
         "over each 0.01 s period. 'bare': boundary = none, no dead-zone/leakage/freeze, K_max = None.",
         "",
-        "| T1 | T2 | T1 + 2 T2 [s] | sharp [s] | worst, default [s] | median, default [s] | worst, extreme [s] | worst, bare [s] | worst, bare extreme [s] | settled (default / bare) |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "Worst and median over the trials that settled; 'settled' is the fraction that did "
+        "(normal / extreme set).",
+        "",
+        "| T1 | T2 | T1 + 2 T2 [s] | sharp [s] | worst, default [s] | median, default [s] | worst, default extreme [s] | settled, default | worst, bare [s] | worst, bare extreme [s] | settled, bare |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in s["A_error_dynamics"]:
         L.append(f"| {r['T1']:g} | {r['T2']:g} | {r['bound']:.2f} | {r['sharp']:.2f} | "
                  f"{_fmt(r['default_normal_worst'])} | {_fmt(r['default_normal_median'])} | "
-                 f"{_fmt(r['default_extreme_worst'])} | {_fmt(r['bare_normal_worst'])} | "
-                 f"{_fmt(r['bare_extreme_worst'])} | "
-                 f"{r['default_normal_settled']:.0%} / {r['bare_normal_settled']:.0%} |")
+                 f"{_fmt(r['default_extreme_worst'])} | "
+                 f"{r['default_normal_settled']:.0%} / {r['default_extreme_settled']:.0%} | "
+                 f"{_fmt(r['bare_normal_worst'])} | {_fmt(r['bare_extreme_worst'])} | "
+                 f"{r['bare_normal_settled']:.0%} / {r['bare_extreme_settled']:.0%} |")
     L += ["", "### sigma sweep (T1 = T2 = 1, normal initial errors)", "",
           "| sigma | options | inner slope * dt | worst settling [s] | settled | max error, last second | median error, last second |",
           "|---|---|---|---|---|---|---|"]
