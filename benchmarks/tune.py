@@ -73,7 +73,7 @@ SPACES: dict[str, dict[str, tuple[float, float, str]]] = {
 }
 
 _OPTIONS = {"boundary": "sat", "adapt_deadzone": 0.0, "adapt_leakage": 0.0, "adapt_freeze": True,
-            "K_max": 0.1, "period_steps": 1}
+            "K_max": [0.1, 0.1, 0.5], "period_steps": 1}
 
 #: Fixed (not tuned) parameters, given explicitly so a rerun never depends on earlier winners.
 BASE: dict[str, dict] = {

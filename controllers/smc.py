@@ -54,7 +54,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from usvopt._validation import check_choice, check_int, check_range
+from usvopt._validation import check_choice, check_int, check_range, check_vector
 from usvopt.errordyn import ErrorDynamics
 from usvopt.fastcall import FastFunction
 from usvopt.interface import Command, Observation
@@ -110,7 +110,7 @@ def switch(s, boundary: str, phi: float):
 
 
 def adapt_update(K, s, frozen, *, gain: float, K_init: float, h: float, deadzone: float,
-                 leakage: float, K_max: float | None):
+                 leakage: float, K_max):
     """One forward-Euler step of the adaptive switching gain, elementwise.
 
     K_hat_dot = gain |s| [|s| > deadzone] - leakage (K_hat - K_init), held at zero while
@@ -140,7 +140,7 @@ def adapt_update(K, s, frozen, *, gain: float, K_init: float, h: float, deadzone
     K_next = ca.fmax(K_next, 0.0)
     if K_max is not None:
         # The bound limits what adaptation adds; it never cuts a larger initial (or fixed) gain.
-        K_next = ca.fmin(K_next, max(K_max, K_init))
+        K_next = ca.fmin(K_next, ca.DM(np.maximum(np.asarray(K_max, dtype=float), K_init)))
     return K_next
 
 
@@ -160,12 +160,13 @@ class SMCOptions:
         Leakage rate of the switching gain towards its initial value [1/s].
     adapt_freeze : bool
         Hold the switching gain while the command saturates the plant.
-    K_max : float or None
-        Upper bound of the adapted switching gain [m/s^2, rad/s^2]; None for unbounded. The
-        default 0.1 is of the order of CyberShip II's translational authority (surge
-        2 N / 25.8 kg = 0.078 m/s^2, sway 1.5 N / 33.8 kg = 0.044 m/s^2; yaw 0.54 rad/s^2):
-        a larger switching gain could not be realised, and adaptation driven by noise stops
-        there (with ``adapt_freeze`` it also stops where the command saturates).
+    K_max : tuple of 3 float, float or None
+        Upper bound of the adapted switching gain per channel [x: m/s^2, y: m/s^2, psi:
+        rad/s^2] (a float applies to all three); None for unbounded. The default
+        (0.1, 0.1, 0.5) follows CyberShip II's acceleration authority (surge 2 N / 25.8 kg =
+        0.078 m/s^2, sway 1.5 N / 33.8 kg = 0.044 m/s^2, yaw 1.5 N m / 2.76 kg m^2 =
+        0.54 rad/s^2): a larger switching gain could not be realised, and adaptation driven by
+        noise stops there (with ``adapt_freeze`` it also stops where the command saturates).
     period_steps : int
         Control period in scenario base steps (1: every base step, 100 Hz at dt = 0.01 s:
         the laws are continuous-time designs, and the fastest rate keeps the sampling-induced
@@ -177,7 +178,7 @@ class SMCOptions:
     adapt_deadzone: float = 0.0
     adapt_leakage: float = 0.0
     adapt_freeze: bool = True
-    K_max: float | None = 0.1
+    K_max: tuple[float, float, float] | float | None = (0.1, 0.1, 0.5)
     period_steps: int = 1
 
     def __post_init__(self):
@@ -190,7 +191,11 @@ class SMCOptions:
                 f"{type(self).__name__}.adapt_freeze must be True or False; got {self.adapt_freeze!r}"
             )
         if self.K_max is not None:
-            check_range(self, "K_max", low=0.0, low_open=True)
+            km = self.K_max
+            if np.ndim(km) == 0:
+                km = (check_range(self, "K_max", low=0.0, low_open=True),) * 3
+            km = check_vector(self, "K_max", km, size=3, low=0.0, low_open=True)
+            object.__setattr__(self, "K_max", tuple(float(v) for v in km))
         check_int(self, "period_steps", low=1)
         # Normalise numbers to plain floats so get_params() round-trips exactly.
         for f in self.__dataclass_fields__.values():

@@ -271,8 +271,12 @@ def test_leakage_bounds_K_under_noise_and_deadzone_ignores_it():
 
 def test_K_max_projection():
     c = ASMC(MODEL, DT, gamma=1e4, K_max=0.07, adapt_freeze=False)
+    assert c.params.K_max == (0.07, 0.07, 0.07)
     _, _, K = c.error_law(np.ones(3), np.ones(3), np.zeros(3), 0.0)
     np.testing.assert_allclose(np.asarray(K).ravel(), 0.07)
+    c = ASMC(MODEL, DT, gamma=1e4, K_max=[0.07, 0.02, 0.4], adapt_freeze=False)
+    _, _, K = c.error_law(np.ones(3), np.ones(3), np.zeros(3), 0.0)
+    np.testing.assert_allclose(np.asarray(K).ravel(), [0.07, 0.02, 0.4])
     # A fixed switching gain above K_max is not cut by the projection.
     f = NFTSMC(MODEL, DT, K=0.25, gamma=0.0, K_max=0.1)
     _, _, K = f.error_law(np.ones(3), np.ones(3), np.full(3, 0.25), 0.0)
@@ -310,6 +314,8 @@ def test_reset_restores_K_and_memory():
     ("asmc", {"lam": 0.0}, r"ASMCParams.lam must be in \(0, inf\); got 0.0"),
     ("asmc", {"phi": 0.0}, r"ASMCParams.phi must be in \(0, inf\); got 0.0"),
     ("asmc", {"K_max": -0.1}, r"ASMCParams.K_max must be in \(0, inf\); got -0.1"),
+    ("asmc", {"K_max": (0.1, 0.0, 0.5)}, r"ASMCParams.K_max\[1\] must be in \(0, inf\); got 0.0"),
+    ("asmc", {"K_max": (0.1, 0.5)}, r"ASMCParams.K_max must have shape \(3,\); got shape \(2,\)"),
     ("asmc", {"adapt_freeze": 1}, r"ASMCParams.adapt_freeze must be True or False; got 1"),
     ("nftsmc", {"g2": 2.0}, r"NFTSMCParams.g2 must be in \(1, 2\); got 2.0"),
     ("nftsmc", {"g1": 1.2, "g2": 1.5}, r"NFTSMCParams.g1 must be in \(1.5, inf\); got 1.2"),
