@@ -215,8 +215,8 @@ def _draw_fig7(runs):
         ratio[tag] = float(np.sqrt(np.mean(ea**2)) / np.sqrt(np.mean(eb**2)))
     cap = (f"Position tracking in x and y and |e|, ASMC vs APTSMC on complex-v1 (same measure as Fig. 4). {t_sat} {t_un} "
            f"The article says ASMC's errors are about three times larger here: the ratio of RMS "
-           f"errors ASMC / APTSMC after t = {TRANSIENT_END:g} s is {ratio['saturated']:.2f} with "
-           f"actuator limits and {ratio['unsaturated']:.2f} without. " + _metric_line(COMPLEX, runs))
+           f"errors ASMC / APTSMC after t = {TRANSIENT_END:g} s is {ratio['saturated']:.3g} with "
+           f"actuator limits and {ratio['unsaturated']:.3g} without. " + _metric_line(COMPLEX, runs))
     return Drawn(fig, cap, {"saturated": n_sat, "unsaturated": n_un, "rms_ratio_after_transient": ratio,
                             **_numbers(COMPLEX, runs)})
 

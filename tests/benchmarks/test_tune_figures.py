@@ -91,3 +91,14 @@ def test_tune_bad_controller_exits_2(capsys):
     with pytest.raises(SystemExit) as e:
         tune.main(["--controllers", "pid"])
     assert e.value.code == 2 and "unknown controller 'pid'" in capsys.readouterr().err
+
+
+def test_smc_timing_cli(capsys):
+    from benchmarks import smc_timing
+
+    assert smc_timing.main(["--controllers", "asmc,fsmc", "--duration", "1"]) == 0
+    out = capsys.readouterr().out
+    assert "| asmc |" in out and "| fsmc |" in out
+    with pytest.raises(SystemExit) as e:
+        smc_timing.main(["--controllers", "pid"])
+    assert e.value.code == 2
