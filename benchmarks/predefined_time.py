@@ -168,6 +168,7 @@ def vessel_settling(params: dict, x1_0: np.ndarray, horizon: float, *, disturban
     from usvopt.angles import wrap
     from usvopt.model import VesselModel
     from usvopt.scenarios import InitialError
+    from usvopt.simulate import simulate
 
     model = VesselModel()
     dist = {"none": None, "wave-v1": scenarios.make("wave-v1").disturbance,
@@ -179,8 +180,6 @@ def vessel_settling(params: dict, x1_0: np.ndarray, horizon: float, *, disturban
         sc = scenarios.make("wave-v1", disturbance=dist, noise=None, saturation=saturation,
                             uncertainty=None, obstacles=None, initial_error=ie, duration=horizon,
                             n_sub=n_sub, divergence_limit=1e6)
-        from usvopt.simulate import simulate
-
         res = simulate(sc, controllers.make("aptsmc", model, sc.dt, **params),
                        seed=seeds.PREDEFINED_TIME_SEED, index=j)
         e = np.c_[res.x[:, :2] - res.eta_d[:, :2], wrap(res.x[:, 2] - res.eta_d[:, 2])]
