@@ -21,10 +21,13 @@ GP_VALID_SEED = 3004
 #: Held-out check of the APF layer's collision avoidance (its parameters were chosen on
 #: TUNE_SEED trials): ``python -m benchmarks.figures_apf --check N`` and the no-collision test.
 APF_CHECK_SEED = 5005
+#: Random initial errors of the predefined-time study (benchmarks.predefined_time).
+PREDEFINED_TIME_SEED = 4004
 
 ALL = {
     "EVAL_SEED": EVAL_SEED, "TUNE_SEED": TUNE_SEED, "RL_TRAIN_SEED": RL_TRAIN_SEED,
     "RL_CHECK_SEED": RL_CHECK_SEED, "GP_TRAIN_SEED": GP_TRAIN_SEED, "GP_VALID_SEED": GP_VALID_SEED,
     "APF_CHECK_SEED": APF_CHECK_SEED,
+    "PREDEFINED_TIME_SEED": PREDEFINED_TIME_SEED,
 }
 assert len(set(ALL.values())) == len(ALL)

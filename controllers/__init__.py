@@ -19,6 +19,14 @@ REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "ctpd-apf": "controllers.apf_wrap:CTPDAPF",
     "nmpc": "controllers.nmpc:NMPC",
     "nmpc-rti": "controllers.nmpc:NMPCRTI",
+    "aptsmc": "controllers.aptsmc:APTSMC",
+    "asmc": "controllers.asmc:ASMC",
+    "nftsmc": "controllers.nftsmc:NFTSMC",
+    "fsmc": "controllers.fsmc:FSMC",
+    "aptsmc-apf": "controllers.apf_wrap:APTSMCAPF",
+    "asmc-apf": "controllers.apf_wrap:ASMCAPF",
+    "nftsmc-apf": "controllers.apf_wrap:NFTSMCAPF",
+    "fsmc-apf": "controllers.apf_wrap:FSMCAPF",
 })
 
 
