@@ -155,7 +155,7 @@ def test_default_sweeps_on_nested_params(tmp_path):
 
 
 BAD = [
-    ([], "is not registered yet"),
+    (["--controller", "nope-apf"], "unknown controller 'nope-apf'"),
     (["--controller", "ctpd"], "no parameter 'tracker.T1'"),
     (["--controller", "ctpd", "--sweep", "x=omega_n"], "--sweep takes LABEL=PATH"),
     (["--controller", "ctpd", "--sweep", "x=nope:1,2"], "no parameter 'nope'"),

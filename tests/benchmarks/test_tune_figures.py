@@ -24,11 +24,13 @@ def _draw(runs):
 FIGURES = (FigureSpec("figtest", "short test figure", (SHORT,), _draw),)
 
 
-def test_registry_holds_figures_3_to_9():
+def test_registry_holds_figures_3_to_11():
     reg = figures.registry()
-    for i in range(3, 10):
+    for i in range(3, 12):
         assert f"fig{i}" in reg
-    assert all(spec.runs for spec in reg.values())
+    assert "apf_gamma" in reg
+    # Fig. 3-9 declare the saved runs they are drawn from (Fig. 10-11 manage their own).
+    assert all(reg[f"fig{i}"].runs for i in range(3, 10))
 
 
 def test_figures_plugin_module_and_run_cache(tmp_path, monkeypatch):
