@@ -18,6 +18,7 @@ REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "ctpd": "controllers.ctpd:CTPD",
     "nmpc": "controllers.nmpc:NMPC",
     "nmpc-rti": "controllers.nmpc:NMPCRTI",
+    "gpmpc": "controllers.gpmpc:GPMPC",
 })
 
 
