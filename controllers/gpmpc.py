@@ -57,7 +57,8 @@ from usvopt.interface import Command, Observation
 
 from .ocp import MPCController, MPCParams, with_residual
 
-__all__ = ["GPMPC", "GPMPCParams", "MODELS", "DATA_DIR", "model_path", "load_model"]
+__all__ = ["GPMPC", "GPMPCParams", "MODELS", "DATA_DIR", "model_path", "model_sha256",
+           "load_model"]
 
 #: Where the committed fitted models live.
 DATA_DIR = Path(__file__).resolve().parent / "data"
@@ -86,6 +87,13 @@ def model_path(name: str) -> Path:
     return stem
 
 
+def model_sha256(stem: Path) -> str:
+    """sha256 of a saved model's arrays, as its JSON records it."""
+    import json
+
+    return str(json.loads(Path(stem).with_suffix(".json").read_text())["arrays_sha256"])
+
+
 def load_model(name: str):
     """Load a :class:`usvopt.gp.GPResidual` by committed name or path."""
     from usvopt.gp import GPResidual
@@ -110,6 +118,11 @@ class GPMPCParams(MPCParams):
     cautious_max : float
         Cap on the added clearance [m] (keeps the tightened problem close to the nominal one
         when the plan leaves the data).
+    gp_model_sha256 : str, optional
+        sha256 of the model's arrays; when given, the loaded model must match it.
+        :meth:`GPMPC.get_params` reports the loaded model's, so a run's parameters (and the
+        benchmark runner's identity hash) pin the exact model, and a retrained model never
+        reuses results of the old one.
     relevance_tol : float
         Features whose ARD length scale makes the kernel vary by less than this fraction
         over the training data are frozen in the OCP's copy of the GP mean
@@ -120,6 +133,7 @@ class GPMPCParams(MPCParams):
 
     solver: str = "ipopt"
     gp_model: str = "table5"
+    gp_model_sha256: str | None = None
     relevance_tol: float = 1e-2
     cautious: bool = False
     cautious_beta: float = 2.0
@@ -127,7 +141,13 @@ class GPMPCParams(MPCParams):
 
     def __post_init__(self):
         super().__post_init__()
-        model_path(self.gp_model)
+        stem = model_path(self.gp_model)
+        if self.gp_model_sha256 is not None:
+            actual = model_sha256(stem)
+            if self.gp_model_sha256 != actual:
+                raise ValueError(
+                    f"GPMPCParams.gp_model_sha256 does not match the model {self.gp_model!r} "
+                    f"(its arrays have sha256 {actual}); got {self.gp_model_sha256!r}")
         if not isinstance(self.cautious, bool):
             raise ValueError(f"GPMPCParams.cautious must be True or False; got {self.cautious!r}")
         check_range(self, "cautious_beta", low=0.0)
@@ -211,6 +231,12 @@ class GPMPC(MPCController):
             lam = 0.5 * (a + c) + ca.sqrt(0.25 * (a - c) ** 2 + b**2)
             out.append(self.params.cautious_beta * ca.sqrt(ca.fmax(lam, 0.0)))
         return FastFunction(ca.Function("gp_margin", [X, U], [ca.vertcat(*out)]))
+
+    def get_params(self) -> dict:
+        """The parameters, with the loaded model's sha256 filled in (see ``gp_model_sha256``)."""
+        p = super().get_params()
+        p["gp_model_sha256"] = model_sha256(model_path(self.params.gp_model))
+        return p
 
     # ------------------------------------------------------------------ telemetry
     def reset(self, *, seed: int | None = None) -> None:

@@ -68,6 +68,16 @@ def test_bad_parameters_are_named():
         G.GPMPC(MODEL, 0.01, cautious_beta=-1.0)
     with pytest.raises(ValueError, match=r"GPMPCParams.cautious must be True or False"):
         G.GPMPC(MODEL, 0.01, cautious=1)
+    with pytest.raises(ValueError, match=r"GPMPCParams.gp_model_sha256 does not match"):
+        G.GPMPC(MODEL, 0.01, gp_model_sha256="0" * 64)
+
+
+def test_get_params_pins_the_model():
+    ctrl = G.GPMPC(MODEL, 0.01, n_obstacles=0, horizon=3)
+    p = ctrl.get_params()
+    assert p["gp_model"] == "table5"
+    assert p["gp_model_sha256"] == G.model_sha256(G.model_path("table5"))
+    assert G.GPMPC(MODEL, 0.01, **p).get_params() == p
 
 
 def test_user_model_by_path(tmp_path):
