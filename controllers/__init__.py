@@ -27,6 +27,7 @@ REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "asmc-apf": "controllers.apf_wrap:ASMCAPF",
     "nftsmc-apf": "controllers.apf_wrap:NFTSMCAPF",
     "fsmc-apf": "controllers.apf_wrap:FSMCAPF",
+    "gpmpc": "controllers.gpmpc:GPMPC",
 })
 
 
