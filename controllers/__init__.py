@@ -16,6 +16,7 @@ __all__ = ["REGISTRY", "TABLE5_ROWS", "make", "resolve", "names", "table5_names"
 #: Stable controller names -> "module:Class".
 REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "ctpd": "controllers.ctpd:CTPD",
+    "rl": "controllers.rl:RL",
 })
 
 

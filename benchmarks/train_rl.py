@@ -1,0 +1,390 @@
+"""Train the RL-based controller with Augmented Random Search (ARS V2-t).
+
+    python -m benchmarks.train_rl [--iterations N] [--seed S] [--jobs J] [--out DIR]
+
+Algorithm: Mania, Guy & Recht, "Simple random search provides a competitive approach to
+reinforcement learning", NeurIPS 2018, Algorithm 2 (V2-t): per iteration, N random directions
+delta_k of the policy weights; each is evaluated at theta + nu delta_k and theta - nu delta_k
+on the same episode; the b directions with the best max(r+, r-) update
+theta += alpha / (b sigma_R) sum_k (r+_k - r-_k) delta_k, sigma_R the std of the 2b returns;
+the features are normalised by the running mean and std of every state visited so far (frozen
+within an iteration). Why ARS: no deep-learning framework, a handful of hyperparameters,
+embarrassingly parallel rollouts (the two cores here), and linear policies that are competitive
+on continuous-control benchmarks; the tracking task is close to linear around the reference, so
+a linear policy over body-frame features with drag-shaped terms (``controllers.rl``) suffices.
+
+Environment: the ``sports-boundary-v1`` plant (perturbed hydrodynamics, JONSWAP waves, bias,
+current, sensor noise, saturation) without obstacles (avoidance comes from the shared APF
+layer), episodes of ``episode`` seconds starting at several points of the course, with a wider
+initial error than the evaluation scenario (0-1 m, +-0.5 rad) so the policy has seen the larger
+errors that avoidance manoeuvres cause. Episode draws come from ``benchmarks.seeds.RL_TRAIN_SEED``
+only; the learning curve and the recorded evaluation use ``RL_CHECK_SEED``; Table 5 evaluates on
+``EVAL_SEED``, which training never sees.
+
+Reward per second of episode (return = minus its integral, true state):
+
+    c = w_pos |p - p_d| + w_psi |wrap(psi - psi_d)| + w_tau |tau / tau_max|^2
+        + w_dtau |d tau / tau_max|^2 / T_c          (d tau: change between control updates)
+
+and an episode that diverges (position error > ``divergence_limit``) ends, paying
+w_pos * divergence_limit for every remaining second. The error terms are absolute values, not
+squares: with squares the initial transient dominates the return and the learned policy settles
+for centimetre-level steady errors that squares hardly penalise.
+
+Outputs: ``controllers/data/rl_policy.npz`` (the shipped policy: weights, normalisation, JSON
+metadata) and ``results/rl/`` (learning curve png + csv, config.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from controllers.rl import DEFAULT_POLICY, N_FEATURES, RL, LinearPolicy
+from usvopt import scenarios
+from usvopt._validation import check_int, check_range, check_vector
+from usvopt.angles import wrap
+from usvopt.model import VesselModel
+from usvopt.simulate import simulate
+
+from .seeds import RL_CHECK_SEED, RL_TRAIN_SEED
+
+__all__ = ["ARSConfig", "train", "evaluate_policy", "episode_return", "main"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ARSConfig:
+    """ARS hyperparameters, environment and reward.
+
+    Attributes
+    ----------
+    iterations : int
+    n_directions : int
+        N, directions per iteration.
+    top_directions : int
+        b <= N, directions used in the update.
+    step_size : float
+        alpha.
+    noise : float
+        nu, exploration scale on the (normalised-feature) weights.
+    episode : float
+        Episode length [s].
+    period_steps : int
+        Control period in 0.01 s base steps (5: 20 Hz).
+    offsets : tuple of float
+        Start times along the course [s]; episode k starts at offsets[k % len].
+    eval_episodes : int
+        Episodes of the learning curve and of the recorded evaluation (RL_CHECK_SEED).
+    eval_every : int
+        Iterations between learning-curve points.
+    seed, eval_seed : int
+    w_pos, w_psi, w_tau, w_dtau : float
+        Reward weights [1/(m s), 1/(rad s), 1/s, 1].
+    divergence_limit : float
+        [m].
+    """
+
+    iterations: int = 300
+    n_directions: int = 16
+    top_directions: int = 8
+    step_size: float = 0.02
+    noise: float = 0.03
+    episode: float = 40.0
+    period_steps: int = 5
+    offsets: tuple[float, ...] = (0.0, 31.0, 62.0, 93.0)
+    eval_episodes: int = 8
+    eval_every: int = 10
+    seed: int = RL_TRAIN_SEED
+    eval_seed: int = RL_CHECK_SEED
+    w_pos: float = 10.0
+    w_psi: float = 1.0
+    w_tau: float = 0.05
+    w_dtau: float = 0.01
+    divergence_limit: float = 5.0
+
+    def __post_init__(self):
+        check_int(self, "iterations", low=0)
+        check_int(self, "n_directions", low=1)
+        check_int(self, "top_directions", low=1, high=self.n_directions)
+        check_range(self, "step_size", low=0.0, low_open=True)
+        check_range(self, "noise", low=0.0, low_open=True)
+        check_range(self, "episode", low=0.0, low_open=True)
+        check_int(self, "period_steps", low=1)
+        check_vector(self, "offsets", size=len(self.offsets), low=0.0)
+        if not self.offsets:
+            raise ValueError("ARSConfig.offsets must hold at least one start time")
+        check_int(self, "eval_episodes", low=1)
+        check_int(self, "eval_every", low=1)
+        check_int(self, "seed", low=0)
+        check_int(self, "eval_seed", low=0)
+        for w in ("w_pos", "w_psi", "w_tau", "w_dtau"):
+            check_range(self, w, low=0.0)
+        check_range(self, "divergence_limit", low=0.0, low_open=True)
+
+    def reward_definition(self) -> str:
+        return (f"return = -integral of [{self.w_pos:g} |p - p_d| + {self.w_psi:g} |wrap(psi - psi_d)| "
+                f"+ {self.w_tau:g} |tau/tau_max|^2 + {self.w_dtau:g} |dtau/tau_max|^2 / T_c] dt; "
+                f"divergence (> {self.divergence_limit:g} m) pays {self.w_pos:g} * limit per remaining second")
+
+
+# ---------------------------------------------------------------------- environment
+_WORKER: dict = {}
+
+
+def _scenario(cfg: ARSConfig, offset: float):
+    """Training scenario starting ``offset`` seconds into the course (cached per worker)."""
+    key = (cfg.episode, cfg.divergence_limit, offset)
+    sc = _WORKER.get(key)
+    if sc is None:
+        base = scenarios.make("sports-boundary-v1")
+        sc = base.replace(
+            obstacles=None, duration=cfg.episode, divergence_limit=cfg.divergence_limit,
+            reference=dataclasses.replace(base.reference, time_offset=offset),
+            initial_error={"position_radius": (0.0, 1.0), "heading_range": 0.5},
+        )
+        _WORKER[key] = sc
+    return sc
+
+
+def _controller(cfg: ARSConfig, dt: float) -> RL:
+    ctrl = _WORKER.get(("ctrl", cfg.period_steps, dt))
+    if ctrl is None:
+        ctrl = RL.from_policy(VesselModel(), dt, LinearPolicy.zeros(), cfg.period_steps)
+        _WORKER[("ctrl", cfg.period_steps, dt)] = ctrl
+    return ctrl
+
+
+def episode_return(result, cfg: ARSConfig, tau_max: np.ndarray) -> float:
+    """The episode's return from a SimResult (see the module docstring)."""
+    dt = result.dt
+    e = result.position_error[:-1]
+    epsi = np.abs(wrap(result.x[:-1, 2] - result.eta_d[:-1, 2]))
+    tn = result.tau / tau_max
+    jumps = np.zeros(len(tn))
+    jumps[1:] = np.square(np.diff(tn, axis=0)).sum(axis=1)
+    T_c = dt * result.period_steps
+    cost = (cfg.w_pos * e + cfg.w_psi * epsi + cfg.w_tau * np.square(tn).sum(axis=1)) * dt \
+        + cfg.w_dtau * jumps / T_c
+    total = float(cost.sum())
+    if not result.ok:
+        remaining = cfg.episode - (result.t[-1] - result.t[0])
+        total += cfg.w_pos * cfg.divergence_limit * max(remaining, 0.0)
+    return -total
+
+
+def _rollout(task):
+    """Worker: one episode of a policy; returns (return, count, sum phi, sum phi^2)."""
+    cfg, W, w0, mu, std, seed, index, offset = task
+    sc = _scenario(cfg, offset)
+    ctrl = _controller(cfg, sc.dt)
+    ctrl.set_weights(W, w0, mu, std)
+    stats = [0, np.zeros(N_FEATURES), np.zeros(N_FEATURES)]
+
+    class Recorder:
+        period_steps = ctrl.period_steps
+
+        def reset(self, *, seed=None):
+            ctrl.reset(seed=seed)
+
+        def step(self, obs):
+            cmd = ctrl.step(obs)
+            phi = ctrl.last_features
+            stats[0] += 1
+            stats[1] += phi
+            stats[2] += phi * phi
+            return cmd
+
+    res = simulate(sc, Recorder(), seed=seed, index=index)
+    return episode_return(res, cfg, sc.plant.tau_max_array), stats[0], stats[1], stats[2]
+
+
+def _offset(cfg: ARSConfig, index: int) -> float:
+    return cfg.offsets[index % len(cfg.offsets)]
+
+
+def evaluate_policy(policy: LinearPolicy, cfg: ARSConfig, *, seed: int, n: int, executor=None) -> np.ndarray:
+    """Returns of ``policy`` on episodes 0..n-1 of root ``seed`` (no exploration noise)."""
+    tasks = [(cfg, policy.W, policy.w0, policy.mu, policy.std, seed, i, _offset(cfg, i)) for i in range(n)]
+    out = (executor.map(_rollout, tasks) if executor is not None else map(_rollout, tasks))
+    return np.array([r[0] for r in out])
+
+
+# ---------------------------------------------------------------------- ARS
+def train(cfg: ARSConfig, *, jobs: int = 1, progress=None) -> tuple[LinearPolicy, dict]:
+    """Run ARS V2-t; returns the final policy and the learning record.
+
+    Deterministic for a given config whatever ``jobs``: rollouts are mapped in order and their
+    statistics merged in that order.
+    """
+    P = 3 * N_FEATURES + 3
+    theta = np.zeros(P)
+    # Direction noise has its own stream, apart from the episodes' SeedSequence children.
+    rng = np.random.default_rng(np.random.SeedSequence(cfg.seed, spawn_key=(2**31 - 1,)))
+    count, s1, s2 = 0, np.zeros(N_FEATURES), np.zeros(N_FEATURES)
+    mu, std = np.zeros(N_FEATURES), np.ones(N_FEATURES)
+    curve = []
+    executor = ProcessPoolExecutor(jobs) if jobs > 1 else None
+
+    def policy_of(th, m, s):
+        return LinearPolicy(th[:3 * N_FEATURES].reshape(3, N_FEATURES), th[3 * N_FEATURES:], m, s, {})
+
+    def run(tasks):
+        return list(executor.map(_rollout, tasks, chunksize=2) if executor else map(_rollout, tasks))
+
+    t0 = time.perf_counter()
+    try:
+        for it in range(cfg.iterations + 1):
+            if it % cfg.eval_every == 0 or it == cfg.iterations:
+                ret = evaluate_policy(policy_of(theta, mu, std), cfg, seed=cfg.eval_seed,
+                                      n=cfg.eval_episodes, executor=executor)
+                curve.append({"iteration": it, "episodes": it * 2 * cfg.n_directions,
+                              "eval_return_mean": float(ret.mean()), "eval_return_std": float(ret.std()),
+                              "wall_s": time.perf_counter() - t0})
+                if progress:
+                    progress(curve[-1])
+            if it == cfg.iterations:
+                break
+            deltas = rng.standard_normal((cfg.n_directions, P))
+            tasks = []
+            for k in range(cfg.n_directions):
+                idx = it * cfg.n_directions + k
+                for sign in (1.0, -1.0):
+                    th = theta + sign * cfg.noise * deltas[k]
+                    tasks.append((cfg, th[:3 * N_FEATURES].reshape(3, N_FEATURES), th[3 * N_FEATURES:],
+                                  mu, std, cfg.seed, idx, _offset(cfg, idx)))
+            out = run(tasks)
+            r = np.array([o[0] for o in out]).reshape(cfg.n_directions, 2)
+            top = np.argsort(-np.max(r, axis=1), kind="stable")[:cfg.top_directions]
+            sigma_r = np.std(r[top])
+            if sigma_r > 0:
+                theta = theta + cfg.step_size / (cfg.top_directions * sigma_r) * (
+                    (r[top, 0] - r[top, 1]) @ deltas[top])
+            for o in out:
+                count += o[1]
+                s1 += o[2]
+                s2 += o[3]
+            mu = s1 / count
+            std = np.maximum(np.sqrt(np.maximum(s2 / count - mu**2, 0.0)), 1e-4)
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    wall = time.perf_counter() - t0
+    final = policy_of(theta, mu, std)
+    record = {"curve": curve, "train_wall_s": wall, "states_seen": int(count)}
+    return final, record
+
+
+# ---------------------------------------------------------------------- CLI
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m benchmarks.train_rl",
+                                description="Train the RL-based controller with ARS V2-t.")
+    d = ARSConfig()
+    p.add_argument("--iterations", type=int, default=d.iterations)
+    p.add_argument("--seed", type=int, default=d.seed, help=f"training root seed (default {d.seed})")
+    p.add_argument("--directions", type=int, default=d.n_directions)
+    p.add_argument("--top", type=int, default=d.top_directions)
+    p.add_argument("--episode", type=float, default=d.episode, help="episode length [s]")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    p.add_argument("--policy-out", default=str(DEFAULT_POLICY), help="where to write the policy")
+    p.add_argument("--out", default="results/rl", help="learning curve and config folder")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        cfg = ARSConfig(iterations=args.iterations, seed=args.seed, n_directions=args.directions,
+                        top_directions=min(args.top, args.directions), episode=args.episode)
+        check_int("train_rl", "--jobs", args.jobs, low=1)
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+    def progress(pt):
+        if sys.stderr.isatty():
+            print(f"iter {pt['iteration']:4d}  eval return {pt['eval_return_mean']:9.3f} "
+                  f"+- {pt['eval_return_std']:.3f}  ({pt['wall_s']:.0f} s)", file=sys.stderr)
+
+    policy, record = train(cfg, jobs=args.jobs, progress=progress)
+    ret = evaluate_policy(policy, cfg, seed=cfg.eval_seed, n=cfg.eval_episodes)
+    meta = {
+        "algorithm": "ARS V2-t (Mania, Guy & Recht 2018), linear policy, tanh-bounded output",
+        "config": dataclasses.asdict(cfg),
+        "period_steps": cfg.period_steps,
+        "reward": cfg.reward_definition(),
+        "iterations": cfg.iterations,
+        "train_seed": cfg.seed,
+        "eval_seed": cfg.eval_seed,
+        "eval_indices": list(range(cfg.eval_episodes)),
+        "eval_returns": ret.tolist(),
+        "eval_return_mean": float(ret.mean()),
+        "train_wall_s": record["train_wall_s"],
+        "states_seen": record["states_seen"],
+        "features": "controllers/rl.py module docstring",
+    }
+    _provenance(meta, argv)
+    policy = dataclasses.replace(policy, meta=meta)
+    policy.save(args.policy_out)
+    _write_curve(out, record["curve"], meta)
+    print(f"trained {cfg.iterations} iterations in {record['train_wall_s']:.0f} s; "
+          f"final eval return {ret.mean():.3f} +- {ret.std():.3f} on {cfg.eval_episodes} episodes "
+          f"(seed {cfg.eval_seed}); policy -> {args.policy_out}")
+    return 0
+
+
+def _provenance(meta: dict, argv) -> None:
+    import platform
+    import subprocess
+
+    try:
+        rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                             check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        rev = "unknown"
+    meta["git_revision"] = rev
+    meta["command"] = "python -m benchmarks.train_rl " + " ".join(argv if argv is not None else sys.argv[1:])
+    meta["python"] = platform.python_version()
+    import casadi
+
+    meta["versions"] = {"numpy": np.__version__, "casadi": casadi.__version__}
+
+
+def _write_curve(out: Path, curve: list, meta: dict) -> None:
+    from usvopt.plotting import new_figure
+
+    with open(out / "learning_curve.csv", "w") as f:
+        f.write("iteration,episodes,eval_return_mean,eval_return_std,wall_s\n")
+        for c in curve:
+            f.write(f"{c['iteration']},{c['episodes']},{c['eval_return_mean']:.6f},"
+                    f"{c['eval_return_std']:.6f},{c['wall_s']:.1f}\n")
+    fig = new_figure(figsize=(7, 4), layout="constrained")
+    ax = fig.subplots()
+    it = np.array([c["iteration"] for c in curve])
+    m = np.array([c["eval_return_mean"] for c in curve])
+    s = np.array([c["eval_return_std"] for c in curve])
+    ax.plot(it, m, "o-", ms=3, label=f"mean over {meta['config']['eval_episodes']} evaluation episodes")
+    ax.fill_between(it, m - s, m + s, alpha=0.25, label="+- 1 std")
+    ax.set_xlabel("ARS iteration")
+    ax.set_ylabel("episode return [-]")
+    ax.set_title(f"ARS V2-t learning curve (train seed {meta['train_seed']}, "
+                 f"{meta['config']['n_directions']} directions, {meta['train_wall_s']:.0f} s)")
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.savefig(out / "learning_curve.png", dpi=130)
+    with open(out / "config.json", "w") as f:
+        json.dump(meta, f, indent=2, sort_keys=True)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
