@@ -93,10 +93,10 @@ class ARSConfig:
         [m].
     """
 
-    iterations: int = 300
-    n_directions: int = 16
-    top_directions: int = 8
-    step_size: float = 0.02
+    iterations: int = 800
+    n_directions: int = 32
+    top_directions: int = 16
+    step_size: float = 0.03
     noise: float = 0.03
     episode: float = 40.0
     period_steps: int = 5
@@ -344,20 +344,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _provenance(meta: dict, argv) -> None:
-    import platform
-    import subprocess
+    from .provenance import collect
 
-    try:
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                             check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        rev = "unknown"
-    meta["git_revision"] = rev
-    meta["command"] = "python -m benchmarks.train_rl " + " ".join(argv if argv is not None else sys.argv[1:])
-    meta["python"] = platform.python_version()
-    import casadi
-
-    meta["versions"] = {"numpy": np.__version__, "casadi": casadi.__version__}
+    prov = collect("benchmarks.train_rl", argv)
+    meta["provenance"] = prov
+    meta["git_revision"] = prov["git"]["revision"] or "unknown"
+    meta["git_dirty"] = prov["git"]["dirty"]
+    meta["command"] = prov["command"]
 
 
 def _write_curve(out: Path, curve: list, meta: dict) -> None:
