@@ -9,15 +9,16 @@ from benchmarks.seeds import EVAL_SEED
 from benchmarks.train_rl import ARSConfig, evaluate_policy, main, train
 from controllers.rl import DEFAULT_POLICY, LinearPolicy
 
-TINY = ARSConfig(iterations=6, n_directions=4, top_directions=2, episode=10.0, eval_episodes=2,
-                 eval_every=6, step_size=0.05)
+# 40 s episodes: long enough that the untrained policy (tau = 0) drifts off and pays for it.
+TINY = ARSConfig(iterations=8, n_directions=4, top_directions=2, episode=40.0, eval_episodes=2,
+                 eval_every=8, step_size=0.03)
 
 
 def test_short_training_improves_return():
     policy, record = train(TINY)
     first, last = record["curve"][0], record["curve"][-1]
     assert first["iteration"] == 0 and last["iteration"] == TINY.iterations
-    assert last["eval_return_mean"] > first["eval_return_mean"] + 1.0
+    assert last["eval_return_mean"] > first["eval_return_mean"] + 100.0
     np.testing.assert_allclose(
         evaluate_policy(policy, TINY, seed=TINY.eval_seed, n=TINY.eval_episodes).mean(),
         last["eval_return_mean"])
