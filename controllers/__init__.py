@@ -28,6 +28,8 @@ REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "nftsmc-apf": "controllers.apf_wrap:NFTSMCAPF",
     "fsmc-apf": "controllers.apf_wrap:FSMCAPF",
     "gpmpc": "controllers.gpmpc:GPMPC",
+    "rl": "controllers.rl:RL",
+    "rl-apf": "controllers.apf_wrap:RLAPF",
 })
 
 
