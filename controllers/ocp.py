@@ -36,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import fcntl
 import hashlib
+import inspect
 import os
 import subprocess
 import tempfile
@@ -56,9 +57,9 @@ from .base import BaseController
 
 __all__ = [
     "Stage", "TrackingOCP", "nominal_dynamics", "with_residual", "tracking_cost",
-    "input_cost", "input_rate_cost", "SolveResult", "IpoptSolver", "RTISolver",
+    "input_cost", "input_rate_cost", "SolveResult", "IpoptSolver", "FatropSolver", "RTISolver",
     "make_solver", "compile_cached", "cache_dir", "MPCParams", "MPCController", "STATUS_CODES",
-    "default_clearance", "select_obstacles",
+    "default_clearance", "select_obstacles", "stage_map", "ABS_SMOOTHING",
 ]
 
 NX, NU = 6, 3
@@ -91,6 +92,12 @@ class Stage:
         Reference pose and body velocity R(psi_d)^T eta_d_dot at node k.
     p_user : casadi.SX
         The user's extra parameters (see ``TrackingOCP(n_user_params=)``).
+    t : float
+        Time of node k from the start of the horizon [s].
+    h_stage : float or None
+        Length of stage k [s] (a multiple of ``h``; None at the terminal node). The OCP
+        weights the residuals of node k by sqrt(h_stage / h) itself (a rectangle-rule
+        quadrature of the running cost), so terms need not look at it.
     """
 
     k: int
@@ -102,6 +109,8 @@ class Stage:
     eta_d: Any
     nu_d: Any
     p_user: Any
+    t: float = 0.0
+    h_stage: float | None = None
 
     @property
     def terminal(self) -> bool:
@@ -152,24 +161,70 @@ def input_rate_cost(r_rate: Sequence[float]) -> CostTerm:
     return lambda s: None if s.du is None else w * s.du
 
 
-def nominal_dynamics(model, h: float, n_sub: int = 1) -> Callable:
+#: Smoothing width of |.| in the prediction model's damping [m/s, rad/s] (see
+#: :meth:`usvopt.model.VesselModel.D_expr`): the exact |r| v, |v| r cross terms have
+#: derivative jumps at r = 0, v = 0 on which IPOPT cycles until its iteration cap. The smoothed
+#: model differs from the exact one by < 1e-5 m/s, rad/s in velocity per 0.1 s step.
+ABS_SMOOTHING = 0.01
+
+
+def nominal_dynamics(model, h: float, n_sub: int = 1, *, smooth: float = ABS_SMOOTHING) -> Callable:
     """The default dynamics hook: RK4 of the shared model over one stage, force held.
 
-    Returns ``f(x, u) -> x_next`` on SX (no disturbance, no current: the controller's nominal
-    model).
+    Returns ``f(x, u, h=h) -> x_next`` on SX (no disturbance, no current: the controller's
+    nominal model, its damping's |.| smoothed by ``smooth``, 0 for the exact model); the
+    optional ``h`` [s] integrates over another stage length (one RK4 step of ``n_sub``
+    sub-steps over it: RK4's error over 0.5 s of CyberShip II is below 1e-3 in every state).
     """
-    return lambda x, u: model.rk4_expr(x, u, h, n_sub=n_sub)
+    h0 = h
+
+    def f(x, u, h=h0):
+        return model.rk4_expr(x, u, h, n_sub=n_sub, smooth=smooth)
+
+    return f
 
 
-def with_residual(model, h: float, residual: Callable, n_sub: int = 1) -> Callable:
+def _accepts_h(fn: Callable) -> bool:
+    """Whether a dynamics hook takes the stage length as keyword ``h``."""
+    try:
+        return "h" in inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+
+
+def stage_map(dynamics: Callable, h: float, m: int) -> Callable:
+    """``x_next = F_m(x, u)`` over a stage of ``m`` base steps ``h``, force held.
+
+    A hook that takes ``h`` is called once with ``h = m * h``; any other hook (``f(x, u)``
+    over one base step, e.g. a learned model trained on transitions of that length) is
+    applied ``m`` times, which is exact for it.
+    """
+    if m == 1:
+        return dynamics
+    if _accepts_h(dynamics):
+        return lambda x, u: dynamics(x, u, h=m * h)
+
+    def rep(x, u):
+        for _ in range(m):
+            x = dynamics(x, u)
+        return x
+
+    return rep
+
+
+def with_residual(model, h: float, residual: Callable, n_sub: int = 1, *,
+                  smooth: float = ABS_SMOOTHING) -> Callable:
     """Dynamics hook for learned models: nominal RK4 plus a discrete velocity residual.
 
     x_next = F_nominal(x, u) + [0, 0, 0, h * r(x, u)], where ``residual(x, u)`` returns the
     (3,) body-acceleration residual [m/s^2, m/s^2, rad/s^2], i.e. the quantity
     (nu_next measured - nu_next nominal) / h that GP-MPC learns (Hewing et al. 2020, eq. 3:
     x+ = f(x, u) + B_d d(z)). Any SX expression works (a GP posterior mean, a network).
+    The hook takes no stage length: on a grid of longer stages the OCP applies it once per
+    base step h (:func:`stage_map`), as the residual was learned. ``smooth``: see
+    :func:`nominal_dynamics`.
     """
-    nominal = nominal_dynamics(model, h, n_sub)
+    nominal = nominal_dynamics(model, h, n_sub, smooth=smooth)
 
     def f(x, u):
         r = ca.vec(residual(x, u))
@@ -195,7 +250,7 @@ class TrackingOCP:
 
     min   sum_k 1/2 |r_k(x_k, u_k)|^2 + sum_k (l1 1^T s_k + 1/2 l2 |s_k|^2)
     s.t.  x_0 = x_meas,  x_{k+1} = F(x_k, u_k),  -tau_max <= u_k <= tau_max,
-          |p_k - o_{j,k}| >= r_j + m_k - s_{j,k},  s >= 0   (j = 1..K, k = 0..N),
+          |p_k - o_{j,k}| >= r_j + m_k - s_{j,k},  s >= 0   (j = 1..K, k = 0..N-1),
           user constraints,
 
     o_{j,k} = o_j + k h v_j (constant-velocity prediction), r_j = obstacle radius + USV radius
@@ -233,7 +288,7 @@ class TrackingOCP:
     residual : casadi.SX
         Stacked least-squares residuals (the Gauss-Newton part of f).
     n_w, n_g, n_p : int
-    idx_x : ndarray (N + 1, 6), idx_u : ndarray (N, 3), idx_s : ndarray (N + 1, K)
+    idx_x : ndarray (N + 1, 6), idx_u : ndarray (N, 3), idx_s : ndarray (N, K)
         Positions of states, inputs and slacks in w.
     lbg, ubg : ndarray (n_g,)
     equality : list of bool
@@ -244,19 +299,40 @@ class TrackingOCP:
     def __init__(self, model, *, horizon: int = 20, step: float = 0.1,
                  costs: Sequence[CostTerm] = (), constraints: Sequence[ConstraintTerm] = (),
                  n_obstacles: int = 3, slack_l1: float = 1e3, slack_l2: float = 1e2,
-                 dynamics: Callable | None = None, n_sub: int = 1, n_user_params: int = 0):
+                 dynamics: Callable | None = None, n_sub: int = 1, n_user_params: int = 0,
+                 stage_periods: int | Sequence[int] | None = None,
+                 abs_smoothing: float = ABS_SMOOTHING,
+                 lift_inputs: bool = False):
         N = self.N = check_int("TrackingOCP", "horizon", horizon, low=1)
         h = self.h = check_range("TrackingOCP", "step", step, low=0.0, low_open=True)
         K = self.K = check_int("TrackingOCP", "n_obstacles", n_obstacles, low=0)
         check_range("TrackingOCP", "slack_l1", slack_l1, low=0.0)
         check_range("TrackingOCP", "slack_l2", slack_l2, low=0.0)
+        if stage_periods is None:
+            stage_periods = 1
+        if isinstance(stage_periods, (int, np.integer)) and not isinstance(stage_periods, bool):
+            m = np.full(N, int(check_int("TrackingOCP", "stage_periods", stage_periods, low=1)))
+        else:
+            m = check_vector("TrackingOCP", "stage_periods", stage_periods, size=N, low=1)
+            if np.any(m != np.round(m)):
+                raise ValueError(f"TrackingOCP.stage_periods must be a positive integer or {N} "
+                                 f"of them (one per stage); got {tuple(stage_periods)!r}")
+        self.stage_periods = m = m.astype(int)
+        #: Stage lengths h_k [s] and node times t_k from the horizon's start [s].
+        self.hs = h * m
+        self.tk = np.concatenate([[0.0], np.cumsum(self.hs)])
         self.model = model
         self.n_user = check_int("TrackingOCP", "n_user_params", n_user_params, low=0)
+        check_range("TrackingOCP", "abs_smoothing", abs_smoothing, low=0.0)
         if dynamics is None:
-            dynamics = nominal_dynamics(model, h, n_sub)
+            dynamics = nominal_dynamics(model, h, n_sub, smooth=abs_smoothing)
         x_sym, u_sym = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
-        # One SX Function called N times: the graph holds N calls, expanded inline.
+        # One SX Function per stage length, called on every stage of that length: the graph
+        # holds N calls, expanded inline. F is the map over one base step h.
         self.F = ca.Function("F", [x_sym, u_sym], [dynamics(x_sym, u_sym)], ["x", "u"], ["x_next"])
+        self.F_stage = {int(mk): self.F if mk == 1 else ca.Function(
+            f"F{mk}", [x_sym, u_sym], [stage_map(dynamics, h, int(mk))(x_sym, u_sym)],
+            ["x", "u"], ["x_next"]) for mk in sorted(set(m.tolist()))}
 
         # ---- parameters: x0, u_prev, reference (6 x N+1), obstacles (5 x K), margin, user
         x0 = ca.SX.sym("x0", NX)
@@ -276,7 +352,16 @@ class TrackingOCP:
 
         X = [ca.SX.sym(f"x_{k}", NX) for k in range(N + 1)]
         U = [ca.SX.sym(f"u_{k}", NU) for k in range(N)]
-        S = [ca.SX.sym(f"s_{k}", K) for k in range(N + 1)]
+        # Clearance slacks on nodes 0 .. N-1; the terminal node carries the terminal cost and
+        # no clearance constraint (the node 0.3 s before it has one): structure-exploiting QP
+        # solvers (HPIPM through CasADi) admit no terminal "controls".
+        S = [ca.SX.sym(f"s_{k}", K) for k in range(N)]
+        # Lifted previous inputs ul_k = u_{k-1} (extra states): the input-rate cost then
+        # couples only variables of one stage, so the Hessian is block diagonal by stage, as
+        # fatrop's Riccati recursion assumes (it drops cross-stage Hessian blocks silently).
+        self.lifted = bool(lift_inputs)
+        L = [ca.SX.sym(f"ul_{k}", NU) for k in range(N + 1)] if self.lifted else None
+        nxs = NX + (NU if self.lifted else 0)
         w, stage_w = [], []
         g, lbg, ubg, stage_g, tag_g = [], [], [], [], []
         res, lin = [], []
@@ -291,16 +376,32 @@ class TrackingOCP:
 
         for k in range(N + 1):
             term = k == N
-            w += [X[k]] + ([] if term else [U[k]]) + [S[k]]
-            stage_w += [k] * (NX + (0 if term else NU) + K)
-            du = None if term else U[k] - (u_prev if k == 0 else U[k - 1])
+            w += [X[k]] + ([L[k]] if self.lifted else []) + ([] if term else [U[k], S[k]])
+            stage_w += [k] * (nxs + (0 if term else NU + K))
+            if term:
+                du = None
+            elif self.lifted:
+                du = U[k] - L[k]
+            else:
+                du = U[k] - (u_prev if k == 0 else U[k - 1])
             st = Stage(k=k, N=N, h=h, x=X[k], u=None if term else U[k], du=du,
-                       eta_d=ref[0:3, k], nu_d=ref[3:6, k], p_user=p_user)
-            # Path constraints of stage k, then its gap-closing constraint (banded Jacobian).
+                       eta_d=ref[0:3, k], nu_d=ref[3:6, k], p_user=p_user, t=float(self.tk[k]),
+                       h_stage=None if term else float(self.hs[k]))
+            # Rectangle rule: node k's running residuals stand for its stage of m_k steps.
+            wk = 1.0 if term else float(m[k])
+            # Stage k's gap-closing constraint x_{k+1} - F_k(x_k, u_k) = 0, then its path
+            # constraints: the order (and sign) fatrop's stage structure asks for; the
+            # Jacobian is banded either way.
+            if not term:
+                gap = X[k + 1] - self.F_stage[int(m[k])](X[k], U[k])
+                if self.lifted:
+                    gap = ca.vertcat(gap, L[k + 1] - U[k])
+                add_g(gap, 0.0, 0.0, k, "dyn")
             if k == 0:
-                add_g(X[0] - x0, 0.0, 0.0, 0, "init")
-            for j in range(K):
-                d = X[k][0:2] - (obs[0:2, j] + (k * h) * obs[2:4, j])
+                add_g(ca.vertcat(X[0] - x0, L[0] - u_prev) if self.lifted else X[0] - x0,
+                      0.0, 0.0, 0, "init")
+            for j in range(0 if term else K):
+                d = X[k][0:2] - (obs[0:2, j] + float(self.tk[k]) * obs[2:4, j])
                 # eps keeps the distance differentiable if an obstacle centre is hit exactly.
                 clear = ca.sqrt(ca.sumsqr(d) + 1e-6) - obs[4, j] - margin[k] + S[k][j]
                 add_g(clear, 0.0, np.inf, k, f"obs{j}_")
@@ -309,15 +410,13 @@ class TrackingOCP:
                 if out is not None:
                     expr, lb, ub = out
                     add_g(ca.vec(ca.SX(expr)), lb, ub, k, f"user{id(c)}_")
-            if not term:
-                add_g(self.F(X[k], U[k]) - X[k + 1], 0.0, 0.0, k, "dyn")
             for c in costs:
                 r = c(st)
                 if r is not None:
-                    res.append(ca.vec(r))
-            if K:
-                res.append(np.sqrt(slack_l2) * S[k])
-                lin.append(slack_l1 * ca.sum1(S[k]))
+                    res.append(ca.vec(r) * (np.sqrt(wk) if wk != 1.0 else 1.0))
+            if K and not term:
+                res.append(np.sqrt(slack_l2 * wk) * S[k])
+                lin.append(slack_l1 * wk * ca.sum1(S[k]))
 
         self.w = ca.vertcat(*w)
         self.P = P
@@ -339,10 +438,18 @@ class TrackingOCP:
             pos[self.w[i].name()] = i
         self.idx_x = np.array([[pos[X[k][i].name()] for i in range(NX)] for k in range(N + 1)])
         self.idx_u = np.array([[pos[U[k][i].name()] for i in range(NU)] for k in range(N)])
-        self.idx_s = np.array([[pos[S[k][j].name()] for j in range(K)] for k in range(N + 1)],
-                              dtype=int).reshape(N + 1, K)
-        self.shift_w = self._shift_map(self.stage_w, [self._tag_w(i) for i in range(self.n_w)])
-        self.shift_g = self._shift_map(self.stage_g, tag_g)
+        self.idx_s = np.array([[pos[S[k][j].name()] for j in range(K)] for k in range(N)],
+                              dtype=int).reshape(N, K)
+        #: Positions of the lifted previous inputs (N + 1, 3), empty unless ``lift_inputs``.
+        self.idx_l = (np.array([[pos[L[k][i].name()] for i in range(NU)] for k in range(N + 1)])
+                      if self.lifted else np.zeros((0, NU), dtype=int))
+        tags_w = [self._tag_w(i) for i in range(self.n_w)]
+        self._tags = {"w": (self.stage_w, tags_w), "g": (self.stage_g, tag_g)}
+        self._shifts: dict = {}
+        # Nearest-entry index maps by one base step (exact on a uniform grid), kept for
+        # callers that index.
+        self.shift_w = self._nearest(self._shift_map("w", 1))
+        self.shift_g = self._nearest(self._shift_map("g", 1))
         self.tau_max = np.asarray(model.tau_max, dtype=float)
 
     def _tag_w(self, i: int) -> str:
@@ -351,14 +458,72 @@ class TrackingOCP:
         kind, _, rest = name.partition("_")
         return kind + "_" + rest.partition("_")[2]
 
+    def _shift_map(self, which: str, n: int):
+        """(i0, i1, a, interpolating) of the shift by n base steps, computed once per n."""
+        key = (which, n)
+        m = self._shifts.get(key)
+        if m is None:
+            i0, i1, a = self._shift_interp(*self._tags[which], n * self.h)
+            m = self._shifts[key] = (i0, i1, a, bool(np.any(a > 0)))
+        return m
+
+    def _shift_interp(self, stages: np.ndarray, tags: Sequence[str], delta: float):
+        """The warm-start shift by ``delta`` [s] as (i0, i1, a): v_new = v[i0] + a (v[i1] -
+        v[i0]).
+
+        Each entry (stage k, tag) stands for a time: node quantities (states, slacks, path
+        constraints) for t_k, the gap-closing constraint of stage k (its multiplier is the
+        costate of node k + 1) for t_{k+1}, inputs for their stage's start t_k (held), lifted
+        previous inputs of node k for t_{k-1} (held). The
+        shifted entry takes the value of the same tag at t + h: linear interpolation between
+        the two entries around it (inputs: the one in force then); past the horizon's end, the
+        last entry is repeated. On a uniform grid of base steps this is the plain shift by
+        one stage (a = 0, i0 the next stage's entry).
+        """
+        fam: dict[str, list] = {}
+        for i, (k, t) in enumerate(zip(stages, tags)):
+            fam.setdefault(t, []).append((int(k), i))
+        n = len(tags)
+        i0, i1, a = np.arange(n), np.arange(n), np.zeros(n)
+        # t_{-1} = -h: the lifted input of node 0 (the force applied before the horizon).
+        tk = np.concatenate([[-self.h], self.tk])
+        for t, ent in fam.items():
+            ent.sort()
+            held = t.startswith(("u_", "ul_"))
+            shift = 1 if t.startswith("dyn") else (-1 if t.startswith("ul_") else 0)
+            times = np.array([tk[k + shift + 1] for k, _ in ent])
+            idx = np.array([i for _, i in ent])
+            for j, (k, i) in enumerate(ent):
+                tn = times[j] + delta
+                if tn >= times[-1] - 1e-12 or len(ent) == 1:
+                    i0[i] = i1[i] = idx[-1] if tn >= times[-1] - 1e-12 else i
+                    continue
+                q = int(np.searchsorted(times, tn + 1e-12, side="right")) - 1
+                frac = (tn - times[q]) / (times[q + 1] - times[q])
+                if held or frac < 1e-12:
+                    i0[i] = i1[i] = idx[q]
+                else:
+                    i0[i], i1[i], a[i] = idx[q], idx[q + 1], frac
+        return i0, i1, a
+
     @staticmethod
-    def _shift_map(stages: np.ndarray, tags: Sequence[str]) -> np.ndarray:
-        """index map m with v_shifted = v[m]: stage k takes stage k+1's value of the same
-        entry; entries without a successor (the last stage, the initial-state constraint)
-        keep their own."""
-        where = {(int(k), t): i for i, (k, t) in enumerate(zip(stages, tags))}
-        return np.array([where.get((int(k) + 1, t), i) for i, (k, t) in enumerate(zip(stages, tags))],
-                        dtype=int)
+    def _nearest(m) -> np.ndarray:
+        i0, i1, a = m[:3]
+        return np.where(a < 0.5, i0, i1)
+
+    def shift(self, v: np.ndarray, which: str = "w", n: int = 1) -> np.ndarray:
+        """A primal (``which="w"``, also for its bound multipliers) or constraint-multiplier
+        (``"g"``) vector shifted by n base steps (see :meth:`_shift_interp`); a new array.
+
+        Shift a plan by n steps at once rather than n times by one: with stages longer than
+        a base step, each single shift looks up the input in force 0.1 s later in the same
+        stage, so repeated single shifts would never advance it.
+        """
+        i0, i1, a, interp = self._shift_map(which, n)
+        out = v[i0]
+        if interp:
+            out += a * (v[i1] - out)
+        return out
 
     # ------------------------------------------------------------------ helpers
     def bounds(self, tau_max: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -374,29 +539,29 @@ class TrackingOCP:
     def initial_guess(self, x0: np.ndarray) -> np.ndarray:
         """A cold start: zero force, the state rolled out by the OCP's own dynamics."""
         w = np.zeros(self.n_w)
-        F = FastFunction(self.F)
+        F = {mk: FastFunction(f) for mk, f in self.F_stage.items()}
         x = np.asarray(x0, dtype=float).copy()
         for k in range(self.N + 1):
             w[self.idx_x[k]] = x
             if k < self.N:
-                x = F(x, np.zeros(NU)).copy()
+                x = F[int(self.stage_periods[k])](x, np.zeros(NU)).copy()
         return w
 
     def structure(self) -> dict:
-        """Per-stage sizes (nx, nu, ng) as structure-exploiting solvers describe an OCP.
+        """Per-stage sizes as structure-exploiting solvers (fatrop) describe an OCP.
 
-        fatrop (CasADi 3.8.2) rejects this layout with these sizes ("structure of A does not
-        correspond"), and its automatic detection wants each stage to start with its
-        gap-closing constraint and x_0 fixed by bounds; with both changed it builds but its
-        solve raised inside the solver here, so fatrop is not offered (see the issue notes).
+        Stage k's "states" are x_k (with ``lift_inputs``, [x_k, ul_k]), its "controls" [u_k,
+        s_k] (none at the terminal node), its path constraints all of stage k's rows but the
+        gap-closing ones. Returns ``{"N", "nx", "nu", "ng"}`` with lists of length N + 1. Only
+        a lifted OCP has the stage-wise block-diagonal Hessian such solvers assume (the
+        input-rate cost couples u_{k-1} and u_k otherwise).
         """
-        nx = [NX] * (self.N + 1)
-        nu = [NU + self.K] * self.N + [self.K]
-        ng = []
-        for k in range(self.N + 1):
-            sel = (self.stage_g == k)
-            ng.append(int(np.sum(sel)) - (NX if k < self.N else 0))
-        return {"nx": nx, "nu": nu, "ng": ng, "N": self.N}
+        N = self.N
+        nxs = NX + (NU if self.lifted else 0)
+        nx = [nxs] * (N + 1)
+        nu = [NU + self.K] * N + [0]
+        ng = [int(np.sum(self.stage_g == k)) - (nxs if k < N else 0) for k in range(N + 1)]
+        return {"N": N, "nx": nx, "nu": nu, "ng": ng}
 
 
 # ============================================================================ solvers
@@ -433,7 +598,7 @@ def cache_dir() -> Path:
 
 
 #: C compiler flags of the cached builds (part of the cache key).
-CFLAGS = ("-O2", "-fPIC", "-shared")
+CFLAGS = ("-O1", "-fPIC", "-shared")
 
 
 def compile_cached(generate: Callable[[str], None], name: str, *, cc: str = "gcc") -> Path:
@@ -529,7 +694,9 @@ class IpoptSolver(_SolverBase):
             "warm_start_bound_frac": 1e-6, "warm_start_slack_bound_push": 1e-6,
             "warm_start_slack_bound_frac": 1e-6, "warm_start_mult_bound_push": 1e-6,
             "mu_init": 1e-3, "mu_strategy": "adaptive", "nlp_scaling_method": "none",
-            "linear_solver": "mumps",
+            # MUMPS's own matrix scaling costs about a quarter of a solve here and changes no
+            # iteration count (the KKT matrices of this OCP are well scaled).
+            "linear_solver": "mumps", "mumps_scaling": 0, "mumps_permuting_scaling": 0,
         }
         ipopt.update(options or {})
         opts = {"ipopt": ipopt, "print_time": False, "error_on_fail": False,
@@ -582,20 +749,25 @@ class RTISolver(_SolverBase):
     name = "rti"
     iterative = False
 
-    def __init__(self, ocp: TrackingOCP, *, qp_solver: str = "qrqp", qp_max_iter: int = 50,
+    def __init__(self, ocp: TrackingOCP, *, qp_solver: str = "hpipm", qp_max_iter: int = 50,
                  compile: bool = False, qp_options: dict | None = None, feas_tol: float = 1e-2,
                  hess_reg: float = 1e-8):
         super().__init__(ocp)
         check_choice("RTISolver", "qp_solver", ("qrqp", "osqp", "hpipm"), qp_solver)
+        if qp_solver == "hpipm" and not ocp.lifted:
+            raise ValueError("RTISolver with qp_solver='hpipm' needs a TrackingOCP built with "
+                             "lift_inputs=True (a stage-wise block-diagonal Hessian)")
         w, P = ocp.w, ocp.P
         Jr = ca.jacobian(ocp.residual, w)
         H = ca.mtimes(Jr.T, Jr)
         # A tiny diagonal keeps the reduced Hessian regular on variables without a residual
         # (x_0, fixed by its equality anyway).
         H = H + hess_reg * ca.SX.eye(ocp.n_w)
-        grad = ca.gradient(ocp.f, w)
+        # grad f = J_r^T r + grad(linear part): the residual Jacobian is evaluated once.
+        grad = ca.mtimes(Jr.T, ocp.residual) + ca.gradient(ocp.linear_cost, w)
         A = ca.jacobian(ocp.g, w)
-        lin = ca.Function("rti_lin", [w, P], [H, grad, ocp.g, A, ocp.f]).expand()
+        lin = ca.Function("rti_lin", [w, P], [H, grad, ocp.g, A, ocp.f],
+                          ["w", "p"], ["H", "grad", "g", "A", "f"]).expand()
         qopts = {"error_on_fail": False}
         if qp_solver == "qrqp":
             qopts.update({"max_iter": int(qp_max_iter), "print_iter": False,
@@ -605,21 +777,28 @@ class RTISolver(_SolverBase):
                                    "eps_abs": 1e-5, "eps_rel": 1e-5, "polish": True},
                           "warm_start_primal": True, "warm_start_dual": True})
         else:
-            qopts.update({"hpipm": {"iter_max": int(qp_max_iter)}})
+            # Riccati-based interior point over the stages (the QP solver of acados's RTI).
+            qopts.update({**ocp.structure(), "hpipm": {"iter_max": int(qp_max_iter),
+                                                       "mode": "speed_abs"}})
         qopts.update(qp_options or {})
-        self._lin, self._qp_solver, self._qopts = lin, qp_solver, qopts
+        self._qp_solver, self._qopts = qp_solver, qopts
         self._H_sp, self._A_sp = H.sparsity(), A.sparsity()
-        if compile:
-            if qp_solver != "qrqp":
-                raise ValueError(f"RTISolver.compile needs qp_solver='qrqp'; got {qp_solver!r}")
+        self.compiled = bool(compile)
+        if compile and qp_solver == "qrqp":
+            # qrqp generates C: the whole step (linearisation, QP, update) is one library.
+            self._lin = lin
             fn = self._build_step()
             so = compile_cached(lambda name: fn.generate(name, {"with_header": False}),
                                 "usvopt_rti")
             self.step_fn = ca.external("usvopt_rti", str(so))
-            self.compiled = True
         else:
+            if compile:
+                # The linearisation compiled; the QP solver (a library) called from the step.
+                so = compile_cached(lambda name: lin.generate(name, {"with_header": False}),
+                                    "usvopt_rti_lin")
+                lin = ca.external("rti_lin", str(so))
+            self._lin = lin
             self.step_fn = self._build_step()
-            self.compiled = False
         self._fast = FastFunction(self.step_fn)
         self.feas_tol = feas_tol
         self.infeas = np.nan
@@ -651,8 +830,8 @@ class RTISolver(_SolverBase):
 
     def reset(self) -> None:
         """Fresh QP solver memory: OSQP keeps its data scaling and step size from the first
-        QP it saw, so a run would depend on the runs before it. qrqp keeps nothing."""
-        if self._qp_solver == "osqp" and not self.compiled:
+        QP it saw, so a run would depend on the runs before it. qrqp and HPIPM keep nothing."""
+        if self._qp_solver == "osqp":
             self.step_fn = self._build_step()
             self._fast = FastFunction(self.step_fn)
 
@@ -666,11 +845,76 @@ class RTISolver(_SolverBase):
         return SolveResult(w.copy(), lam_g.copy(), lam_x.copy(), ok, status, 1, f.item())
 
 
+class FatropSolver(_SolverBase):
+    """fatrop (Vanroye et al. 2023), CasADi's structure-exploiting interior point for OCPs.
+
+    fatrop factorises the KKT system by a Riccati recursion over the stages, which needs the
+    OCP in its stage structure: per stage the gap-closing rows x_{k+1} - F_k(x_k, u_k) = 0
+    first (that sign), then the stage's path constraints, and a Hessian that is block
+    diagonal by stage. :class:`TrackingOCP` orders its rows so, and with ``lift_inputs=True``
+    carries u_{k-1} as a state so that the input-rate cost stays within a stage (without it
+    fatrop silently drops the cross-stage Hessian blocks and converges only linearly). The
+    structure is given explicitly (``structure_detection="manual"``, :meth:`TrackingOCP.
+    structure`).
+
+    Limitation (CasADi 3.8.2): the interface hands fatrop the primal guess only, and creates
+    and destroys the fatrop solver on every call, so there is no dual warm start; each solve
+    re-runs the barrier from ``mu_init``.
+
+    Parameters
+    ----------
+    ocp : TrackingOCP
+        Built with ``lift_inputs=True``.
+    max_iter : int
+    tol : float
+        fatrop's ``tolerance``.
+    mu_init : float
+        Initial barrier parameter.
+    compile : bool
+        Generate C for the NLP callbacks and compile once into the cache.
+    options : dict, optional
+        Extra fatrop options.
+    """
+
+    name = "fatrop"
+
+    def __init__(self, ocp: TrackingOCP, *, max_iter: int = 50, tol: float = 1e-6,
+                 mu_init: float = 1e-2, compile: bool = False, options: dict | None = None):
+        super().__init__(ocp)
+        if not ocp.lifted:
+            raise ValueError("FatropSolver needs a TrackingOCP built with lift_inputs=True "
+                             "(a stage-wise block-diagonal Hessian)")
+        self._max_iter = int(max_iter)
+        fopts = {"print_level": 0, "max_iter": int(max_iter), "tolerance": float(tol),
+                 "mu_init": float(mu_init)}
+        fopts.update(options or {})
+        opts = {"print_time": False, "error_on_fail": False, "calc_lam_p": False,
+                "structure_detection": "manual", **ocp.structure(), "fatrop": fopts}
+        if compile:
+            probe = ca.nlpsol("nlp_probe", "fatrop", ocp.nlp, {**opts, "expand": True})
+            so = compile_cached(lambda fn: probe.generate_dependencies(fn), "usvopt_fatrop")
+            # An external oracle is already expanded ("expand" would try to differentiate it).
+            self.solver = ca.nlpsol("nlp", "fatrop", str(so), opts)
+        else:
+            self.solver = ca.nlpsol("nlp", "fatrop", ocp.nlp, {**opts, "expand": True})
+        self._fast = _BufferedSolver(self.solver)
+        self.compiled = compile
+
+    def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw) -> SolveResult:
+        w, f, _g, lam_x, lam_g, _lp = self._fast(w0, p, lbw, ubw, self.ocp.lbg, self.ocp.ubg,
+                                                 lam_x0, lam_g0)
+        st = self._fast.stats()
+        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w)))
+        it = int(st.get("iter_count", -1))
+        status = 0 if ok else STATUS_CODES["max_iter" if it >= self._max_iter else "other"]
+        return SolveResult(w.copy(), lam_g.copy(), lam_x.copy(), ok, status, it, f.item())
+
+
 def make_solver(kind: str, ocp: TrackingOCP, **options):
-    """Build a solver by name: ``"ipopt"`` or ``"rti"``."""
-    cls = {"ipopt": IpoptSolver, "rti": RTISolver}.get(kind)
+    """Build a solver by name: ``"ipopt"``, ``"fatrop"`` or ``"rti"``."""
+    cls = {"ipopt": IpoptSolver, "fatrop": FatropSolver, "rti": RTISolver}.get(kind)
     if cls is None:
-        raise ValueError(f"make_solver: solver must be one of 'ipopt', 'rti'; got {kind!r}")
+        raise ValueError(f"make_solver: solver must be one of 'ipopt', 'fatrop', 'rti'; got {kind!r}")
     return cls(ocp, **options)
 
 
@@ -767,8 +1011,10 @@ class MPCParams:
     """
 
     horizon: int = 20
+    stage_periods: int | tuple[int, ...] = 3
     period_steps: int = 10
     n_sub: int = 1
+    abs_smoothing: float = ABS_SMOOTHING
     q_pose: tuple[float, float, float] = (10.0, 10.0, 2.0)
     q_vel: tuple[float, float, float] = (1.0, 1.0, 0.2)
     r_tau: tuple[float, float, float] = (0.01, 0.01, 0.01)
@@ -777,6 +1023,7 @@ class MPCParams:
     n_obstacles: int = 3
     d_safe: float | None = None
     usv_radius: float | None = None
+    clearance_buffer: float = 0.05
     slack_l1: float = 1e3
     slack_l2: float = 1e2
     solver: str = "ipopt"
@@ -789,8 +1036,19 @@ class MPCParams:
 
     def __post_init__(self):
         check_int(self, "horizon", low=2, high=500)
+        sp = self.stage_periods
+        if isinstance(sp, (int, np.integer)) and not isinstance(sp, bool):
+            check_int(self, "stage_periods", low=1, high=100)
+            object.__setattr__(self, "stage_periods", int(sp))
+        else:
+            m = check_vector(self, "stage_periods", size=self.horizon, low=1)
+            if np.any(m != np.round(m)):
+                raise ValueError(f"{type(self).__name__}.stage_periods must be a positive "
+                                 f"integer or {self.horizon} of them (one per stage); got {sp!r}")
+            object.__setattr__(self, "stage_periods", tuple(int(v) for v in m))
         check_int(self, "period_steps", low=1)
         check_int(self, "n_sub", low=1, high=20)
+        check_range(self, "abs_smoothing", low=0.0)
         for name in ("q_pose", "q_vel", "r_tau", "r_rate"):
             object.__setattr__(self, name, tuple(float(v) for v in check_vector(self, name, size=3, low=0.0)))
         check_range(self, "terminal_scale", low=0.0)
@@ -803,9 +1061,10 @@ class MPCParams:
                 object.__setattr__(self, "usv_radius", radius)
         check_range(self, "d_safe", low=0.0)
         check_range(self, "usv_radius", low=0.0)
+        check_range(self, "clearance_buffer", low=0.0)
         check_range(self, "slack_l1", low=0.0)
         check_range(self, "slack_l2", low=0.0)
-        check_choice(self, "solver", ("ipopt", "rti"))
+        check_choice(self, "solver", ("ipopt", "fatrop", "rti"))
         check_int(self, "max_iter", low=1)
         check_range(self, "max_wall_time", low=0.0, low_open=True)
         check_choice(self, "qp_solver", ("qrqp", "osqp", "hpipm"))
@@ -847,13 +1106,13 @@ class MPCController(BaseController):
         self.ocp = self.build_ocp()
         self.solver = self.build_solver(self.ocp)
         N = self.ocp.N
-        self._tk = self.period * np.arange(N + 1)
+        self._tk = self.ocp.tk
         self._lbw, self._ubw = self.ocp.bounds(model.tau_max)
         self._tau_max = np.asarray(model.tau_max, dtype=float).copy()
         self._ref_fns: dict = {}
         self._p = np.zeros(self.ocp.n_p)
         self._sl = self.ocp.p_slices
-        self._r_extra = pr.d_safe + pr.usv_radius
+        self._r_extra = pr.d_safe + pr.usv_radius + pr.clearance_buffer
         self._F = FastFunction(self.ocp.F)
         self.reset()
 
@@ -892,10 +1151,12 @@ class MPCController(BaseController):
     def build_ocp(self) -> TrackingOCP:
         pr = self.params
         return TrackingOCP(
-            self.model, horizon=pr.horizon, step=self.period, costs=self.costs(),
+            self.model, horizon=pr.horizon, step=self.period, stage_periods=pr.stage_periods,
+            costs=self.costs(),
             constraints=self.constraints(), n_obstacles=pr.n_obstacles, slack_l1=pr.slack_l1,
             slack_l2=pr.slack_l2, dynamics=self.dynamics(), n_sub=pr.n_sub,
-            n_user_params=self.n_user_params(),
+            n_user_params=self.n_user_params(), abs_smoothing=pr.abs_smoothing,
+            lift_inputs=pr.solver == "fatrop" or (pr.solver == "rti" and pr.qp_solver == "hpipm"),
         )
 
     def build_solver(self, ocp: TrackingOCP):
@@ -903,6 +1164,8 @@ class MPCController(BaseController):
         if pr.solver == "rti":
             return RTISolver(ocp, qp_solver=pr.qp_solver, qp_max_iter=pr.qp_max_iter,
                              compile=pr.compile)
+        if pr.solver == "fatrop":
+            return FatropSolver(ocp, max_iter=pr.max_iter, compile=pr.compile)
         return IpoptSolver(ocp, max_iter=pr.max_iter, max_wall_time=pr.max_wall_time,
                            compile=pr.compile)
 
@@ -911,6 +1174,10 @@ class MPCController(BaseController):
         """Forget the warm start and the counters."""
         self._w = None
         self._lam_g, self._lam_x = self._cold_duals()
+        # The last converged primal-dual solution and its age in control periods: a warm
+        # start (and, after failures, the plan applied) is that solution shifted by age + 1.
+        self._base = None
+        self._age = 0
         self._fallbacks = 0
         self._fail_run = 0
         self.last_result: SolveResult | None = None
@@ -929,7 +1196,7 @@ class MPCController(BaseController):
 
     @property
     def plan(self) -> dict | None:
-        """The current plan: predicted states (N + 1, 6), forces (N, 3), slacks (N + 1, K)."""
+        """The current plan: predicted states (N + 1, 6), forces (N, 3), slacks (N, K)."""
         if self._w is None:
             return None
         o = self.ocp
@@ -956,13 +1223,15 @@ class MPCController(BaseController):
     def step(self, obs: Observation) -> Command:
         o = self.ocp
         x = np.array(obs.x, dtype=float)
-        if self._w is not None and not self.params.warm_start:
-            self._w = None
+        if self._base is not None and not self.params.warm_start:
+            self._w, self._base = None, None
             self._lam_g, self._lam_x = self._cold_duals()
-        if self._w is not None:
-            w0 = self._w[o.shift_w]
-            lam_g0 = self._lam_g[o.shift_g]
-            lam_x0 = self._lam_x[o.shift_w]
+        if self._base is not None:
+            n = self._age + 1
+            bw, blg, blx = self._base
+            w0 = o.shift(bw, "w", n)
+            lam_g0 = o.shift(blg, "g", n)
+            lam_x0 = o.shift(blx, "w", n)
             # The measured heading is wrapped; the plan's is continuous: unwrap toward it.
             psi_plan = w0[o.idx_x[0, 2]]
             x[2] = psi_plan + wrap(x[2] - psi_plan)
@@ -970,6 +1239,8 @@ class MPCController(BaseController):
             w0 = o.initial_guess(x)
             lam_g0, lam_x0 = self._lam_g, self._lam_x
         w0[o.idx_x[0]] = x
+        if o.lifted:
+            w0[o.idx_l[0]] = obs.tau_applied
         tm = np.asarray(obs.tau_max, dtype=float)
         if not np.array_equal(tm, self._tau_max):
             self._tau_max = tm.copy()
@@ -999,15 +1270,18 @@ class MPCController(BaseController):
         self.last_result = res
         if res.ok:
             self._w, self._lam_g, self._lam_x = res.w, res.lam_g, res.lam_x
+            self._base = (res.w, res.lam_g, res.lam_x)
+            self._age = 0
             self._fail_run = 0
         else:
             self._fallbacks += 1
             self._fail_run += 1
-            if self._fail_run > o.N:
+            if self._base is None or self._age + 1 >= int(o.stage_periods.sum()):
                 # The shifted plan is used up: start over from a cold guess next time.
-                self._w = None
+                self._w, self._base = None, None
                 self._lam_g, self._lam_x = self._cold_duals()
             else:
+                self._age += 1
                 self._w, self._lam_g, self._lam_x = w0, lam_g0, lam_x0
         if self._w is not None:
             tau = self._w[o.idx_u[0]].copy()
@@ -1025,5 +1299,6 @@ class MPCController(BaseController):
             path = self._w[o.idx_x[:, 0:2]]
             pred = obs_par[0:2].T[:, None, :] + self._tk[None, :, None] * obs_par[2:4].T[:, None, :]
             d = np.sqrt(np.sum((pred - path[None]) ** 2, axis=2)) - obs_par[4][:, None]
-            info["clearance_pred"] = float(d[:, 1:].min())
+            # Nodes 1 .. N-1: node 0 is the measurement, node N unconstrained.
+            info["clearance_pred"] = float(d[:, 1:-1].min())
         return Command(tau, info)

@@ -102,11 +102,20 @@ class VesselModel:
             ca.horzcat(0, 0, c13), ca.horzcat(0, 0, c23), ca.horzcat(-c13, -c23, 0)
         )
 
-    def D_expr(self, nu):
-        """D(nu) = D_L + D_NL(nu) (cybership2.md, Skjetne et al. 2004 eq. 13)."""
+    def D_expr(self, nu, smooth: float = 0.0):
+        """D(nu) = D_L + D_NL(nu) (cybership2.md, Skjetne et al. 2004 eq. 13).
+
+        ``smooth`` > 0 replaces each |a| by a tanh(a / smooth) (smooth, within 0.28 smooth of
+        |a|, exact exponentially fast beyond): the cross terms |r| v and |v| r make the exact
+        model's derivatives jump at r = 0 and v = 0, which stalls Newton-type optimisers
+        (IPOPT cycles there). The plant keeps the exact model (0, the default).
+        """
         p = self.params
         u, v, r = nu[0], nu[1], nu[2]
-        au, av, ar = ca.fabs(u), ca.fabs(v), ca.fabs(r)
+        if smooth > 0.0:
+            au, av, ar = (a * ca.tanh(a / smooth) for a in (u, v, r))
+        else:
+            au, av, ar = ca.fabs(u), ca.fabs(v), ca.fabs(r)
         d11 = -p.X_u - p.X_uu * au - p.X_uuu * u**2
         d22 = -p.Y_v - p.Y_vv * av - p.Y_rv * ar
         d23 = -p.Y_r - p.Y_vr * av - p.Y_rr * ar
@@ -116,21 +125,24 @@ class VesselModel:
             ca.horzcat(d11, 0, 0), ca.horzcat(0, d22, d23), ca.horzcat(0, d32, d33)
         )
 
-    def nu_dot_expr(self, nu, tau, delta, nu_r=None):
-        """Body acceleration M^-1 (tau + delta - C(nu_r) nu_r - D(nu_r) nu_r)."""
+    def nu_dot_expr(self, nu, tau, delta, nu_r=None, *, smooth: float = 0.0):
+        """Body acceleration M^-1 (tau + delta - C(nu_r) nu_r - D(nu_r) nu_r) (``smooth``: see
+        :meth:`D_expr`)."""
         if nu_r is None:
             nu_r = nu
-        rhs = tau + delta - ca.mtimes(self.C_expr(nu_r), nu_r) - ca.mtimes(self.D_expr(nu_r), nu_r)
+        rhs = (tau + delta - ca.mtimes(self.C_expr(nu_r), nu_r)
+               - ca.mtimes(self.D_expr(nu_r, smooth), nu_r))
         return ca.mtimes(ca.DM(self.Minv_num), rhs)
 
-    def f_expr(self, x, tau, delta=None, v_c=None):
-        """State derivative x_dot for state x, force tau, disturbance delta, NED current v_c."""
+    def f_expr(self, x, tau, delta=None, v_c=None, *, smooth: float = 0.0):
+        """State derivative x_dot for state x, force tau, disturbance delta, NED current v_c
+        (``smooth``: see :meth:`D_expr`)."""
         if delta is None:
             delta = ca.DM.zeros(3)
         psi, nu = x[2], x[3:6]
         eta_dot = ca.mtimes(self.R_expr(psi), nu)
         if v_c is None:
-            return ca.vertcat(eta_dot, self.nu_dot_expr(nu, tau, delta))
+            return ca.vertcat(eta_dot, self.nu_dot_expr(nu, tau, delta, smooth=smooth))
         c, s = ca.cos(psi), ca.sin(psi)
         # Current velocity in the body frame, nu_c = R(psi)^T [v_c; 0]; for a current that is
         # constant in NED, nu_c_dot = [r nu_c,v, -r nu_c,u, 0] (Fossen 2021, eq. 10.7).
@@ -138,7 +150,7 @@ class VesselModel:
         ncv = -s * v_c[0] + c * v_c[1]
         nu_c = ca.vertcat(ncu, ncv, 0)
         nu_c_dot = ca.vertcat(x[5] * ncv, -x[5] * ncu, 0)
-        nu_r_dot = self.nu_dot_expr(nu, tau, delta, nu - nu_c)
+        nu_r_dot = self.nu_dot_expr(nu, tau, delta, nu - nu_c, smooth=smooth)
         return ca.vertcat(eta_dot, nu_r_dot + nu_c_dot)
 
     # ------------------------------------------------------------------ integrators
@@ -150,17 +162,19 @@ class VesselModel:
         return _rk4(self, float(check_range("VesselModel.rk4_step", "dt", dt, low=0.0, low_open=True)),
                     check_int("VesselModel.rk4_step", "n_sub", n_sub, low=1))
 
-    def rk4_expr(self, x, tau, h: float, *, n_sub: int = 1, delta=None, v_c=None):
+    def rk4_expr(self, x, tau, h: float, *, n_sub: int = 1, delta=None, v_c=None,
+                 smooth: float = 0.0):
         """Symbolic RK4 over a period ``h`` with ``n_sub`` sub-steps (for OCPs and plants).
 
-        Works on SX and MX; tau, delta and v_c are held over the period.
+        Works on SX and MX; tau, delta and v_c are held over the period. ``smooth`` > 0
+        smooths the damping's |.| (:meth:`D_expr`; for optimisers, never the plant).
         """
         hs = h / n_sub
         for _ in range(n_sub):
-            k1 = self.f_expr(x, tau, delta, v_c)
-            k2 = self.f_expr(x + hs / 2 * k1, tau, delta, v_c)
-            k3 = self.f_expr(x + hs / 2 * k2, tau, delta, v_c)
-            k4 = self.f_expr(x + hs * k3, tau, delta, v_c)
+            k1 = self.f_expr(x, tau, delta, v_c, smooth=smooth)
+            k2 = self.f_expr(x + hs / 2 * k1, tau, delta, v_c, smooth=smooth)
+            k3 = self.f_expr(x + hs / 2 * k2, tau, delta, v_c, smooth=smooth)
+            k4 = self.f_expr(x + hs * k3, tau, delta, v_c, smooth=smooth)
             x = x + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         return x
 

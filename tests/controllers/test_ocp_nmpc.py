@@ -32,11 +32,31 @@ def straight(duration, obstacles=None):
 
 # ---------------------------------------------------------------------------- the OCP itself
 def test_ocp_dynamics_is_the_shared_rk4():
-    ocp = O.TrackingOCP(MODEL, horizon=5, step=0.1, n_obstacles=2)
     x = np.array([1.0, -2.0, 0.3, 0.2, -0.05, 0.1])
     u = np.array([1.0, -0.5, 0.2])
+    exact = O.TrackingOCP(MODEL, horizon=5, step=0.1, n_obstacles=2, abs_smoothing=0.0)
     ref = MODEL.rk4_step(0.1)(x, u, np.zeros(3), np.zeros(2))
-    np.testing.assert_allclose(np.asarray(ocp.F(x, u)).ravel(), np.asarray(ref).ravel(), atol=1e-14)
+    np.testing.assert_allclose(np.asarray(exact.F(x, u)).ravel(), np.asarray(ref).ravel(), atol=1e-14)
+    # The default smooths |.| in the damping: the same model to well below sensor noise.
+    ocp = O.TrackingOCP(MODEL, horizon=5, step=0.1, n_obstacles=2)
+    np.testing.assert_allclose(np.asarray(ocp.F(x, u)).ravel(), np.asarray(ref).ravel(), atol=1e-6)
+    assert not np.allclose(np.asarray(ocp.F(x, u)), np.asarray(ref), rtol=0, atol=1e-12)
+    # A stage of 3 base steps: one RK4 step over 0.3 s of the shared model.
+    long = O.TrackingOCP(MODEL, horizon=5, step=0.1, stage_periods=3, abs_smoothing=0.0)
+    ref3 = MODEL.rk4_step(0.3)(x, u, np.zeros(3), np.zeros(2))
+    np.testing.assert_allclose(np.asarray(long.F_stage[3](x, u)).ravel(), np.asarray(ref3).ravel(),
+                               atol=1e-14)
+    np.testing.assert_allclose(long.tk, 0.3 * np.arange(6))
+
+
+def test_abs_smoothing_makes_the_damping_differentiable():
+    # The exact model's d(r_dot)/dr jumps at r = 0 (|r| v cross terms); the smoothed one not.
+    x, u = ca.SX.sym("x", 6), ca.SX.sym("u", 3)
+    for smooth, jumps in ((0.0, True), (0.01, False)):
+        f = MODEL.f_expr(x, u, smooth=smooth)
+        J = ca.Function("J", [x, u], [ca.jacobian(f, x)])
+        at = lambda r: np.asarray(J([0, 0, 0, 0.3, 0.1, r], [0, 0, 0]))
+        assert (np.abs(at(1e-9) - at(-1e-9)).max() > 1e-3) == jumps
 
 
 def test_residual_hook_adds_h_times_residual_to_velocities():
@@ -51,24 +71,67 @@ def test_residual_hook_adds_h_times_residual_to_velocities():
     np.testing.assert_allclose(np.asarray(ocp.F([0, 0, 0.4, 0.3, 0, 0], [1, 0, 0])).ravel(),
                                np.asarray(nominal(ca.DM([0, 0, 0.4, 0.3, 0, 0]), ca.DM([1, 0, 0]))).ravel()
                                + [0, 0, 0, 0.05, -0.02, 0.01], atol=1e-14)
+    # On longer stages a hook without a stage-length argument is applied once per base step
+    # (as a residual learned on 0.1 s transitions must be).
+    long = O.TrackingOCP(MODEL, horizon=3, step=h, dynamics=learned, n_obstacles=0,
+                         stage_periods=2)
+    x0 = ca.DM([0, 0, 0.4, 0.3, 0, 0])
+    twice = learned(learned(x0, ca.DM([1, 0, 0])), ca.DM([1, 0, 0]))
+    np.testing.assert_allclose(np.asarray(long.F_stage[2](x0, [1, 0, 0])).ravel(),
+                               np.asarray(twice).ravel(), atol=1e-14)
 
 
 def test_layout_and_shift_maps():
     N, K = 4, 2
     ocp = O.TrackingOCP(MODEL, horizon=N, step=0.1, n_obstacles=K)
-    assert ocp.n_w == (N + 1) * (6 + K) + N * 3
-    # Stage-ordered: x_k, u_k, s_k, x_{k+1}, ...
-    assert ocp.idx_x[1, 0] == 6 + 3 + K
+    assert ocp.n_w == (N + 1) * 6 + N * (3 + K)
+    # Stage-ordered: x_k, u_k, s_k, x_{k+1}, ...; no slacks at the terminal node.
+    assert ocp.idx_x[1, 0] == 6 + 3 + K and ocp.idx_s.shape == (N, K)
     w = np.arange(ocp.n_w, dtype=float)
-    ws = w[ocp.shift_w]
+    ws = ocp.shift(w)
+    np.testing.assert_array_equal(ws, w[ocp.shift_w])
     np.testing.assert_array_equal(ws[ocp.idx_x[:-1]], w[ocp.idx_x[1:]])
     np.testing.assert_array_equal(ws[ocp.idx_u[:-1]], w[ocp.idx_u[1:]])
     np.testing.assert_array_equal(ws[ocp.idx_x[-1]], w[ocp.idx_x[-1]])  # last stage repeated
     np.testing.assert_array_equal(ws[ocp.idx_s[:-1]], w[ocp.idx_s[1:]])
-    assert ocp.n_g == 6 + N * 6 + (N + 1) * K
+    assert ocp.n_g == 6 + N * 6 + N * K
+    # fatrop's order: stage 0's gap-closing rows first, x_1 - F(x_0, u_0) (coefficient +1).
+    J = ca.Function("J", [ocp.w, ocp.P], [ca.jacobian(ocp.g, ocp.w)])(np.zeros(ocp.n_w), np.zeros(ocp.n_p))
+    np.testing.assert_array_equal(np.asarray(J[0:6, ocp.idx_x[1]]), np.eye(6))
+    assert ocp.structure() == {"N": N, "nx": [6] * 5, "nu": [3 + K] * N + [0],
+                               "ng": [6 + K, K, K, K, 0]}
     lbw, ubw = ocp.bounds()
     np.testing.assert_array_equal(ubw[ocp.idx_u[0]], MODEL.tau_max)
     assert np.all(lbw[ocp.idx_s] == 0.0) and np.all(np.isinf(lbw[ocp.idx_x]))
+
+
+def test_shift_on_long_stages_interpolates_in_time():
+    # Stages of 3 base steps, shifted by one base step: node values are interpolated linearly
+    # in time, inputs are those in force then (held), the lifted u_{k-1} likewise.
+    N = 4
+    ocp = O.TrackingOCP(MODEL, horizon=N, step=0.1, stage_periods=3, n_obstacles=1,
+                        lift_inputs=True)
+    w = np.zeros(ocp.n_w)
+    w[ocp.idx_x] = 2.0 * ocp.tk[:, None] + 1.0  # linear in time
+    w[ocp.idx_u] = np.arange(N)[:, None]
+    w[ocp.idx_l[1:]] = np.arange(N)[:, None]
+    ws = ocp.shift(w)
+    np.testing.assert_allclose(ws[ocp.idx_x[:-1]],
+                               np.broadcast_to(2.0 * (ocp.tk[:-1, None] + 0.1) + 1.0, (N, 6)))
+    # Three base steps at once: exactly one stage later.
+    np.testing.assert_allclose(ocp.shift(w, n=3)[ocp.idx_u[:-1]], w[ocp.idx_u[1:]])
+    np.testing.assert_allclose(ws[ocp.idx_x[-1]], w[ocp.idx_x[-1]])  # held past the end
+    np.testing.assert_array_equal(ws[ocp.idx_u], w[ocp.idx_u])  # 0.1 s in, same stage
+    np.testing.assert_array_equal(ws[ocp.idx_l[1:]], w[ocp.idx_l[1:]])
+    # Lifted: u_{k-1} are states, the Hessian is block diagonal by stage.
+    st = ocp.structure()
+    assert st["nx"] == [9] * (N + 1) and st["nu"] == [4] * N + [0]
+    lam = ca.SX.sym("lam", ocp.n_g)
+    Hs = ca.hessian(ocp.f + ca.dot(lam, ocp.g), ocp.w)[0].sparsity()
+    blocks = np.cumsum([0] + [a + b for a, b in zip(st["nx"], st["nu"])])
+    stage = np.searchsorted(blocks, np.arange(ocp.n_w), side="right") - 1
+    rows, cols = Hs.get_triplet()
+    assert np.all(stage[rows] == stage[cols])
 
 
 def test_select_obstacles_nearest_k_and_padding():
@@ -95,10 +158,14 @@ def test_params_validated_and_clearance_from_scenario():
     assert (p.d_safe, p.usv_radius) == (sc.d_safe, sc.usv_radius)
     with pytest.raises(ValueError, match=r"NMPCParams.horizon must be an integer in \[2, 500\]; got 1"):
         NMPC(MODEL, 0.01, horizon=1)
-    with pytest.raises(ValueError, match=r"NMPCParams.solver must be one of 'ipopt', 'rti'; got 'x'"):
+    with pytest.raises(ValueError, match=r"NMPCParams.solver must be one of 'ipopt', 'fatrop', 'rti'; got 'x'"):
         NMPC(MODEL, 0.01, solver="x")
+    with pytest.raises(ValueError, match=r"NMPCParams.stage_periods must have shape \(20,\)"):
+        NMPC(MODEL, 0.01, stage_periods=(1, 2))
     with pytest.raises(ValueError, match=r"NMPC: unknown parameter 'Q'"):
         NMPC(MODEL, 0.01, Q=1.0)
+    with pytest.raises(ValueError, match="lift_inputs=True"):
+        O.FatropSolver(O.TrackingOCP(MODEL, horizon=3, step=0.1))
 
 
 # ---------------------------------------------------------------------------- closed loop
@@ -150,9 +217,9 @@ def test_forced_failure_falls_back_to_shifted_plan():
 
     def flaky(*args):
         calls["n"] += 1
-        if calls["n"] in (6, 7):
+        if calls["n"] in (6, 7, 8):
             raise RuntimeError("solver crashed")
-        if calls["n"] == 9:
+        if calls["n"] == 10:
             r = solve(*args)
             r.w[:] = np.nan
             return r
@@ -169,13 +236,15 @@ def test_forced_failure_falls_back_to_shifted_plan():
     res = simulate(sc, ctrl)
     assert res.ok
     tel = res.telemetry
-    np.testing.assert_array_equal(tel["fallback"][4:9], [0, 1, 1, 0, 1])
+    np.testing.assert_array_equal(tel["fallback"][4:10], [0, 1, 1, 1, 0, 1])
     assert tel["solver_status"][5] == O.STATUS_CODES["error"]
-    assert tel["solver_status"][8] == O.STATUS_CODES["nan"]
-    assert tel["fallbacks"][-1] == 3
-    # Step 5 applies the previous plan's second input, step 6 its third.
-    np.testing.assert_allclose(res.tau_cmd[5 * 10], plans[5][1])
-    np.testing.assert_allclose(res.tau_cmd[6 * 10], plans[5][2])
+    assert tel["solver_status"][9] == O.STATUS_CODES["nan"]
+    assert tel["fallbacks"][-1] == 4
+    # The plan of step 4 (stages of 0.3 s) goes on: steps 5 and 6 (0.1 and 0.2 s later) apply
+    # its first stage's force, step 7 (0.3 s later) its second's.
+    np.testing.assert_allclose(res.tau_cmd[5 * 10], plans[5][0])
+    np.testing.assert_allclose(res.tau_cmd[6 * 10], plans[5][0])
+    np.testing.assert_allclose(res.tau_cmd[7 * 10], plans[5][1])
 
 
 def test_iteration_cap_failure_is_reported_not_raised():
@@ -184,6 +253,43 @@ def test_iteration_cap_failure_is_reported_not_raised():
     assert res.ok
     assert np.all(res.telemetry["solver_status"] == O.STATUS_CODES["max_iter"])
     assert np.all(np.isfinite(res.tau_cmd))
+
+
+def test_solvers_agree_on_one_ocp():
+    # IPOPT, fatrop (lifted OCP, the same problem) and converged RTI reach the same optimum.
+    sc = straight(1.0, ObstacleLayout(static=(StaticObstacle(position=(2.0, 0.3), radius=0.2),)))
+    first = {}
+    for solver, extra in (("ipopt", {}), ("fatrop", {})):
+        ctrl = NMPC(MODEL, sc.dt, solver=solver, **extra)
+        res = simulate(sc, ctrl)
+        assert res.ok and np.all(res.telemetry["solver_ok"] == 1.0)
+        first[solver] = res.tau_cmd[::10]
+    np.testing.assert_allclose(first["fatrop"], first["ipopt"], atol=1e-4)
+
+
+def _encounter(kind: str, t0: float, duration: float):
+    """A few seconds of sports-boundary-v1 around one encounter, the reference started at t0."""
+    import dataclasses
+
+    base = scenarios.make("sports-boundary-v1")
+    course = dataclasses.replace(base.reference, time_offset=t0)
+    static = tuple(o for o in base.obstacles.static if o.kind == kind)
+    return base.replace(duration=duration, reference=course,
+                        obstacles=ObstacleLayout(static=static))
+
+
+def test_sports_boundary_marker_encounter_keeps_clearance_and_course():
+    # The temporary marker sits 0.45 m inside the south side (a collision course): the USV must
+    # pass 0.8 m outside the line and come back. With the 2 s horizon of the first round
+    # (stage_periods=1) the same run ends 0.5 m behind, e_max 1.17 m.
+    sc = _encounter("marker", 76.0, 15.0)
+    res = simulate(sc, NMPC(MODEL, sc.dt), seed=1001)
+    assert res.ok
+    m = metrics.evaluate(res, sc)
+    assert m["dmin"] >= sc.d_safe
+    assert m["e_max"] < 1.05
+    assert res.position_error[-1] < 0.2
+    assert np.all(res.telemetry["solver_ok"] == 1.0)
 
 
 # ---------------------------------------------------------------------------- README plug-in
