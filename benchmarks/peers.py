@@ -5,12 +5,14 @@
     python -m benchmarks.peers --quick --out /tmp/p  # a 10 s smoke run
 
 For each trial (``SeedSequence(seed).spawn(n)[i]``, the same draw for everyone) it runs
-``nmpc``, ``nmpc-rti`` and a do-mpc 5.1.2 controller of the same OCP: the same horizon (20 x
-0.1 s), the same discretisation (RK4 of the shared model as a discrete-time do-mpc model), the
-same least-squares cost (tracking, input, input rate, terminal), the same input bounds and the
-same soft clearance constraints with a linear exact penalty for the same nearest K obstacles.
-Soft constraints in do-mpc have a linear penalty only, so here our controllers run with
-``slack_l2 = 0``. do-mpc solves with its default IPOPT settings (output silenced).
+``nmpc``, ``nmpc-rti`` and a do-mpc 5.1.2 controller of the same OCP: the same horizon (20
+stages of 0.3 s, called every 0.1 s), the same discretisation (one RK4 step per stage of the
+shared model, its |.| smoothed alike, as a discrete-time do-mpc model), the same least-squares
+cost (tracking, input, input rate, terminal; running terms weighted by the stage length), the
+same input bounds and the same soft clearance constraints (nodes 0 .. N-1) with a linear exact
+penalty for the same nearest K obstacles. Soft constraints in do-mpc have a linear penalty
+only, so here our controllers run with ``slack_l2 = 0``. do-mpc solves with its default IPOPT
+settings (output silenced) and warm-starts from its own previous solution unshifted.
 
 Reported per controller: per-step time (median, p95, max, from ``SimResult.compute_time``,
 timed around ``step`` only), its ratio to do-mpc's, the closed-loop cost (the OCP's stage cost
@@ -92,7 +94,15 @@ class DoMPCController:
         self.model = model
         self.params = NMPCParams(**params)
         self.period_steps = self.params.period_steps
-        self.h = dt * self.period_steps
+        m = self.params.stage_periods
+        if not isinstance(m, int):
+            if len(set(m)) != 1:
+                raise ValueError("DoMPCController: do-mpc has one stage length; stage_periods "
+                                 f"must be uniform; got {m!r}")
+            m = m[0]
+        #: Stages per control period: our OCP weights each stage's running cost by it.
+        self.m = int(m)
+        self.h = dt * self.period_steps * self.m
         self._tk = self.h * np.arange(self.params.horizon + 1)
         self._build()
 
@@ -110,12 +120,13 @@ class DoMPCController:
         # Obstacles as time-varying parameters: their predicted centre at each stage and the
         # required centre distance (constant-velocity prediction, as in our OCP).
         obs = m.set_variable("_tvp", "obs", (3 * K, 1)) if K else None
-        m.set_rhs("x", self.model.rk4_expr(x, u, self.h, n_sub=pr.n_sub))
+        m.set_rhs("x", self.model.rk4_expr(x, u, self.h, n_sub=pr.n_sub, smooth=pr.abs_smoothing))
         e = ca.vertcat(x[0] - ref[0], x[1] - ref[1], wrap(x[2] - ref[2]))
         ev = x[3:6] - ref[3:6]
         q, qv = ca.DM(pr.q_pose), ca.DM(pr.q_vel)
         stage = 0.5 * (ca.dot(q * e, e) + ca.dot(qv * ev, ev))
-        m.set_expression("lterm", stage + 0.5 * ca.dot(ca.DM(pr.r_tau) * u, u))
+        # Running terms weighted by the stage length in control periods, as in TrackingOCP.
+        m.set_expression("lterm", self.m * (stage + 0.5 * ca.dot(ca.DM(pr.r_tau) * u, u)))
         m.set_expression("mterm", pr.terminal_scale * stage)
         for j in range(K):
             d = ca.sqrt((x[0] - obs[3 * j]) ** 2 + (x[1] - obs[3 * j + 1]) ** 2 + 1e-6)
@@ -127,13 +138,13 @@ class DoMPCController:
         mpc.settings.store_full_solution = False
         mpc.settings.nlpsol_opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0}
         mpc.set_objective(lterm=m.aux["lterm"], mterm=m.aux["mterm"])
-        mpc.set_rterm(tau=0.5 * np.asarray(pr.r_rate))
+        mpc.set_rterm(tau=0.5 * self.m * np.asarray(pr.r_rate))
         tm = self.model.tau_max
         mpc.bounds["lower", "_u", "tau"] = -tm
         mpc.bounds["upper", "_u", "tau"] = tm
         for j in range(K):
             mpc.set_nl_cons(f"clear{j}", m.aux[f"clear{j}"], ub=0.0, soft_constraint=True,
-                            penalty_term_cons=pr.slack_l1)
+                            penalty_term_cons=self.m * pr.slack_l1)
         self._tvp = mpc.get_tvp_template()
         mpc.set_tvp_fun(lambda t_now: self._tvp)
         mpc.setup()
@@ -166,7 +177,8 @@ class DoMPCController:
         else:
             path = np.array([np.asarray(self.mpc.opt_x_num["_x", min(k + 1, pr.horizon), 0, -1]).ravel()[:2]
                              for k in range(pr.horizon + 1)])
-        sel = select_obstacles(obs.obstacles, path, self._tk, K, pr.d_safe + pr.usv_radius)
+        sel = select_obstacles(obs.obstacles, path, self._tk, K,
+                               pr.d_safe + pr.usv_radius + pr.clearance_buffer)
         for k in range(pr.horizon + 1):
             self._tvp["_tvp", k, "ref"] = refs[k]
             if K:
@@ -212,7 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default="sports-boundary-v1")
     p.add_argument("--out", default="results/peers", help="output folder [results/peers]")
     p.add_argument("--compile", action="store_true",
-                   help="use our compiled solvers (cached; the first build compiles, minutes)")
+                   help="use our compiled solvers (cached in $USVOPT_CACHE; the first build "
+                        "compiles, about a minute)")
     p.add_argument("--no-dompc", action="store_true", help="skip do-mpc (our variants only)")
     p.add_argument("--quick", action="store_true", help="1 trial of 10 s (smoke run)")
     return p
@@ -245,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
     model = VesselModel()
     common = {"slack_l2": 0.0}
     entries = [("nmpc", NMPC, {**common, "compile": args.compile}),
-               ("nmpc-rti", NMPCRTI, {**common, "compile": False})]
+               ("nmpc-rti", NMPCRTI, {**common, "compile": args.compile})]
     if not args.no_dompc:
         entries.append(("do-mpc", DoMPCController, common))
     params = NMPCParams(**common)
@@ -253,6 +266,7 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     times: dict[str, list] = {name: [] for name, _, _ in entries}
+    iters: dict[str, list] = {name: [] for name, _, _ in entries}
     ctrls = {name: cls(model, sc.dt, **kw) for name, cls, kw in entries}
     for i in range(args.trials):
         trial = sc.draw(args.seed, i)
@@ -275,6 +289,7 @@ def main(argv: list[str] | None = None) -> int:
                                    if "solve_ms" in tel else float("nan")),
             })
             times[name].append(res.compute_time * 1e3)
+            iters[name].append(tel.get("iterations", np.full(1, np.nan)))
             print(f"trial {i} {name:9s} cost {rows[-1]['cost']:.4g} e_rms {ev['e_rms']:.3f} "
                   f"dmin {ev['dmin']:.3f} step median {rows[-1]['step_ms_median']:.2f} ms "
                   f"p95 {ev['compute_ms_p95']:.2f} ms", flush=True)
@@ -292,6 +307,10 @@ def main(argv: list[str] | None = None) -> int:
             "fallbacks": float(np.sum([r["fallbacks"] for r in mine])),
             "failed_trials": int(sum(r["status"] != "ok" for r in mine)),
             "glue_ms_median": float(np.median([r["glue_ms_median"] for r in mine])),
+            # Solver iterations per step (load-independent; do-mpc: IPOPT's).
+            "iterations_mean": float(np.nanmean(np.concatenate(iters[name]))),
+            "iterations_p95": float(np.nanpercentile(np.concatenate(iters[name]), 95)),
+            "iterations_max": float(np.nanmax(np.concatenate(iters[name]))),
         }
     if "do-mpc" in summary:
         ref = summary["do-mpc"]
@@ -303,12 +322,14 @@ def main(argv: list[str] | None = None) -> int:
         wr = csv.DictWriter(fh, fieldnames=list(rows[0]))
         wr.writeheader()
         wr.writerows(rows)
-    lines = ["| controller | median ms | p95 ms | max ms | speed-up vs do-mpc (median) | closed-loop cost | cost / do-mpc | e_rms [m] | d_min [m] | fallbacks |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| controller | median ms | p95 ms | max ms | speed-up vs do-mpc (median) | iterations mean / p95 / max | glue ms | closed-loop cost | cost / do-mpc | e_rms [m] | d_min [m] | fallbacks |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, s in summary.items():
         lines.append(
             f"| {name} | {s['step_ms_median']:.2f} | {s['step_ms_p95']:.2f} | {s['step_ms_max']:.1f} | "
-            f"{s.get('speedup_vs_dompc_median', float('nan')):.2f} | {s['cost_mean']:.4g} | "
+            f"{s.get('speedup_vs_dompc_median', float('nan')):.2f} | "
+            f"{s['iterations_mean']:.2f} / {s['iterations_p95']:.0f} / {s['iterations_max']:.0f} | "
+            f"{s['glue_ms_median']:.3f} | {s['cost_mean']:.4g} | "
             f"{s.get('cost_vs_dompc', float('nan')):.4f} | {s['e_rms_mean']:.3f} | {s['dmin_min']:.3f} | "
             f"{s['fallbacks']:.0f} |")
     (out / "summary.md").write_text("\n".join(lines) + "\n")

@@ -1,26 +1,35 @@
 """``nmpc`` and ``nmpc-rti``: the NMPC of Table 5 and its real-time-iteration variant.
 
 Both are configurations of :class:`controllers.ocp.MPCController` over the same
-:class:`~controllers.ocp.TrackingOCP` (multiple shooting, RK4 of the shared CyberShip II model,
-20 stages of 0.1 s, soft obstacle clearance for the 3 nearest obstacles, input bounds equal to
-the plant's limits); they differ only in the solver:
+:class:`~controllers.ocp.TrackingOCP`: multiple shooting, RK4 of the shared CyberShip II model
+(its damping's |.| smoothed, see :data:`controllers.ocp.ABS_SMOOTHING`), 20 stages of 0.3 s
+(a 6 s horizon) at a 0.1 s control period, soft obstacle clearance for the 3 nearest obstacles
+(constant-velocity prediction, d_safe + radii + a 5 cm buffer), input bounds equal to the
+plant's limits. They differ only in the solver:
 
 ``nmpc``
     IPOPT to convergence (iteration cap 50, wall-time safety net 1 s), warm-started primal and
-    dual from the shifted previous solution.
+    dual from the previous solution shifted by one control period. ``solver="fatrop"`` solves
+    the same problem (with u_{k-1} lifted into the state) by fatrop instead.
 ``nmpc-rti``
-    One Gauss-Newton SQP iteration per control step (Diehl et al. 2005), its QP solved by OSQP
-    (polished, 200-iteration cap). qrqp (which can be compiled with the whole step) is an
-    option (``qp_solver="qrqp"``); on this problem, with the clearance slacks active, it
-    returns QP points that break their own bounds often enough to be a poor default (see the
-    issue notes).
+    One Gauss-Newton SQP iteration per control step (Diehl et al. 2005), its QP solved by HPIPM
+    (Riccati-based interior point over the stages, 50-iteration cap) on the lifted OCP. OSQP
+    and qrqp are options (``qp_solver=``); qrqp returns points that break its own bounds on
+    this problem once clearances are active (see ``results/peers/README.md``).
+
+Why a 6 s horizon: at the course's 0.3 m/s the clearance discs (1.25-1.9 m between centres)
+must be seen early enough to side-step, and CyberShip II, with 1.5 N of sway force, needs
+about 5-6 s to move 0.5-1 m sideways. On TUNE_SEED trials of sports-boundary-v1 a 2 s horizon
+lost the course behind obstacles (e_rms 1.7 m on trial 0), 4 s gave e_rms 0.40 m, 6 s 0.33 m,
+8 s 0.32 m (4 trials each); the stages are 0.3 s so that N stays 20.
 
 Neither uses the APF layer: obstacles enter as constraints.
 
 References
 ----------
 Rawlings, Mayne & Diehl, *Model Predictive Control*, 2nd ed., 2017. Diehl, Bock & Schloeder,
-SIAM J. Control Optim. 43(5), 2005 (real-time iteration).
+SIAM J. Control Optim. 43(5), 2005 (real-time iteration). Frison & Diehl, IFAC 2020 (HPIPM).
+Vanroye et al., IROS 2023 (fatrop).
 """
 
 from __future__ import annotations
@@ -49,11 +58,11 @@ class NMPC(MPCController):
 @dataclass(frozen=True, kw_only=True)
 class NMPCRTIParams(MPCParams):
     """Parameters of ``nmpc-rti`` (see :class:`~controllers.ocp.MPCParams`); one SQP
-    iteration per step with a Gauss-Newton Hessian."""
+    iteration per step with a Gauss-Newton Hessian, the QP by HPIPM."""
 
     solver: str = "rti"
-    qp_solver: str = "osqp"
-    qp_max_iter: int = 200
+    qp_solver: str = "hpipm"
+    qp_max_iter: int = 50
 
 
 class NMPCRTI(MPCController):

@@ -777,9 +777,10 @@ class RTISolver(_SolverBase):
                                    "eps_abs": 1e-5, "eps_rel": 1e-5, "polish": True},
                           "warm_start_primal": True, "warm_start_dual": True})
         else:
-            # Riccati-based interior point over the stages (the QP solver of acados's RTI).
+            # Riccati-based interior point over the stages (the QP solver of acados's RTI);
+            # mu0 = 100 took 8 iterations instead of 11 on this problem's QPs.
             qopts.update({**ocp.structure(), "hpipm": {"iter_max": int(qp_max_iter),
-                                                       "mode": "speed_abs"}})
+                                                       "mode": "speed_abs", "mu0": 100.0}})
         qopts.update(qp_options or {})
         self._qp_solver, self._qopts = qp_solver, qopts
         self._H_sp, self._A_sp = H.sparsity(), A.sparsity()
@@ -941,14 +942,27 @@ def select_obstacles(snapshot, path: np.ndarray, tk: np.ndarray, K: int,
     ndarray (5, K)
         Columns [p_x, p_y, v_x, v_y, r_req].
     """
-    out = np.tile(np.array([FAR_AWAY, FAR_AWAY, 0.0, 0.0, 0.0])[:, None], (1, K))
+    out = np.empty((OBS_SIZE, K))
+    out[0:2] = FAR_AWAY
+    out[2:] = 0.0
     n = len(snapshot)
     if n == 0 or K == 0:
         return out
     p, v = np.asarray(snapshot.p, dtype=float), np.asarray(snapshot.v, dtype=float)
     r_req = np.asarray(snapshot.radius, dtype=float) + r_extra
-    pred = p[:, None, :] + tk[None, :, None] * v[:, None, :]
-    d = np.sqrt(np.sum((pred - path[None, :, :]) ** 2, axis=2)).min(axis=1) - r_req
+    # Squared distances (n, N + 1) of the predicted centres from the path, per axis: a few
+    # small array operations (this runs every control step).
+    dx = v[:, 0:1] * tk
+    dx += p[:, 0:1]
+    dx -= path[:, 0]
+    dy = v[:, 1:2] * tk
+    dy += p[:, 1:2]
+    dy -= path[:, 1]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    d = np.sqrt(dx.min(axis=1))
+    d -= r_req
     sel = np.argsort(d, kind="stable")[:K]
     m = len(sel)
     out[0:2, :m] = p[sel].T
@@ -961,6 +975,50 @@ def select_obstacles(snapshot, path: np.ndarray, tk: np.ndarray, K: int,
 _NAN = float("nan")
 
 
+class _ReferenceTable:
+    """The reference [eta_d; nu_d] (6,) at the horizon's nodes t + t_k, for control instants t
+    on the grid of the control period.
+
+    Node times are multiples of the control period, so successive horizons share all but a
+    few of them: the reference is sampled once per grid point, in blocks as time advances,
+    and each step gathers its N + 1 columns (a 24-harmonic course costs some 800 SX
+    instructions per point; 21 points per step were most of the Python glue). Off the grid
+    (t not a multiple of the period) it is evaluated directly.
+    """
+
+    BLOCK = 256
+
+    def __init__(self, reference, period: float, tk: np.ndarray):
+        t = ca.SX.sym("t")
+        eta, eta_dot, _ = reference.expr(t)
+        c, s = ca.cos(eta[2]), ca.sin(eta[2])
+        nu_d = ca.vertcat(c * eta_dot[0] + s * eta_dot[1], -s * eta_dot[0] + c * eta_dot[1],
+                          eta_dot[2])
+        one = ca.Function("ref1", [t], [ca.densify(ca.vertcat(eta, nu_d))])
+        self._block = FastFunction(one.map(self.BLOCK))
+        self._nodes = FastFunction(one.map(len(tk)))
+        self.period = float(period)
+        self.tk = np.asarray(tk, dtype=float)
+        self._offs = np.round(self.tk / self.period).astype(int)
+        self._on_grid = bool(np.allclose(self._offs * self.period, self.tk, rtol=0, atol=1e-12))
+        self._vals = np.zeros((6, 0))
+
+    def __call__(self, t: float) -> np.ndarray:
+        """(6, N + 1), column k the reference at t + t_k (a view or a new array: copy it to
+        keep it)."""
+        j = t / self.period
+        j0 = int(round(j))
+        if not self._on_grid or j0 < 0 or abs(j - j0) > 1e-9:
+            return self._nodes(np.reshape(t + self.tk, (1, -1))).copy()
+        idx = j0 + self._offs
+        need = int(idx[-1]) + 1
+        while self._vals.shape[1] < need:
+            n0 = self._vals.shape[1]
+            blk = self._block(np.reshape((n0 + np.arange(self.BLOCK)) * self.period, (1, -1)))
+            self._vals = np.hstack([self._vals, blk])
+        return self._vals[:, idx]
+
+
 @dataclass(frozen=True, kw_only=True)
 class MPCParams:
     """Parameters of an :class:`MPCController` (defaults: the ``nmpc`` row of Table 5).
@@ -968,15 +1026,25 @@ class MPCParams:
     Attributes
     ----------
     horizon : int
-        N stages of one control period each (default 20 x 0.1 s = 2 s: at the course's 0.3 m/s
-        the vessel covers 0.6 m, and the surge/sway/yaw responses of CyberShip II under the
-        actuator limits settle within about 1-2 s, so a longer horizon adds little to tracking;
-        obstacles are seen earlier through the terminal cost, and a clearance disc of about
-        1.2 m enters a 2 s horizon some 4 s before the closest approach).
+        N, the number of stages.
+    stage_periods : int or tuple of N int
+        Length of each stage in control periods (one int: all alike). Default 3: 20 stages of
+        0.3 s, a 6 s horizon. Why: at the course's 0.3 m/s the required clearances (1.25-1.9
+        m between centres) must be seen early enough to side-step, and CyberShip II, with
+        1.5 N of sway force, needs some 5-6 s to move 0.5-1 m sideways; with the 2 s horizon
+        of 20 x 0.1 s the vessel braked in front of obstacles, was caught by crossing boats
+        and lost the course (e_rms 1.7 m on TUNE_SEED trial 0). Over 4 TUNE_SEED trials: 4 s
+        e_rms 0.40 / e_max 1.18 m, 6 s 0.33 / 0.95, 8 s 0.32 / 0.91, a non-uniform grid
+        (4 x 0.1, 4 x 0.2, 12 x 0.4 s) 0.34 / 0.98. RK4 over 0.3 s is within 1e-4 of the
+        exact flow; the first stage's force is applied for one control period, then the
+        problem is solved again.
     period_steps : int
         Control period in scenario base steps (10 x 0.01 s = 10 Hz).
     n_sub : int
         RK4 sub-steps per stage of the prediction model.
+    abs_smoothing : float
+        Smoothing width of |.| in the prediction model's damping [m/s, rad/s] (0: exact;
+        :data:`ABS_SMOOTHING`).
     q_pose : tuple of 3 float
         Weights on the pose error [x, y, psi] [1/m^2, 1/m^2, 1/rad^2].
     q_vel : tuple of 3 float
@@ -992,11 +1060,17 @@ class MPCParams:
     d_safe, usv_radius : float, optional
         Safety distance and USV disc radius of the clearance constraint [m]; None takes the
         Table 5 scenario's values (:func:`default_clearance`).
+    clearance_buffer : float
+        Added to the required centre distance d_safe + r_obs + usv_radius [m]: the plan keeps
+        the clearance at 0.3 s nodes of a nominal model, the plant meets waves, noise and
+        its own parameters (without it the closed loop grazed d_safe by a few mm on most
+        TUNE_SEED trials).
     slack_l1, slack_l2 : float
-        Exact and quadratic penalty on clearance slacks.
-    solver : {"ipopt", "rti"}
+        Exact and quadratic penalty on clearance slacks (per control period of stage).
+    solver : {"ipopt", "fatrop", "rti"}
+        IPOPT, fatrop (:class:`FatropSolver`, on the lifted OCP) or one SQP iteration.
     max_iter : int
-        Iteration cap of IPOPT (the deterministic limit that binds).
+        Iteration cap of IPOPT / fatrop (the deterministic limit that binds).
     max_wall_time : float
         Wall-time cap per solve [s] (safety net only; see :class:`IpoptSolver`).
     qp_solver : {"qrqp", "osqp", "hpipm"}
@@ -1029,7 +1103,7 @@ class MPCParams:
     solver: str = "ipopt"
     max_iter: int = 50
     max_wall_time: float = 1.0
-    qp_solver: str = "qrqp"
+    qp_solver: str = "hpipm"
     qp_max_iter: int = 50
     compile: bool = False
     warm_start: bool = True
@@ -1203,21 +1277,12 @@ class MPCController(BaseController):
         return {"x": self._w[o.idx_x].copy(), "u": self._w[o.idx_u].copy(),
                 "s": self._w[o.idx_s].copy()}
 
-    def _reference(self, reference):
-        fn = self._ref_fns.get(reference)
-        if fn is None:
-            t = ca.SX.sym("t")
-            eta, eta_dot, _ = reference.expr(t)
-            c, s = ca.cos(eta[2]), ca.sin(eta[2])
-            nu_d = ca.vertcat(c * eta_dot[0] + s * eta_dot[1], -s * eta_dot[0] + c * eta_dot[1],
-                              eta_dot[2])
-            one = ca.Function("ref1", [t], [ca.vertcat(eta, nu_d)])
-            t0 = ca.SX.sym("t0")
-            cols = [one(t0 + tk) for tk in self._tk]
-            fn = FastFunction(ca.Function("ref_horizon", [t0], [ca.densify(ca.horzcat(*cols))]))
-            self._ref_fns[reference] = fn
-        return fn
-
+    def _reference(self, reference) -> "_ReferenceTable":
+        table = self._ref_fns.get(reference)
+        if table is None:
+            table = self._ref_fns[reference] = _ReferenceTable(reference, self.period,
+                                                               self.ocp.tk)
+        return table
 
     # ------------------------------------------------------------------ step
     def step(self, obs: Observation) -> Command:
@@ -1249,7 +1314,7 @@ class MPCController(BaseController):
         sl = self._sl
         p[sl["x0"]] = x
         p[sl["u_prev"]] = obs.tau_applied
-        p[sl["ref"]] = self._reference(obs.reference)(obs.t).ravel(order="F")
+        p[sl["ref"]] = self._reference(obs.reference)(float(obs.t)).ravel(order="F")
         obs_par = select_obstacles(obs.obstacles, w0[o.idx_x[:, 0:2]], self._tk, o.K,
                                    self._r_extra)
         p[sl["obs"]] = obs_par.ravel(order="F")
