@@ -147,7 +147,10 @@ class DoMPCController:
                             penalty_term_cons=self.m * pr.slack_l1)
         self._tvp = mpc.get_tvp_template()
         mpc.set_tvp_fun(lambda t_now: self._tvp)
-        mpc.setup()
+        with warnings.catch_warnings():
+            # do-mpc 5.1.2 calls NumPy on CasADi values in its setup (CasADi's FutureWarning).
+            warnings.simplefilter("ignore", FutureWarning)
+            mpc.setup()
         self.mpc = mpc
         self._first = True
         self._psi = None

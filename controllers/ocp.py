@@ -52,6 +52,7 @@ from usvopt._validation import check_choice, check_int, check_range, check_vecto
 from usvopt.angles import wrap
 from usvopt.fastcall import FastFunction
 from usvopt.interface import Command, Observation
+from usvopt.metrics import APF_ACTIVE_KEY
 
 from .base import BaseController
 
@@ -67,6 +68,9 @@ NX, NU = 6, 3
 OBS_SIZE = 5
 #: Where padded (absent) obstacles sit [m]: far enough that their constraint never binds.
 FAR_AWAY = 1.0e4
+#: A clearance multiplier above this counts as an active constraint (telemetry
+#: ``apf_active``); an interior-point solution leaves inactive ones at ~1e-8.
+ACTIVE_LAMBDA = 1e-3
 
 
 # ============================================================================ problem
@@ -431,6 +435,9 @@ class TrackingOCP:
         self.equality = [bool(lo == up) for lo, up in zip(self.lbg, self.ubg)]
         self.stage_w = np.asarray(stage_w)
         self.stage_g = np.asarray(stage_g)
+        #: Rows of g that are clearance constraints.
+        self.obs_rows = np.array([i for i, t in enumerate(tag_g) if t.startswith("obs")],
+                                 dtype=int)
 
         # Index maps (positions in w), from the symbols' own positions.
         pos = {}
@@ -1168,7 +1175,10 @@ class MPCController(BaseController):
     raises. Telemetry keys: ``solver_ok``, ``solver_status`` (:data:`STATUS_CODES`),
     ``iterations``, ``fallback``, ``fallbacks`` (cumulative since reset), ``cost``,
     ``slack_max`` [m], ``clearance_pred`` [m] (minimum predicted clearance over the plan,
-    beyond the required distance), ``solve_ms``.
+    beyond the required distance), ``solve_ms``, and ``apf_active``
+    (:data:`usvopt.metrics.APF_ACTIVE_KEY`: 1 while a clearance constraint is active in the
+    plan, the NMPC's counterpart of an avoidance layer being active, so that the settling time
+    T_s is measured before the first avoidance for every row alike).
     """
 
     Params = MPCParams
@@ -1357,9 +1367,12 @@ class MPCController(BaseController):
             "solver_ok": float(res.ok), "solver_status": float(res.status),
             "iterations": float(res.iterations), "fallback": float(not res.ok),
             "fallbacks": float(self._fallbacks), "cost": res.cost, "solve_ms": solve_ms,
-            "slack_max": _NAN, "clearance_pred": _NAN,
+            "slack_max": _NAN, "clearance_pred": _NAN, APF_ACTIVE_KEY: 0.0,
         }
         if self._w is not None and o.K:
+            # Avoidance is "active" (as an APF layer's, which ends the settling-time window in
+            # usvopt.metrics) while a clearance constraint shapes the plan: a multiplier > 0.
+            info[APF_ACTIVE_KEY] = float(np.abs(self._lam_g[o.obs_rows]).max() > ACTIVE_LAMBDA)
             info["slack_max"] = float(self._w[o.idx_s].max())
             path = self._w[o.idx_x[:, 0:2]]
             pred = obs_par[0:2].T[:, None, :] + self._tk[None, :, None] * obs_par[2:4].T[:, None, :]
