@@ -3,6 +3,7 @@
     python -m benchmarks.peers                       # 2 trials of sports-boundary-v1
     python -m benchmarks.peers --trials 5 --out results/peers
     python -m benchmarks.peers --quick --out /tmp/p  # a 10 s smoke run
+    python -m benchmarks.peers --compile --fatrop    # compiled solvers, fatrop row too
 
 For each trial (``SeedSequence(seed).spawn(n)[i]``, the same draw for everyone) it runs
 ``nmpc``, ``nmpc-rti`` and a do-mpc 5.1.2 controller of the same OCP: the same horizon (20
@@ -230,6 +231,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="use our compiled solvers (cached in $USVOPT_CACHE; the first build "
                         "compiles, about a minute)")
     p.add_argument("--no-dompc", action="store_true", help="skip do-mpc (our variants only)")
+    p.add_argument("--fatrop", action="store_true",
+                   help="also run nmpc with solver='fatrop' (row nmpc-fatrop)")
     p.add_argument("--quick", action="store_true", help="1 trial of 10 s (smoke run)")
     return p
 
@@ -260,8 +263,11 @@ def main(argv: list[str] | None = None) -> int:
 
     model = VesselModel()
     common = {"slack_l2": 0.0}
-    entries = [("nmpc", NMPC, {**common, "compile": args.compile}),
-               ("nmpc-rti", NMPCRTI, {**common, "compile": args.compile})]
+    entries = [("nmpc", NMPC, {**common, "compile": args.compile})]
+    if args.fatrop:
+        entries.append(("nmpc-fatrop", NMPC, {**common, "compile": args.compile,
+                                               "solver": "fatrop"}))
+    entries.append(("nmpc-rti", NMPCRTI, {**common, "compile": args.compile}))
     if not args.no_dompc:
         entries.append(("do-mpc", DoMPCController, common))
     params = NMPCParams(**common)

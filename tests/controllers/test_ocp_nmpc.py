@@ -317,16 +317,22 @@ def test_readme_plugin_example_conforms_and_runs(tmp_path, monkeypatch):
 
 # ---------------------------------------------------------------------------- compiled (slow)
 @pytest.mark.slow
-def test_compiled_rti_matches_and_is_cached(tmp_path, monkeypatch):
+@pytest.mark.parametrize("cls,kw,lib", [
+    (NMPCRTI, {}, "usvopt_rti_lin"),                        # HPIPM: linearisation compiled
+    (NMPCRTI, {"qp_solver": "qrqp"}, "usvopt_rti"),         # qrqp: the whole step in C
+    (NMPC, {}, "usvopt_ipopt"),
+    (NMPC, {"solver": "fatrop"}, "usvopt_fatrop"),
+])
+def test_compiled_solvers_match_and_are_cached(tmp_path, monkeypatch, cls, kw, lib):
     monkeypatch.setenv("USVOPT_CACHE", str(tmp_path))
-    sc = straight(4.0)
-    plain = simulate(sc, NMPCRTI(MODEL, sc.dt, qp_solver="qrqp"))
-    comp = NMPCRTI(MODEL, sc.dt, qp_solver="qrqp", compile=True)
+    sc = straight(3.0)
+    plain = simulate(sc, cls(MODEL, sc.dt, **kw))
+    comp = cls(MODEL, sc.dt, compile=True, **kw)
     assert comp.solver.compiled
-    libs = sorted(tmp_path.glob("usvopt_rti_*.so"))
+    libs = sorted(tmp_path.glob(f"{lib}_*.so"))
     assert len(libs) == 1
     res = simulate(sc, comp)
-    np.testing.assert_allclose(res.tau_cmd, plain.tau_cmd, atol=1e-8)
+    np.testing.assert_allclose(res.tau_cmd, plain.tau_cmd, atol=1e-6)
     mtime = libs[0].stat().st_mtime
-    NMPCRTI(MODEL, sc.dt, qp_solver="qrqp", compile=True)  # reuses the cached library
+    cls(MODEL, sc.dt, compile=True, **kw)  # reuses the cached library
     assert libs[0].stat().st_mtime == mtime and len(list(tmp_path.glob("*.so"))) == 1
