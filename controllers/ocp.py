@@ -696,10 +696,13 @@ class IpoptSolver(_SolverBase):
             "max_wall_time": float(max_wall_time), "tol": tol,
             "acceptable_tol": 1e-4, "acceptable_iter": 5,
             # Warm start: keep the shifted primal-dual guess where it is (tiny bound pushes)
-            # and start the barrier small; a cold mu_init=0.1 throws the guess away.
+            # and start the barrier small; a cold mu_init=0.1 throws the guess away. The
+            # slacks of the clearance constraints get a little room (1e-3): a constraint that
+            # becomes active blocked the first steps at the boundary (mean 6.2 -> 5.7
+            # iterations, p95 15 -> 13 on a TUNE_SEED trial's 1,200 problems).
             "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
-            "warm_start_bound_frac": 1e-6, "warm_start_slack_bound_push": 1e-6,
-            "warm_start_slack_bound_frac": 1e-6, "warm_start_mult_bound_push": 1e-6,
+            "warm_start_bound_frac": 1e-6, "warm_start_slack_bound_push": 1e-3,
+            "warm_start_slack_bound_frac": 1e-3, "warm_start_mult_bound_push": 1e-6,
             "mu_init": 1e-3, "mu_strategy": "adaptive", "nlp_scaling_method": "none",
             # MUMPS's own matrix scaling costs about a quarter of a solve here and changes no
             # iteration count (the KKT matrices of this OCP are well scaled).
