@@ -3,25 +3,29 @@
 Three layers, each usable alone:
 
 :class:`TrackingOCP`
-    The optimal control problem: horizon ``N`` stages of length ``h`` (the control period),
-    multiple shooting with RK4 on :meth:`usvopt.model.VesselModel.rk4_expr` (the shared model,
-    through a replaceable *dynamics hook*), least-squares cost terms, hard constraint terms,
-    and soft obstacle-clearance constraints with exact-penalty slacks for the ``K`` nearest
-    obstacles (constant-velocity prediction, the rest padded far away). Built once, in SX.
-:class:`IpoptSolver`, :class:`RTISolver`
-    The same problem solved by IPOPT (``nlpsol``) or by one real-time SQP iteration per step
-    (Gauss-Newton Hessian, a CasADi QP solver with an iteration cap). Each can be compiled to
-    C once into an on-disk cache keyed by a hash of the generated code
-    (:func:`compile_cached`). (fatrop was tried and is not offered: see ``structure``.)
+    The optimal control problem: horizon ``N`` stages, each a multiple ``stage_periods`` of
+    the control period ``h``, multiple shooting with RK4 on
+    :meth:`usvopt.model.VesselModel.rk4_expr` (the shared model, through a replaceable
+    *dynamics hook*), least-squares cost terms (weighted by stage length), hard constraint
+    terms, and soft obstacle-clearance constraints with exact-penalty slacks for the ``K``
+    nearest obstacles (constant-velocity prediction, the rest padded far away). Built once, in
+    SX.
+:class:`IpoptSolver`, :class:`FatropSolver`, :class:`RTISolver`
+    The same problem solved by IPOPT (``nlpsol``), by fatrop (on the lifted OCP), or by one
+    real-time SQP iteration per step (Gauss-Newton Hessian, HPIPM / OSQP / qrqp with an
+    iteration cap). Each can be compiled to C once into an on-disk cache keyed by a hash of
+    the generated code (:func:`compile_cached`).
 :class:`MPCController`
     A controller (``Cls(model, dt, **params)``, the usvopt contract) around an OCP and a
-    solver: parameter packing, nearest-K obstacle selection, primal-dual warm start by shift,
-    bounded solve time, fallback to the shifted previous plan on failure (never raising out of
-    ``step``), and telemetry. ``nmpc``, ``nmpc-rti`` and ``gpmpc`` are thin configurations.
+    solver: parameter packing, nearest-K obstacle selection, primal-dual warm start by shifting
+    the last converged solution in time, bounded solve time, fallback to that plan on failure
+    (never raising out of ``step``), and telemetry. ``nmpc``, ``nmpc-rti`` and ``gpmpc`` are
+    thin configurations.
 
-Decision variables and constraints are ordered stage by stage (``x_0, u_0, s_0, x_1, ...,
-x_N, s_N``; per stage its path constraints, then the gap-closing dynamics), which keeps
-every Jacobian banded.
+Decision variables and constraints are ordered stage by stage (``x_0, [ul_0,] u_0, s_0, x_1,
+..., x_N``; per stage its gap-closing rows ``x_{k+1} - F_k(x_k, u_k)``, then its path
+constraints), which keeps every Jacobian banded and is the stage structure fatrop and HPIPM
+take.
 
 References
 ----------
