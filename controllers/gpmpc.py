@@ -202,7 +202,7 @@ class GPMPC(MPCController):
             self._margin_max = 0.0
             return None
         o = self.ocp
-        w = plan[o.shift_w]
+        w = o.shift(plan, "w", 1)  # the previous plan, one control period on
         X = w[o.idx_x].T.copy()
         X[3:6, 0] = obs.x[3:6]
         U = w[o.idx_u].T
@@ -219,13 +219,17 @@ class GPMPC(MPCController):
         o, h = self.ocp, self.period
         x, u = ca.SX.sym("x", 6), ca.SX.sym("u", 3)
         var = self.gp.casadi_variance(feature_expr(x, u, self._features), latent=True)
-        lin = ca.Function("gp_lin", [x, u], [ca.jacobian(o.F(x, u), x), var])
+        # A stage of m base periods applies the GP m times: linearise the stage map and add
+        # m independent base-step variances h^2 var (var evaluated at the stage's start).
+        lin = {m: ca.Function(f"gp_lin{m}", [x, u], [ca.jacobian(F(x, u), x), var])
+               for m, F in o.F_stage.items()}
         X, U = ca.SX.sym("X", 6, o.N + 1), ca.SX.sym("U", 3, o.N)
         S = ca.SX.zeros(6, 6)
         out = [ca.SX(0)]
         for k in range(o.N):
-            A, v = lin(X[:, k], U[:, k])
-            Q = ca.diagcat(ca.SX.zeros(3, 3), ca.diag(h**2 * v))
+            m = int(o.stage_periods[k])
+            A, v = lin[m](X[:, k], U[:, k])
+            Q = ca.diagcat(ca.SX.zeros(3, 3), ca.diag(m * h**2 * v))
             S = ca.mtimes([A, S, A.T]) + Q
             a, b, c = S[0, 0], S[0, 1], S[1, 1]
             lam = 0.5 * (a + c) + ca.sqrt(0.25 * (a - c) ** 2 + b**2)
