@@ -9,9 +9,15 @@ One procedure and one budget for every controller (APTSMC, ASMC, NFTSMC, FSMC):
    the winner is the best mean score over all its trials.
 
 Objective (lower is better), per trial, averaged:
-``e_rms [m] + W_CH * J_ch [N/s]`` with ``W_CH = 1e-3 m s / N``: 1 N/s of chattering (total
-variation of the applied force per second, ``usvopt.metrics.chattering``) costs as much as 1 mm
-of RMS error; a failed trial scores ``FAIL_SCORE``.
+``e_rms [m] + W_CH * J_ch [N/s] + W_TS * T_s [s]`` with ``W_CH = 1e-3 m s / N`` and
+``W_TS = 2e-3 m / s``: 1 N/s of chattering (total variation of the applied force per second,
+``usvopt.metrics.chattering``) costs as much as 1 mm of RMS error, 1 s of settling time as much
+as 2 mm; a trial that never settles into the scenario's band counts T_s = its duration (0.24 m
+for the 120 s course: not doing the job costs more than any controller's RMS error); a failed
+trial scores ``FAIL_SCORE``. e_max is left out: on this course it is the initial offset drawn
+by the scenario (0.2-0.6 m), which no controller changes. (Round 1 used e_rms + W_CH J_ch
+alone and picked ASMC and FSMC gains that settle in 30-40 s; ``results/tuning/summary.md``
+says why the T_s term was added and how its weight was chosen, before the rerun.)
 
 Scenario: ``sports-boundary-v1`` with ``obstacles=None`` (tracking only; avoidance is a separate
 layer, so the obstacle layout, which the avoidance engineer may still refine, does not enter),
@@ -19,10 +25,13 @@ waves, bias, current, sensor noise, plant perturbation and actuator saturation a
 Trials come from ``benchmarks.seeds.TUNE_SEED`` only (indices 0.. for stage 1, the next ones
 for stage 2); Table 5's ``EVAL_SEED`` is never touched.
 
-What is tuned: each baseline's gains and boundary layer; for APTSMC only what the article leaves
-open (b, sigma, phi), its T1 = T2 = 1, k1 = k2 = 0.3, a1 = a2 = 2, b1 = b2 = 1 stay at the
-article's nominal. All share the options at their defaults (sat boundary layer, freeze while
-saturated, K_max). NFTSMC and FSMC keep the standard fixed switching gain (gamma = 0) and tune K.
+What is tuned: each baseline's gains and boundary layer, plus the shared options that act on
+its law: the regularisation radius ``delta`` of the fractional reaching powers (APTSMC, NFTSMC:
+the only two with such terms) and the adaptation dead-zone (APTSMC, ASMC: the two adaptive
+ones). For APTSMC only what the article leaves open (b, sigma, phi, delta, dead-zone); its
+T1 = T2 = 1, k1 = k2 = 0.3, a1 = a2 = 2, b1 = b2 = 1 stay at the article's nominal. The other
+options are the same for all (sat boundary layer, freeze while saturated, K_max). NFTSMC and
+FSMC keep the standard fixed switching gain (gamma = 0) and tune K.
 
 Writes ``--out`` (default ``results/tuning/``): ``config.json`` (command, seeds, budget, search
 spaces, scenario fingerprint, versions, git revision, winners and scores), ``evals.jsonl``
@@ -47,11 +56,13 @@ import numpy as np
 from benchmarks import seeds
 from benchmarks._smc_common import run_info, write_json
 
-__all__ = ["SPACES", "BASE", "HAND", "W_CH", "FAIL_SCORE", "score", "main", "build_parser",
-           "candidates", "scenario"]
+__all__ = ["SPACES", "BASE", "HAND", "W_CH", "W_TS", "FAIL_SCORE", "score", "main",
+           "build_parser", "candidates", "scenario"]
 
 #: Weight of J_ch in the objective [m s / N].
 W_CH = 1e-3
+#: Weight of T_s in the objective [m / s] (an unsettled trial counts T_s = its duration).
+W_TS = 2e-3
 #: Score of a failed (diverged, non-finite) trial [m].
 FAIL_SCORE = 10.0
 SCENARIO_ID = "sports-boundary-v1"
@@ -62,26 +73,32 @@ SPACES: dict[str, dict[str, tuple[float, float, str]]] = {
     # (the sampled loop rings from about 1.8 on, see results/predefined_time/; the slope scales
     # with 1 / T1, so the default must survive the Table 4 sweep and the T grid), to the
     # scenario's settling band 0.1 m (a wider neighbourhood would make Theorem 1 vacuous for T_s).
-    "aptsmc": {"b": (0.01, 10.0, "log"), "sigma": (1e-2, 0.1, "log"), "phi": (1e-3, 1.0, "log")},
+    # delta (regularisation of the fractional reaching powers) and adapt_deadzone, both in units
+    # of s, over the range of s's noise (mm/s to ~0.5 m/s, benchmarks.smc_noise) and beyond.
+    "aptsmc": {"b": (0.01, 10.0, "log"), "sigma": (1e-2, 0.1, "log"), "phi": (1e-3, 1.0, "log"),
+               "delta": (1e-3, 1.0, "log"), "adapt_deadzone": (1e-3, 1.0, "log")},
     "asmc": {"lam": (0.1, 3.0, "log"), "k": (0.1, 10.0, "log"), "gamma": (0.01, 10.0, "log"),
-             "phi": (1e-3, 1.0, "log")},
+             "phi": (1e-3, 1.0, "log"), "adapt_deadzone": (1e-3, 1.0, "log")},
     "nftsmc": {"alpha": (0.1, 10.0, "log"), "beta": (0.1, 10.0, "log"), "g2": (1.1, 1.9, "lin"),
                "k1": (0.1, 10.0, "log"), "k2": (0.01, 1.0, "log"), "K": (1e-3, 0.3, "log"),
-               "phi": (1e-3, 1.0, "log")},
+               "phi": (1e-3, 1.0, "log"), "delta": (1e-3, 1.0, "log")},
     "fsmc": {"l1": (0.1, 3.0, "log"), "l2": (0.01, 3.0, "log"), "alpha": (0.1, 0.9, "lin"),
              "k": (0.1, 10.0, "log"), "K": (1e-3, 0.3, "log"), "phi": (1e-3, 1.0, "log")},
 }
 
 _OPTIONS = {"boundary": "sat", "adapt_deadzone": 0.0, "adapt_leakage": 0.0, "adapt_freeze": True,
             "K_max": [0.1, 0.1, 0.5], "period_steps": 1}
+# delta has no effect on the linear reaching laws of ASMC and FSMC; fixed so their runs'
+# parameters do not depend on a default.
+_NO_DELTA = {"delta": 0.05}
 
 #: Fixed (not tuned) parameters, given explicitly so a rerun never depends on earlier winners.
 BASE: dict[str, dict] = {
     "aptsmc": {"T1": 1.0, "T2": 1.0, "k1": 0.3, "k2": 0.3, "a1": 2.0, "a2": 2.0, "b1": 1.0,
                "b2": 1.0, "K0": 0.0, **_OPTIONS},
-    "asmc": {"K0": 0.0, **_OPTIONS},
+    "asmc": {"K0": 0.0, **_OPTIONS, **_NO_DELTA},
     "nftsmc": {"g1": 2.0, "rho": 0.5, "gamma": 0.0, **_OPTIONS},
-    "fsmc": {"gamma": 0.0, "memory": 5.0, **_OPTIONS},
+    "fsmc": {"gamma": 0.0, "memory": 5.0, **_OPTIONS, **_NO_DELTA},
 }
 
 #: Predefined-time constants T1 = T2 of the APTSMC diagnostic (not used for the defaults).
@@ -89,9 +106,10 @@ DIAGNOSTIC_T = (1.0, 2.0, 5.0, 10.0, 20.0)
 
 #: Hand-set starting points (candidate 0).
 HAND: dict[str, dict] = {
-    "aptsmc": {"b": 0.1, "sigma": 0.02, "phi": 0.05},
-    "asmc": {"lam": 0.5, "k": 1.0, "gamma": 0.1, "phi": 0.05},
-    "nftsmc": {"alpha": 1.0, "beta": 1.0, "g2": 1.5, "k1": 0.5, "k2": 0.1, "K": 0.01, "phi": 0.05},
+    "aptsmc": {"b": 0.1, "sigma": 0.02, "phi": 0.05, "delta": 0.05, "adapt_deadzone": 0.0},
+    "asmc": {"lam": 0.5, "k": 1.0, "gamma": 0.1, "phi": 0.05, "adapt_deadzone": 0.0},
+    "nftsmc": {"alpha": 1.0, "beta": 1.0, "g2": 1.5, "k1": 0.5, "k2": 0.1, "K": 0.01, "phi": 0.05,
+               "delta": 0.05},
     "fsmc": {"l1": 0.5, "l2": 0.1, "alpha": 0.5, "k": 1.0, "K": 0.01, "phi": 0.05},
 }
 
@@ -126,11 +144,25 @@ def candidates(name: str, n: int, seed: int) -> list[dict]:
     return out
 
 
-def score(m: dict | None) -> float:
-    """Objective of one trial's metrics (None: failed)."""
+def score(m: dict | None, duration: float) -> float:
+    """Objective of one trial's metrics (None: failed); ``duration`` [s] is the run's length,
+    the T_s of a trial that never settles."""
     if m is None or not all(math.isfinite(m[k]) for k in ("e_rms", "j_ch")):
         return FAIL_SCORE
-    return float(m["e_rms"] + W_CH * m["j_ch"])
+    ts = m["ts"] if math.isfinite(m["ts"]) else duration
+    return float(m["e_rms"] + W_CH * m["j_ch"] + W_TS * ts)
+
+
+def _means(ok: list[dict]) -> dict:
+    """Means of the metrics over successful trials; T_s over the settled ones only (NaN if none),
+    with the settled fraction beside it."""
+    if not ok:
+        return {}
+    out = {k: float(np.nanmean([m[k] for m in ok])) for k in ("e_rms", "e_max", "j_ch", "saturated")}
+    ts = [m["ts"] for m in ok if math.isfinite(m["ts"])]
+    out["ts"] = float(np.mean(ts)) if ts else float("nan")
+    out["settled"] = len(ts) / len(ok)
+    return out
 
 
 _SC_CACHE: dict = {}
@@ -151,10 +183,13 @@ def _evaluate(task: tuple) -> dict:
     ctrl = controllers.make(name, VesselModel(), sc.dt, **params)
     res = simulate(sc, ctrl, seed=seeds.TUNE_SEED, index=index)
     m = metrics.evaluate(res, sc) if res.ok else None
+    if m is not None:
+        # Fraction of control steps whose command exceeded the limits (SMC telemetry).
+        m["saturated"] = float(np.nanmean(res.telemetry["saturated"])) if "saturated" in res.telemetry else float("nan")
     return {"controller": name, "candidate": cid, "key": _key(name, params, index, duration),
             "index": index, "params": params, "status": res.status,
-            "metrics": None if m is None else {k: m[k] for k in ("e_rms", "e_max", "ts", "j_ch", "j_tau", "compute_ms_mean")},
-            "score": score(m), "wall_s": time.perf_counter() - t0}
+            "metrics": None if m is None else {k: m[k] for k in ("e_rms", "e_max", "ts", "settled", "j_ch", "j_tau", "saturated", "compute_ms_mean")},
+            "score": score(m, sc.duration), "wall_s": time.perf_counter() - t0}
 
 
 def code_hash() -> str:
@@ -269,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
             "stage1_scores": [mean_score(n, i, stage1) for i in range(len(full[n]))],
             "refined": {str(i): mean_score(n, i, allk) for i in best[n]},
             "failed_trials": sum(r["metrics"] is None for r in recs),
-            "mean_metrics": {k: float(np.nanmean([m[k] for m in ok])) for k in ("e_rms", "e_max", "ts", "j_ch")} if ok else {},
+            "mean_metrics": _means(ok),
         }
     diagnostic = {}
     if "aptsmc" in names and not args.quick:
@@ -282,8 +317,7 @@ def main(argv: list[str] | None = None) -> int:
         for T, p in diag.items():
             recs = [done[_key("aptsmc", p, k, args.duration)] for k in stage1]
             ok = [r["metrics"] for r in recs if r["metrics"] is not None]
-            diagnostic[str(T)] = {"score": float(np.mean([r["score"] for r in recs])),
-                                  **({k: float(np.nanmean([m[k] for m in ok])) for k in ("e_rms", "ts", "j_ch")} if ok else {})}
+            diagnostic[str(T)] = {"score": float(np.mean([r["score"] for r in recs])), **_means(ok)}
     wall = time.perf_counter() - t_start
 
     sc = scenario(args.duration)
@@ -293,7 +327,8 @@ def main(argv: list[str] | None = None) -> int:
         "budget": {"candidates": args.candidates + 1, "trials": args.trials, "refine": args.refine,
                    "refine_trials": args.refine_trials, "workers": args.workers,
                    "runs_per_controller": (args.candidates + 1) * args.trials + args.refine * args.refine_trials},
-        "objective": f"mean over trials of e_rms + {W_CH:g} * j_ch; failed trial = {FAIL_SCORE:g}",
+        "objective": (f"mean over trials of e_rms + {W_CH:g} * j_ch + {W_TS:g} * T_s (T_s = duration "
+                      f"if not settled); failed trial = {FAIL_SCORE:g}"),
         "scenario": {"id": SCENARIO_ID, "overrides": {"obstacles": None, "duration": args.duration},
                      "fingerprint": sc.fingerprint()},
         "spaces": SPACES, "base": {n: BASE[n] for n in names}, "hand": {n: HAND[n] for n in names},
@@ -317,6 +352,24 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+#: Why the objective is what it is (written into summary.md; chosen before the rerun).
+OBJECTIVE_NOTE = """\
+Why this objective. Round 1 tuned on e_rms + 1e-3 J_ch alone. Its ASMC and FSMC winners settle
+in 30-40 s on the tuning trials: a gain set that feeds less noise to the thrusters by tracking
+lazily scores well, because the slow tail just above the 0.1 m band adds little to a 120 s RMS. Settling time is a Table 5 column and what a user of a
+course-keeping controller notices first, so the objective now prices it explicitly, once, for
+all four controllers, with the weight fixed before the rerun: W_TS = 2e-3 m/s, 1 s of T_s as
+much as 2 mm of RMS error or 2 N/s of chattering. The scale: the fastest a 2 N thruster can move
+the 26 kg hull across the largest initial offset (0.6 m) and stop is about 2 sqrt(0.6 / 0.078) =
+5.6 s, so settling in 5-10 s is achievable and costs 0.01-0.02; a 40 s settling costs 0.08,
+about a good controller's whole RMS error; a trial that never settles (T_s := the 120 s
+duration) costs 0.24 m, more than twice the RMS error of a run sitting on the edge of the 0.1 m
+band - failing the tracking task must not be cheaper than tracking. e_max stays out: on this course it is the initial offset
+drawn by the scenario (0.39 m for all four round-1 winners, within 2 %), which no controller
+changes. The J_ch weight (1e-3 m s/N) is kept, so the two rounds differ in this term only.
+"""
+
+
 def _write_summary(path: Path, cfg: dict, names: list[str]) -> None:
     b = cfg["budget"]
     lines = [
@@ -336,8 +389,9 @@ def _write_summary(path: Path, cfg: dict, names: list[str]) -> None:
         "",
         f"Objective: {cfg['objective']} (lower is better).",
         "",
-        "| controller | tuned parameters | score | hand-set score (stage 1) | e_rms [m] | e_max [m] | T_s [s] | J_ch [N/s] | failed trials |",
-        "|---|---|---|---|---|---|---|---|---|",
+        OBJECTIVE_NOTE,
+        "| controller | tuned parameters | score | hand-set score (stage 1) | e_rms [m] | e_max [m] | T_s [s] (settled) | J_ch [N/s] | saturated steps | failed trials |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for n in names:
         r = cfg["results"][n]
@@ -346,16 +400,21 @@ def _write_summary(path: Path, cfg: dict, names: list[str]) -> None:
         lines.append(
             f"| {n} | {par} | {r['score']:.4f} | {r['hand_score_stage1']:.4f} | "
             f"{mm.get('e_rms', float('nan')):.4f} | {mm.get('e_max', float('nan')):.3f} | "
-            f"{mm.get('ts', float('nan')):.2f} | {mm.get('j_ch', float('nan')):.1f} | {r['failed_trials']} |"
+            f"{mm.get('ts', float('nan')):.2f} ({100 * mm.get('settled', 0.0):.0f}%) | "
+            f"{mm.get('j_ch', float('nan')):.1f} | {100 * mm.get('saturated', float('nan')):.0f}% | {r['failed_trials']} |"
         )
     diag = cfg.get("aptsmc_T_diagnostic") or {}
     if diag:
         lines += ["", "Diagnostic (not used for the defaults): APTSMC's winner with T1 = T2 = T on the "
-                  "stage-1 trials, to show how the article's T = 1 s fares on this scenario.", "",
-                  "| T1 = T2 [s] | score | e_rms [m] | T_s [s] | J_ch [N/s] |", "|---|---|---|---|---|"]
+                  "stage-1 trials, to show what T the article's design needs on CyberShip II's "
+                  "actuators (2 N, 1.5 N, 1.5 N m) under this scene's sensor noise. Where the noise "
+                  "enters, term by term: `results/smc_noise/` (`python -m benchmarks.smc_noise`).", "",
+                  "| T1 = T2 [s] | score | e_rms [m] | T_s [s] (settled) | J_ch [N/s] | saturated steps |",
+                  "|---|---|---|---|---|---|"]
         for T, d in diag.items():
             lines.append(f"| {float(T):g} | {d['score']:.4f} | {d.get('e_rms', float('nan')):.4f} | "
-                         f"{d.get('ts', float('nan')):.2f} | {d.get('j_ch', float('nan')):.1f} |")
+                         f"{d.get('ts', float('nan')):.2f} ({100 * d.get('settled', 0.0):.0f}%) | "
+                         f"{d.get('j_ch', float('nan')):.1f} | {100 * d.get('saturated', float('nan')):.0f}% |")
     lines += ["", "Metrics are means over the winner's stage 1 + stage 2 trials. Search boxes:", ""]
     for n in names:
         box = ", ".join(f"{k} in [{lo:g}, {hi:g}] ({sc})" for k, (lo, hi, sc) in cfg["spaces"][n].items())

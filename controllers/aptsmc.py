@@ -34,12 +34,20 @@ sampling limit bounds T1 and T2 from below: at h = 0.01 s, T1 = T2 = 0.3 s no lo
 
 Sensor noise
 ------------
-Whatever sigma, zeta's slope near 0 is at least pi / (k1 T1) ~ 10.5 1/s (its linear term alone)
-(about 20-30 1/s in practice) at the nominal T1 = 1 s, and it multiplies the position noise into
-s; xi then multiplies s by another ~10 1/s plus the |s|^(1-k2) term of infinite slope at 0. With
-1 cm position noise (``sports-boundary-v1``) the commanded force is tens of newtons of noise, far
-beyond CyberShip II's 2 N: the command saturates on almost every step. This is a property of
-the article's gains on this vessel, not of the implementation; ``results/tuning/`` quantifies it.
+Whatever sigma, zeta's slope near 0 is at least lambda = pi / (k1 T1) (its linear term alone;
+32-53 1/s with the F term, sigma = 0.1 to 0.01, :func:`inner_slope`), and it multiplies the
+position noise into s;
+xi's linear term multiplies s by at least mu = pi / (k2 T2). To first order near the surface
+the law is a PD feedback with position gain >= lambda mu = pi^2 / (k1 k2 T1 T2) and velocity
+gain >= lambda + mu: at the nominal T1 = T2 = 1, k = 0.3, 110 1/s^2 and 21 1/s, i.e. on
+CyberShip II's 25.8 kg (surge) at least 2.8 N per mm of position noise and 0.5 N per mm/s of
+velocity noise. With 1 cm position noise (``sports-boundary-v1``) that is tens of newtons
+against 2 N actuators: the command saturates on almost every step, and no option the article
+leaves open (b, sigma, phi, the dead-zone, the regularisation ``delta`` of xi's |s|^(1-k2)
+term) changes lambda mu. The gain falls as 1 / (T1 T2), so it is T that decides; the switching
+term K_hat sat(s / phi) (K_hat driven up to K_max by the noise in s) and the fractional term
+then take over as the main sources at large T. ``results/smc_noise/`` measures each term's share
+(``python -m benchmarks.smc_noise``), ``results/tuning/`` what T it takes.
 
 References
 ----------
@@ -56,7 +64,7 @@ import casadi as ca
 
 from usvopt._validation import check_range
 
-from .smc import SMCController, SMCOptions, load_tuned, sig, switch
+from .smc import SMCController, SMCOptions, load_tuned, sig, sig_c1, switch
 
 __all__ = ["APTSMC", "APTSMCParams", "zeta_expr", "xi_expr", "inner_slope", "TUNED"]
 
@@ -69,25 +77,25 @@ TUNED = load_tuned("aptsmc")
 def zeta_expr(x, *, T1: float, k1: float, a1: float, b1: float, sigma: float):
     """Predefined-time sliding function zeta(x), elementwise (article eq. 9-10).
 
-    The outer branch is evaluated on max(|x|, sigma) so that neither it nor its AD derivative
-    is ever infinite (the inner branch is selected where they would be).
+    F(x) is :func:`~controllers.smc.sig_c1` with p = 1 - k1 and radius sigma (the outer branch
+    is evaluated on max(|x|, sigma), so neither it nor its AD derivative is ever infinite).
     """
     c = math.pi / (2.0 * k1 * T1 * math.sqrt(a1 * b1))
-    ax = ca.fabs(x)
-    r1 = (1.0 + k1) * sigma ** (-k1)
-    r2 = -k1 * sigma ** (-1.0 - k1)
-    outer = ca.fmax(ax, sigma) ** (1.0 - k1) * ca.sign(x)
-    inner = r1 * x + r2 * x**2 * ca.sign(x)
-    F = ca.if_else(ax > sigma, outer, inner)
+    F = sig_c1(x, 1.0 - k1, sigma)
     return c * (2.0 ** (k1 / 2) * a1 * F + 2.0 ** (-k1 / 2) * b1 * sig(x, 1.0 + k1)
                 + 2.0 * math.sqrt(a1 * b1) * x)
 
 
-def xi_expr(s, *, T2: float, k2: float, a2: float, b2: float):
-    """Predefined-time reaching term xi(s), elementwise (article eq. 16)."""
+def xi_expr(s, *, T2: float, k2: float, a2: float, b2: float, delta: float = 0.0):
+    """Predefined-time reaching term xi(s), elementwise (article eq. 16).
+
+    ``delta > 0`` replaces |s|^(1-k2) sgn s by its C1 regularisation inside |s| <= delta
+    (:func:`~controllers.smc.sig_c1`, option ``delta`` of :class:`~controllers.smc.SMCOptions`);
+    0 is the article's law.
+    """
     c = math.pi / (2.0 * k2 * T2 * math.sqrt(a2 * b2))
-    return c * (2.0 ** (k2 / 2) * a2 * sig(s, 1.0 - k2) + 2.0 ** (-k2 / 2) * b2 * sig(s, 1.0 + k2)
-                + 2.0 * math.sqrt(a2 * b2) * s)
+    return c * (2.0 ** (k2 / 2) * a2 * sig_c1(s, 1.0 - k2, delta)
+                + 2.0 ** (-k2 / 2) * b2 * sig(s, 1.0 + k2) + 2.0 * math.sqrt(a2 * b2) * s)
 
 
 def inner_slope(*, T1: float = 1.0, k1: float = 0.3, a1: float = 2.0, b1: float = 1.0,
@@ -102,8 +110,8 @@ class APTSMCParams(SMCOptions):
     """APTSMC parameters (article eq. 9-17); the shared options are in :class:`SMCOptions`.
 
     Defaults: the article's nominal T1 = T2 = 1, k1 = k2 = 0.3, a1 = a2 = 2, b1 = b2 = 1; the
-    quantities it leaves open (b, sigma, the boundary layer phi) from the tuning run
-    (:data:`TUNED`).
+    quantities it leaves open (b, sigma, the boundary layer phi, the regularisation radius delta
+    of xi's fractional power, the adaptation dead-zone) from the tuning run (:data:`TUNED`).
 
     Attributes
     ----------
@@ -135,6 +143,8 @@ class APTSMCParams(SMCOptions):
     sigma: float = TUNED.get("sigma", 0.02)
     K0: float = 0.0
     phi: float = TUNED.get("phi", 0.05)
+    delta: float = TUNED.get("delta", 0.05)
+    adapt_deadzone: float = TUNED.get("adapt_deadzone", 0.0)
 
     def __post_init__(self):
         super().__post_init__()
@@ -156,15 +166,22 @@ class APTSMC(SMCController):
     Params = APTSMCParams
     name = "aptsmc"
 
-    def _law(self, x1, x2, K):
+    def _terms(self, x1, x2, K):
         p = self.params
         zeta = zeta_expr(x1, T1=p.T1, k1=p.k1, a1=p.a1, b1=p.b1, sigma=p.sigma)
         # zeta is elementwise, so its Jacobian is diagonal: one forward sweep gives zeta' x2.
         zeta_dot = ca.jtimes(zeta, x1, x2)
         s = x2 + zeta
-        xi = xi_expr(s, T2=p.T2, k2=p.k2, a2=p.a2, b2=p.b2)
-        a = -zeta_dot - xi - K * switch(s, p.boundary, p.phi)
-        return a, s
+        c2 = math.pi / (2.0 * p.k2 * p.T2 * math.sqrt(p.a2 * p.b2))
+        # xi of eq. (16) term by term (xi_expr is their sum), so analyses can tell them apart.
+        terms = {
+            "zeta_dot": -zeta_dot,
+            "xi_frac": -c2 * 2.0 ** (p.k2 / 2) * p.a2 * sig_c1(s, 1.0 - p.k2, p.delta),
+            "xi_sup": -c2 * 2.0 ** (-p.k2 / 2) * p.b2 * sig(s, 1.0 + p.k2),
+            "xi_lin": -c2 * 2.0 * math.sqrt(p.a2 * p.b2) * s,
+            "switch": -K * switch(s, p.boundary, p.phi),
+        }
+        return terms, s
 
     def _adapt_gain(self) -> float:
         return self.params.b

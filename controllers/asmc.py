@@ -52,6 +52,7 @@ class ASMCParams(SMCOptions):
     gamma: float = TUNED.get("gamma", 0.1)
     K0: float = 0.0
     phi: float = TUNED.get("phi", 0.05)
+    adapt_deadzone: float = TUNED.get("adapt_deadzone", 0.0)
 
     def __post_init__(self):
         super().__post_init__()
@@ -67,11 +68,11 @@ class ASMC(SMCController):
     Params = ASMCParams
     name = "asmc"
 
-    def _law(self, x1, x2, K):
+    def _terms(self, x1, x2, K):
         p = self.params
         s = x2 + p.lam * x1
-        a = -p.lam * x2 - p.k * s - K * switch(s, p.boundary, p.phi)
-        return a, s
+        return {"surface": -p.lam * x2, "reach": -p.k * s,
+                "switch": -K * switch(s, p.boundary, p.phi)}, s
 
     def _adapt_gain(self) -> float:
         return self.params.gamma

@@ -182,14 +182,14 @@ class FSMC(SMCController):
     def _reset_memory(self):
         self.memory.reset()
 
-    def _law(self, x1, x2, K, hist_int, hist_der):
+    def _terms(self, x1, x2, K, hist_int, hist_der):
         p = self.params
         w0_int, w0_der = self.memory.w0
         d_int = hist_int + w0_int * x1          # D^(alpha-1) x1
         d_der = hist_der + w0_der * x1          # D^alpha x1
         s = x2 + p.l1 * x1 + p.l2 * d_int
-        a = -p.l1 * x2 - p.l2 * d_der - p.k * s - K * switch(s, p.boundary, p.phi)
-        return a, s
+        return {"surface": -p.l1 * x2 - p.l2 * d_der, "reach": -p.k * s,
+                "switch": -K * switch(s, p.boundary, p.phi)}, s
 
     def _adapt_gain(self) -> float:
         return self.params.gamma

@@ -30,7 +30,7 @@ import casadi as ca
 
 from usvopt._validation import check_range
 
-from .smc import SMCController, SMCOptions, load_tuned, sig, switch
+from .smc import SMCController, SMCOptions, load_tuned, sig, sig_c1, switch
 
 __all__ = ["NFTSMC", "NFTSMCParams", "TUNED"]
 
@@ -70,6 +70,7 @@ class NFTSMCParams(SMCOptions):
     K: float = TUNED.get("K", 0.01)
     gamma: float = TUNED.get("gamma", 0.0)
     phi: float = TUNED.get("phi", 0.05)
+    delta: float = TUNED.get("delta", 0.05)
 
     def __post_init__(self):
         super().__post_init__()
@@ -90,12 +91,13 @@ class NFTSMC(SMCController):
     Params = NFTSMCParams
     name = "nftsmc"
 
-    def _law(self, x1, x2, K):
+    def _terms(self, x1, x2, K):
         p = self.params
         s = x1 + p.alpha * sig(x1, p.g1) + p.beta * sig(x2, p.g2)
         eq = -(1.0 / (p.beta * p.g2)) * sig(x2, 2.0 - p.g2) * (1.0 + p.alpha * p.g1 * ca.fabs(x1) ** (p.g1 - 1.0))
-        a = eq - p.k1 * s - p.k2 * sig(s, p.rho) - K * switch(s, p.boundary, p.phi)
-        return a, s
+        return {"equivalent": eq, "reach_lin": -p.k1 * s,
+                "reach_pow": -p.k2 * sig_c1(s, p.rho, p.delta),
+                "switch": -K * switch(s, p.boundary, p.phi)}, s
 
     def _adapt_gain(self) -> float:
         return self.params.gamma

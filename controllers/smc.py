@@ -32,9 +32,24 @@ Practical options, shared by the four controllers (all fields of :class:`SMCOpti
 ``K_max``
     Projection of K_hat onto [0, max(K_max, K_init)] (None: unbounded, the bare form): it bounds
     what adaptation adds and never cuts a fixed gain set above it.
+``delta``
+    Regularisation radius of the reaching laws' fractional powers sig^p(s), 0 < p < 1 (APTSMC's
+    |s|^(1-k2) sgn s, NFTSMC's sig^rho(s)) [units of s]: inside |s| <= delta, sig^p is replaced
+    by the C1 polynomial of :func:`sig_c1`, the same construction the article uses for F(x1) in
+    its sliding surface. sig^p has an unbounded slope p |s|^(p-1) at s = 0: a white noise of
+    RMS n in s makes the bare term an RMS ~ n^p, n^(p-1) times what a unit linear gain would
+    give (3x at n = 0.03, p = 0.7), on every sample, whatever the other gains. Inside
+    delta >> n the term is linear with the finite slope (2 - p) delta^(p-1), which cuts that
+    factor to about (2 - p) (n / delta)^(1-p): a real but modest gain, since it falls only with
+    the power 1 - p of delta (``benchmarks.smc_noise`` measures it against the other sources
+    of chattering). Outside delta the law is unchanged, so the reaching phase keeps its
+    predefined-time property down to |s| = delta (the time to reach 0 bounds the time to reach
+    delta), below which s decays at least exponentially. 0 disables it (the bare form). No
+    effect on ASMC and FSMC, whose reaching laws are linear.
 
 The bare form of the article (or of DESIGN.md's baselines) is ``boundary="none",
-adapt_deadzone=0, adapt_leakage=0, adapt_freeze=False, K_max=None``; :data:`BARE` holds it.
+adapt_deadzone=0, adapt_leakage=0, adapt_freeze=False, K_max=None, delta=0``; :data:`BARE`
+holds it.
 
 References
 ----------
@@ -62,7 +77,7 @@ from usvopt.interface import Command, Observation
 from .base import BaseController
 
 __all__ = [
-    "BOUNDARIES", "BARE", "SMCOptions", "SMCController", "sig", "switch", "adapt_update",
+    "BOUNDARIES", "BARE", "SMCOptions", "SMCController", "sig", "sig_c1", "switch", "adapt_update",
     "CHANNELS", "load_tuned",
 ]
 
@@ -75,7 +90,7 @@ CHANNELS = ("x", "y", "psi")
 #: The options that give the article's bare law (no boundary layer, unbounded adaptation).
 BARE: MappingProxyType[str, Any] = MappingProxyType({
     "boundary": "none", "adapt_deadzone": 0.0, "adapt_leakage": 0.0, "adapt_freeze": False,
-    "K_max": None,
+    "K_max": None, "delta": 0.0,
 })
 
 
@@ -96,6 +111,43 @@ def load_tuned(name: str) -> dict:
 def sig(x, p):
     """sig^p(x) = |x|^p sgn(x), elementwise (SX/MX/DM)."""
     return ca.fabs(x) ** p * ca.sign(x)
+
+
+def sig_c1(x, p: float, delta: float):
+    """sig^p(x) with the C1 polynomial of the article's F(x1) inside |x| <= delta, elementwise.
+
+    ::
+
+        sig_c1(x) = |x|^p sgn x                    for |x| > delta
+                  = r1 x + r2 x |x|                for |x| <= delta,
+        r1 = (2 - p) delta^(p-1),  r2 = -(1 - p) delta^(p-2)
+
+    the unique odd polynomial r1 x + r2 x |x| whose value and slope equal those of sig^p at
+    |x| = delta. With p = 1 - k1 and delta = sigma it is the article's F of eq. (10)
+    (r1 = (1 + k1) sigma^-k1, r2 = -k1 sigma^(-1-k1)). Its slope at 0 is r1, finite, where sig^p's
+    is infinite for p < 1. The outer branch is evaluated on max(|x|, delta), so neither it nor
+    its AD derivative is ever infinite. ``delta = 0`` returns the bare :func:`sig`.
+
+    Parameters
+    ----------
+    x : casadi.SX, MX or DM
+        Argument (elementwise).
+    p : float
+        Exponent, > 0 (the regularisation matters for p < 1).
+    delta : float
+        Radius of the polynomial [units of x]; 0 for none.
+
+    References
+    ----------
+    Xie, Liu & Li, Drones 2026, 10(6):441, eq. (10) (the same construction for F).
+    """
+    if delta <= 0.0:
+        return sig(x, p)
+    ax = ca.fabs(x)
+    r1 = (2.0 - p) * delta ** (p - 1.0)
+    r2 = -(1.0 - p) * delta ** (p - 2.0)
+    outer = ca.fmax(ax, delta) ** p * ca.sign(x)
+    return ca.if_else(ax > delta, outer, r1 * x + r2 * x * ax)
 
 
 def switch(s, boundary: str, phi: float):
@@ -167,6 +219,9 @@ class SMCOptions:
         0.078 m/s^2, sway 1.5 N / 33.8 kg = 0.044 m/s^2, yaw 1.5 N m / 2.76 kg m^2 =
         0.54 rad/s^2): a larger switching gain could not be realised, and adaptation driven by
         noise stops there (with ``adapt_freeze`` it also stops where the command saturates).
+    delta : float
+        Radius of the C1 regularisation of the reaching laws' fractional powers
+        (:func:`sig_c1`) [units of s]; 0 for the bare sig^p.
     period_steps : int
         Control period in scenario base steps (1: every base step, 100 Hz at dt = 0.01 s:
         the laws are continuous-time designs, and the fastest rate keeps the sampling-induced
@@ -179,6 +234,7 @@ class SMCOptions:
     adapt_leakage: float = 0.0
     adapt_freeze: bool = True
     K_max: tuple[float, float, float] | float | None = (0.1, 0.1, 0.5)
+    delta: float = 0.05
     period_steps: int = 1
 
     def __post_init__(self):
@@ -186,6 +242,7 @@ class SMCOptions:
         check_range(self, "phi", low=0.0, low_open=True)
         check_range(self, "adapt_deadzone", low=0.0)
         check_range(self, "adapt_leakage", low=0.0)
+        check_range(self, "delta", low=0.0)
         if not isinstance(self.adapt_freeze, bool):
             raise ValueError(
                 f"{type(self).__name__}.adapt_freeze must be True or False; got {self.adapt_freeze!r}"
@@ -209,7 +266,7 @@ class SMCController(BaseController):
     """Base of the sliding-mode controllers: builds the law once, keeps K_hat and memories.
 
     Subclasses set ``Params`` (a subclass of :class:`SMCOptions`) and implement
-    :meth:`_law` (the virtual acceleration and sliding variable), and :meth:`_adapt_gain`,
+    :meth:`_terms` (the virtual acceleration's additive terms and the sliding variable), and :meth:`_adapt_gain`,
     :meth:`_K_init`; controllers with memories (FSMC) override :meth:`_extra_inputs`,
     :meth:`_extra_args` and :meth:`_after_step`.
 
@@ -217,6 +274,10 @@ class SMCController(BaseController):
     ----------
     error_law : casadi.Function
         ``(x1, x2, K_hat, frozen, *extra) -> (a, s, K_next)`` on the error coordinates.
+    error_terms : casadi.Function
+        ``(x1, x2, K_hat, *extra) -> (*terms, s)``: the additive terms of a, named as in
+        :attr:`term_names` (e.g. APTSMC's ``zeta_dot, xi_frac, xi_lin, xi_sup, switch``), for
+        analyses such as ``benchmarks.smc_noise``; a is their sum.
     law : casadi.Function
         ``(x, eta_d, eta_d_dot, eta_d_ddot, tau_max, K_hat, *extra) -> (tau, K_next, s, x1,
         saturated)``.
@@ -237,7 +298,14 @@ class SMCController(BaseController):
         frozen = ca.SX.sym("frozen")
         extra_names = [name for name, _ in self._extra_inputs()]
         extra = [ca.SX.sym(name, size) for name, size in self._extra_inputs()]
-        a, s = self._law(x1, x2, K, *extra)
+        terms, s = self._terms(x1, x2, K, *extra)
+        a = sum(terms.values(), ca.SX.zeros(3))
+        #: Names of the additive terms of the virtual acceleration (see :meth:`_terms`).
+        self.term_names = tuple(terms)
+        self.error_terms = ca.Function(
+            f"{self.name}_error_terms", [x1, x2, K, *extra], [*terms.values(), s],
+            ["x1", "x2", "K_hat", *extra_names], [*terms, "s"],
+        )
         adapt = dict(gain=self._adapt_gain(), K_init=self._K_init(), h=h,
                      deadzone=p.adapt_deadzone, leakage=p.adapt_leakage, K_max=p.K_max)
         K_next = adapt_update(K, s, frozen, **adapt)
@@ -266,8 +334,9 @@ class SMCController(BaseController):
                       + ["saturated"])
 
     # ------------------------------------------------------------------ subclass hooks
-    def _law(self, x1, x2, K, *extra):  # pragma: no cover - abstract
-        """(a, s) as SX expressions of the error symbols."""
+    def _terms(self, x1, x2, K, *extra):  # pragma: no cover - abstract
+        """(terms, s): the additive terms of the virtual acceleration a, as an ordered dict name
+        -> SX (3,), and the sliding variable s, as expressions of the error symbols."""
         raise NotImplementedError
 
     def _adapt_gain(self) -> float:  # pragma: no cover - abstract

@@ -72,8 +72,24 @@ def test_tune_candidates_are_seeded_and_in_the_box():
 
 
 def test_tune_score():
-    assert tune.score(None) == tune.FAIL_SCORE
-    assert tune.score({"e_rms": 0.1, "j_ch": 50.0}) == pytest.approx(0.1 + 50.0 * tune.W_CH)
+    assert tune.score(None, 120.0) == tune.FAIL_SCORE
+    assert tune.score({"e_rms": 0.1, "j_ch": 50.0, "ts": 7.0}, 120.0) == pytest.approx(
+        0.1 + 50.0 * tune.W_CH + 7.0 * tune.W_TS)
+    # A trial that never settles counts its whole duration as T_s.
+    assert tune.score({"e_rms": 0.1, "j_ch": 50.0, "ts": float("nan")}, 120.0) == pytest.approx(
+        0.1 + 50.0 * tune.W_CH + 120.0 * tune.W_TS)
+    assert tune.score({"e_rms": float("nan"), "j_ch": 50.0, "ts": 1.0}, 120.0) == tune.FAIL_SCORE
+
+
+def test_tune_spaces_hold_the_options_that_act_on_each_law():
+    # delta only where a fractional reaching power exists, the dead-zone only where K adapts.
+    assert "delta" in tune.SPACES["aptsmc"] and "delta" in tune.SPACES["nftsmc"]
+    assert "delta" not in tune.SPACES["asmc"] and "delta" not in tune.SPACES["fsmc"]
+    assert "adapt_deadzone" in tune.SPACES["aptsmc"] and "adapt_deadzone" in tune.SPACES["asmc"]
+    assert tune.BASE["nftsmc"]["gamma"] == 0.0 and tune.BASE["fsmc"]["gamma"] == 0.0
+    # APTSMC's article-fixed gains are not tuned.
+    for k, v in dict(T1=1.0, T2=1.0, k1=0.3, k2=0.3, a1=2.0, a2=2.0, b1=1.0, b2=1.0).items():
+        assert tune.BASE["aptsmc"][k] == v and k not in tune.SPACES["aptsmc"]
 
 
 def test_tune_quick_writes_config_and_resumes(tmp_path):
@@ -104,3 +120,36 @@ def test_smc_timing_cli(capsys):
     with pytest.raises(SystemExit) as e:
         smc_timing.main(["--controllers", "pid"])
     assert e.value.code == 2
+
+
+def test_smc_noise_open_loop_terms_scale_with_their_gains():
+    """The open-loop decomposition is linear where the law is: ASMC's reaching term doubles
+    with k (same noise draws), its surface term does not move, and no switching without K."""
+    from benchmarks import smc_noise
+
+    kw = dict(points=2, samples=200, K_hat=[0.0, 0.0, 0.0])
+    a1 = smc_noise.open_loop("asmc", {"lam": 0.5, "k": 1.0}, **kw)
+    a2 = smc_noise.open_loop("asmc", {"lam": 0.5, "k": 2.0}, **kw)
+    np.testing.assert_allclose(a2["term_rms"]["reach"], 2.0 * np.asarray(a1["term_rms"]["reach"]), rtol=1e-9)
+    np.testing.assert_allclose(a2["term_rms"]["surface"], a1["term_rms"]["surface"], rtol=1e-12)
+    assert max(a1["term_rms"]["switch"]) == 0.0 and a1["saturated"] == 0.0
+    # Stiffer law, more predicted chattering; the force map's own noise does not depend on k.
+    assert a2["j_ch_pred"] > a1["j_ch_pred"] > 0.0
+    np.testing.assert_allclose(a2["model_rms"], a1["model_rms"], rtol=1e-9)
+
+
+def test_smc_noise_quick_and_bad_arguments(tmp_path, capsys):
+    from benchmarks import smc_noise
+
+    out = tmp_path / "noise"
+    assert smc_noise.main(["--quick", "--workers", "1", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["closed_loop"]["aptsmc"]) == {"registered", "none"}
+    # Without sensor noise the same runs chatter far less (the noise is the source).
+    cl = summary["closed_loop"]["nftsmc"]
+    assert cl["none"]["j_ch"] < 0.2 * cl["registered"]["j_ch"]
+    assert "xi_frac" in summary["open_loop"]["aptsmc"]["term_rms"]
+    assert "| aptsmc T=1 delta=0 |" in (out / "README.md").read_text()
+    with pytest.raises(SystemExit) as e:
+        smc_noise.main(["--T-grid", "1,-2"])
+    assert e.value.code == 2 and "must be positive" in capsys.readouterr().err

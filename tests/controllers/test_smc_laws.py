@@ -13,7 +13,7 @@ from controllers.aptsmc import APTSMC, inner_slope, xi_expr, zeta_expr
 from controllers.asmc import ASMC
 from controllers.fsmc import FSMC, GLMemory, gl_weights
 from controllers.nftsmc import NFTSMC
-from controllers.smc import BARE
+from controllers.smc import BARE, sig, sig_c1
 from usvopt.errordyn import ErrorDynamics
 from usvopt.interface import Observation
 from usvopt.model import VesselModel
@@ -30,6 +30,14 @@ def sigp(x, p):
     return np.abs(x) ** p * np.sign(x)
 
 
+def sigp_c1(x, p, delta):
+    """NumPy transcription of controllers.smc.sig_c1 (the article's F construction)."""
+    if delta == 0:
+        return sigp(x, p)
+    r1, r2 = (2 - p) * delta ** (p - 1), -(1 - p) * delta ** (p - 2)
+    return np.where(np.abs(x) > delta, sigp(x, p), r1 * x + r2 * x * np.abs(x))
+
+
 # ---------------------------------------------------------------- NumPy transcriptions (DESIGN.md)
 def np_aptsmc(x1, x2, K, p):
     T1, T2, k1, k2, a1, a2, b1, b2, sg = (p[n] for n in ("T1", "T2", "k1", "k2", "a1", "a2", "b1", "b2", "sigma"))
@@ -43,8 +51,8 @@ def np_aptsmc(x1, x2, K, p):
     zeta_dot = c1 * (2 ** (k1 / 2) * a1 * Fd + 2 ** (-k1 / 2) * b1 * (1 + k1) * ax**k1 * x2 + 2 * math.sqrt(a1 * b1) * x2)
     s = x2 + zeta
     c2 = math.pi / (2 * k2 * T2 * math.sqrt(a2 * b2))
-    xi = c2 * (2 ** (k2 / 2) * a2 * np.abs(s) ** (1 - k2) * sgn(s) + 2 ** (-k2 / 2) * b2 * np.abs(s) ** (1 + k2) * sgn(s)
-               + 2 * math.sqrt(a2 * b2) * s)
+    xi = c2 * (2 ** (k2 / 2) * a2 * sigp_c1(s, 1 - k2, p.get("delta", 0.0))
+               + 2 ** (-k2 / 2) * b2 * np.abs(s) ** (1 + k2) * sgn(s) + 2 * math.sqrt(a2 * b2) * s)
     return -zeta_dot - xi - K * sgn(s), s, p["b"]
 
 
@@ -57,7 +65,7 @@ def np_nftsmc(x1, x2, K, p):
     al, be, g1, g2 = p["alpha"], p["beta"], p["g1"], p["g2"]
     s = x1 + al * sigp(x1, g1) + be * sigp(x2, g2)
     a = (-(1 / (be * g2)) * sigp(x2, 2 - g2) * (1 + al * g1 * np.abs(x1) ** (g1 - 1))
-         - p["k1"] * s - p["k2"] * sigp(s, p["rho"]) - K * sgn(s))
+         - p["k1"] * s - p["k2"] * sigp_c1(s, p["rho"], p.get("delta", 0.0)) - K * sgn(s))
     return a, s, p["gamma"]
 
 
@@ -100,6 +108,121 @@ def test_bare_error_law_matches_numpy_transcription(name):
         np.testing.assert_allclose(s, s_ref, rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(a, a_ref, rtol=1e-9, atol=1e-10)
         np.testing.assert_allclose(K_next, K + DT * gain * np.abs(s_ref), rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("name", ["aptsmc", "nftsmc"])
+def test_regularised_error_law_matches_numpy_transcription(name):
+    """delta > 0 (all else bare): CasADi law vs NumPy, with s both inside and outside delta."""
+    cls, ref, params = CASES[name]
+    params = {**params, "delta": 0.2}
+    ctrl = cls(MODEL, DT, **{**BARE, **params})
+    rng = np.random.default_rng(17)
+    inside = 0
+    for x1, x2 in random_states(rng, 300):
+        K = rng.uniform(0, 0.2, 3)
+        a, s, _ = (np.asarray(v).ravel() for v in ctrl.error_law(x1, x2, K, 0.0))
+        a_ref, s_ref, _ = ref(x1, x2, K, params)
+        np.testing.assert_allclose(s, s_ref, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(a, a_ref, rtol=1e-9, atol=1e-10)
+        inside += int(np.sum(np.abs(s) <= 0.2))
+    assert inside > 20                                   # the polynomial branch was exercised
+
+
+@pytest.mark.parametrize("name", ["aptsmc", "nftsmc"])
+def test_regularisation_changes_the_law_only_inside_delta(name):
+    cls, _, params = CASES[name]
+    delta = 0.05
+    reg = cls(MODEL, DT, **params, **{**BARE, "delta": delta})
+    bare = cls(MODEL, DT, **params, **BARE)
+    rng = np.random.default_rng(23)
+    n_in = n_out = 0
+    for x1, x2 in random_states(rng, 300):
+        K = rng.uniform(0, 0.2, 3)
+        a_r, s_r, _ = (np.asarray(v).ravel() for v in reg.error_law(x1, x2, K, 0.0))
+        a_b, s_b, _ = (np.asarray(v).ravel() for v in bare.error_law(x1, x2, K, 0.0))
+        np.testing.assert_array_equal(s_r, s_b)
+        out = np.abs(s_b) > delta
+        # Elementwise laws: outside delta the channel's command is bit for bit the bare one.
+        np.testing.assert_array_equal(a_r[out], a_b[out])
+        inner = ~out & (np.abs(s_b) > 1e-6)
+        assert np.all(a_r[inner] != a_b[inner])
+        n_in += int(inner.sum())
+        n_out += int(out.sum())
+    assert n_in > 10 and n_out > 10
+
+
+@pytest.mark.parametrize("p", [0.3, 0.5, 0.7, 0.95])
+@pytest.mark.parametrize("delta", [1e-3, 0.05, 2.0])
+def test_sig_c1_value_and_slope_continuous_at_delta(p, delta):
+    x = ca.SX.sym("x")
+    y = sig_c1(x, p, delta)
+    f = ca.Function("f", [x], [y, ca.jacobian(y, x)])
+    for side in (-1.0, 1.0):
+        lo = [float(v) for v in f(side * delta * (1 - 1e-10))]
+        hi = [float(v) for v in f(side * delta * (1 + 1e-10))]
+        assert lo[0] == pytest.approx(side * delta ** p, rel=1e-8)
+        assert hi[0] == pytest.approx(lo[0], rel=1e-8)
+        assert lo[1] == pytest.approx(p * delta ** (p - 1), rel=1e-7)   # the slope of sig^p
+        assert hi[1] == pytest.approx(lo[1], rel=1e-7)
+    # AD derivative against central differences inside, outside and near the junction.
+    for u in (1e-6, 0.1, 0.5, 0.999, 1.001, 1.5, 10.0):
+        for side in (-1.0, 1.0):
+            xv = side * u * delta
+            h = 1e-6 * u * delta
+            fd = (float(f(xv + h)[0]) - float(f(xv - h)[0])) / (2 * h)
+            assert float(f(xv)[1]) == pytest.approx(fd, rel=1e-5)
+    # Finite slope at 0, (2 - p) delta^(p-1), where sig^p's is infinite; odd; monotone; below
+    # |x|^p in magnitude inside delta; identical to sig^p outside.
+    assert float(f(0.0)[1]) == pytest.approx((2 - p) * delta ** (p - 1), rel=1e-12)
+    xs = np.linspace(-3 * delta, 3 * delta, 2001)
+    ys = np.asarray(f.map(len(xs))(xs[None, :])[0]).ravel()
+    np.testing.assert_allclose(ys, -ys[::-1], atol=1e-15)
+    assert np.all(np.diff(ys) > 0)
+    inside = np.abs(xs) <= delta
+    assert np.all(np.abs(ys[inside]) <= np.abs(xs[inside]) ** p * (1 + 1e-12))
+    out = ~inside
+    bare = ca.Function("bare", [x], [sig(x, p)])
+    np.testing.assert_array_equal(ys[out], np.asarray(bare.map(int(out.sum()))(xs[out][None, :])).ravel())
+    np.testing.assert_allclose(ys, sigp_c1(xs, p, delta), rtol=1e-13, atol=1e-300)
+
+
+def test_sig_c1_with_zero_delta_is_the_bare_power_and_F_is_sig_c1():
+    x = ca.SX.sym("x")
+    bare = ca.Function("b", [x], [sig(x, 0.7)])
+    reg0 = ca.Function("r", [x], [sig_c1(x, 0.7, 0.0)])
+    for v in (-2.0, -1e-5, 0.0, 1e-5, 2.0):
+        assert float(bare(v)) == float(reg0(v))
+    # zeta's F(x1) of the article is the same construction, p = 1 - k1, radius sigma.
+    k1, sigma, T1, a1, b1 = 0.3, 0.02, 1.0, 2.0, 1.0
+    c = math.pi / (2 * k1 * T1 * math.sqrt(a1 * b1))
+    z = ca.Function("z", [x], [zeta_expr(x, T1=T1, k1=k1, a1=a1, b1=b1, sigma=sigma)])
+    for v in np.linspace(-3 * sigma, 3 * sigma, 41):
+        expect = c * (2 ** (k1 / 2) * a1 * sigp_c1(v, 1 - k1, sigma) + 2 ** (-k1 / 2) * b1 * sigp(v, 1 + k1)
+                      + 2 * math.sqrt(a1 * b1) * v)
+        assert float(z(v)) == pytest.approx(expect, rel=1e-12, abs=1e-15)
+
+
+def test_terms_sum_to_the_law_and_xi_terms_to_xi_expr():
+    ctrl = APTSMC(MODEL, DT, delta=0.1)
+    p = ctrl.params
+    assert ctrl.term_names == ("zeta_dot", "xi_frac", "xi_sup", "xi_lin", "switch")
+    rng = np.random.default_rng(2)
+    s_sym = ca.SX.sym("s", 3)
+    xi = ca.Function("xi", [s_sym], [xi_expr(s_sym, T2=p.T2, k2=p.k2, a2=p.a2, b2=p.b2, delta=p.delta)])
+    for x1, x2 in random_states(rng, 30):
+        K = rng.uniform(0, 0.1, 3)
+        *terms, s = (np.asarray(v).ravel() for v in ctrl.error_terms(x1, x2, K))
+        a, s_law, _ = (np.asarray(v).ravel() for v in ctrl.error_law(x1, x2, K, 0.0))
+        np.testing.assert_allclose(sum(terms), a, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(s, s_law)
+        np.testing.assert_allclose(terms[1] + terms[2] + terms[3], -np.asarray(xi(s)).ravel(), rtol=1e-12, atol=1e-14)
+
+
+def test_bare_options_switch_the_regularisation_off():
+    assert BARE["delta"] == 0.0
+    assert controllers.make("aptsmc", MODEL, DT, **BARE).params.delta == 0.0
+    assert controllers.make("aptsmc", MODEL, DT).params.delta > 0.0      # on by default
+    assert controllers.make("nftsmc", MODEL, DT).params.delta > 0.0
 
 
 def test_bare_fsmc_matches_numpy_transcription():
@@ -310,6 +433,8 @@ def test_reset_restores_K_and_memory():
     ("aptsmc", {"T2": 0.0}, r"APTSMCParams.T2 must be in \(0, inf\); got 0.0"),
     ("aptsmc", {"sigma": -1e-3}, r"APTSMCParams.sigma must be in \(0, inf\); got -0.001"),
     ("aptsmc", {"b": -1.0}, r"APTSMCParams.b must be in \[0, inf\); got -1.0"),
+    ("aptsmc", {"delta": -0.1}, r"APTSMCParams.delta must be in \[0, inf\); got -0.1"),
+    ("nftsmc", {"delta": float("nan")}, r"NFTSMCParams.delta must be in \[0, inf\); got nan"),
     ("aptsmc", {"boundary": "smooth"}, r"APTSMCParams.boundary must be one of 'none', 'sat', 'tanh'; got 'smooth'"),
     ("asmc", {"lam": 0.0}, r"ASMCParams.lam must be in \(0, inf\); got 0.0"),
     ("asmc", {"phi": 0.0}, r"ASMCParams.phi must be in \(0, inf\); got 0.0"),
