@@ -318,6 +318,19 @@ def main(argv: list[str] | None = None) -> int:
             recs = [done[_key("aptsmc", p, k, args.duration)] for k in stage1]
             ok = [r["metrics"] for r in recs if r["metrics"] is not None]
             diagnostic[str(T)] = {"score": float(np.mean([r["score"] for r in recs])), **_means(ok)}
+        # At T = 1 every candidate saturates, so the winner's options are picked from a flat
+        # landscape and need not suit another T: also re-run stage 1 (same candidates, same
+        # trials) at each T and report its best, i.e. what the design can do at that T.
+        retune = {T: [{**c, "T1": T, "T2": T} for c in full["aptsmc"]] for T in DIAGNOSTIC_T if T != 1.0}
+        _run([("aptsmc", i, c, k, args.duration) for cs in retune.values() for i, c in enumerate(cs)
+              for k in stage1], args.workers, done, log_path)
+        for T, cs in retune.items():
+            s1 = [float(np.mean([done[_key("aptsmc", c, k, args.duration)]["score"] for k in stage1]))
+                  for c in cs]
+            i = int(np.argmin(s1))
+            ok = [done[_key("aptsmc", cs[i], k, args.duration)]["metrics"] for k in stage1]
+            diagnostic[str(T)]["retuned"] = {"candidate": i, "params": cands["aptsmc"][i],
+                                             "score": s1[i], **_means([m for m in ok if m is not None])}
     wall = time.perf_counter() - t_start
 
     sc = scenario(args.duration)
@@ -356,17 +369,18 @@ def main(argv: list[str] | None = None) -> int:
 OBJECTIVE_NOTE = """\
 Why this objective. Round 1 tuned on e_rms + 1e-3 J_ch alone. Its ASMC and FSMC winners settle
 in 30-40 s on the tuning trials: a gain set that feeds less noise to the thrusters by tracking
-lazily scores well, because the slow tail just above the 0.1 m band adds little to a 120 s RMS. Settling time is a Table 5 column and what a user of a
-course-keeping controller notices first, so the objective now prices it explicitly, once, for
-all four controllers, with the weight fixed before the rerun: W_TS = 2e-3 m/s, 1 s of T_s as
-much as 2 mm of RMS error or 2 N/s of chattering. The scale: the fastest a 2 N thruster can move
-the 26 kg hull across the largest initial offset (0.6 m) and stop is about 2 sqrt(0.6 / 0.078) =
-5.6 s, so settling in 5-10 s is achievable and costs 0.01-0.02; a 40 s settling costs 0.08,
-about a good controller's whole RMS error; a trial that never settles (T_s := the 120 s
-duration) costs 0.24 m, more than twice the RMS error of a run sitting on the edge of the 0.1 m
-band - failing the tracking task must not be cheaper than tracking. e_max stays out: on this course it is the initial offset
-drawn by the scenario (0.39 m for all four round-1 winners, within 2 %), which no controller
-changes. The J_ch weight (1e-3 m s/N) is kept, so the two rounds differ in this term only.
+lazily scores well, because the slow tail just above the 0.1 m band adds little to a 120 s RMS.
+Settling time is a Table 5 column and what a user of a course-keeping controller notices first,
+so the objective now prices it explicitly, once, for all four controllers, with the weight fixed
+before the rerun: W_TS = 2e-3 m/s, 1 s of T_s as much as 2 mm of RMS error or 2 N/s of
+chattering. The scale: the fastest a 2 N thruster can move the 26 kg hull across the largest
+initial offset (0.6 m) and stop is about 2 sqrt(0.6 / 0.078) = 5.6 s, so settling in 5-10 s is
+achievable and costs 0.01-0.02; a 40 s settling costs 0.08, about a good controller's whole RMS
+error; a trial that never settles (T_s := the 120 s duration) costs 0.24 m, more than twice the
+RMS error of a run sitting on the edge of the 0.1 m band - failing the tracking task must not be
+cheaper than tracking. e_max stays out: on this course it is the initial offset drawn by the
+scenario (0.39 m for all four round-1 winners, within 2 %), which no controller changes. The
+J_ch weight (1e-3 m s/N) is kept, so the two rounds differ in this term only.
 """
 
 
@@ -409,16 +423,33 @@ def _write_summary(path: Path, cfg: dict, names: list[str]) -> None:
                   "stage-1 trials, to show what T the article's design needs on CyberShip II's "
                   "actuators (2 N, 1.5 N, 1.5 N m) under this scene's sensor noise. Where the noise "
                   "enters, term by term: `results/smc_noise/` (`python -m benchmarks.smc_noise`).", "",
-                  "| T1 = T2 [s] | score | e_rms [m] | T_s [s] (settled) | J_ch [N/s] | saturated steps |",
-                  "|---|---|---|---|---|---|"]
+                  "'winner's options': the T = 1 winner with T1 = T2 = T; 'options re-tuned at T': the "
+                  "best of the same stage-1 candidates and trials run at T1 = T2 = T.", "",
+                  "| T1 = T2 [s] | options | score | e_rms [m] | T_s [s] (settled) | J_ch [N/s] | saturated steps |",
+                  "|---|---|---|---|---|---|---|"]
+
+        def row(T, what, d):
+            return (f"| {float(T):g} | {what} | {d['score']:.4f} | {d.get('e_rms', float('nan')):.4f} | "
+                    f"{d.get('ts', float('nan')):.2f} ({100 * d.get('settled', 0.0):.0f}%) | "
+                    f"{d.get('j_ch', float('nan')):.1f} | {100 * d.get('saturated', float('nan')):.0f}% |")
+
         for T, d in diag.items():
-            lines.append(f"| {float(T):g} | {d['score']:.4f} | {d.get('e_rms', float('nan')):.4f} | "
-                         f"{d.get('ts', float('nan')):.2f} ({100 * d.get('settled', 0.0):.0f}%) | "
-                         f"{d.get('j_ch', float('nan')):.1f} | {100 * d.get('saturated', float('nan')):.0f}% |")
-    lines += ["", "Metrics are means over the winner's stage 1 + stage 2 trials. Search boxes:", ""]
+            lines.append(row(T, "winner's", d))
+            if "retuned" in d:
+                r = d["retuned"]
+                par = ", ".join(f"{k} = {v:g}" for k, v in r["params"].items())
+                lines.append(row(T, f"re-tuned at T (candidate {r['candidate']}: {par})", r))
+    lines += ["", "Metrics are means over the winner's stage 1 + stage 2 trials (T_s over the settled "
+              "ones). Spread of the stage-1 scores over the candidates (how much the tuned "
+              "parameters matter): " + "; ".join(
+                  f"{n} {min(cfg['results'][n]['stage1_scores']):.3f} / "
+                  f"{float(np.median(cfg['results'][n]['stage1_scores'])):.3f} / "
+                  f"{max(cfg['results'][n]['stage1_scores']):.3f}" for n in names)
+              + " (min / median / max).", "", "Search boxes:", ""]
     for n in names:
         box = ", ".join(f"{k} in [{lo:g}, {hi:g}] ({sc})" for k, (lo, hi, sc) in cfg["spaces"][n].items())
-        lines.append(f"- {n}: {box}; fixed: " + ", ".join(f"{k} = {v}" for k, v in cfg["base"][n].items()))
+        fixed = {k: v for k, v in cfg["base"][n].items() if k not in cfg["spaces"][n]}
+        lines.append(f"- {n}: {box}; fixed: " + ", ".join(f"{k} = {v}" for k, v in fixed.items()))
     path.write_text("\n".join(lines) + "\n")
 
 
