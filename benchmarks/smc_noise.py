@@ -31,9 +31,10 @@ B. closed loop, TUNE_SEED trials (``--trials``, the full 120 s run, obstacles re
    only.
 
 Configurations: the four controllers at their defaults; APTSMC at T1 = T2 = T for T in
-``--T-grid`` with its default options, with ``delta = 0`` (the bare fractional power) and with
-the switching term removed (``K_max`` tiny, i.e. no adaptive switching): the three mechanisms'
-shares.
+``--T-grid`` with its default options, with ``delta = 0`` (the bare fractional power), with
+``delta = 1`` (the top of the tuning box: xi's fractional term linear over the whole noise
+band of s) and with the switching term removed (``K_max`` tiny, i.e. no adaptive switching):
+the three mechanisms' shares.
 
 Writes ``--out`` (default ``results/smc_noise/``): ``README.md`` (tables), ``summary.json``,
 ``config.json`` (command, seeds, versions, git revision, scenario fingerprint).
@@ -78,6 +79,7 @@ def configurations(T_grid) -> list[tuple[str, str, dict]]:
         if T != 1.0:
             out.append((f"aptsmc T={T:g}", "aptsmc", base))
         out.append((f"aptsmc T={T:g} delta=0", "aptsmc", {**base, "delta": 0.0}))
+        out.append((f"aptsmc T={T:g} delta=1", "aptsmc", {**base, "delta": 1.0}))
         out.append((f"aptsmc T={T:g} no switch", "aptsmc", {**base, "K_max": NO_SWITCH}))
     return out
 
@@ -216,7 +218,7 @@ def closed_loop(configs, variants, trials: int, duration=None, workers: int = 2)
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m benchmarks.smc_noise", description=__doc__.split("\n")[0])
-    p.add_argument("--T-grid", default="1,2,5,10,20", help="APTSMC T1 = T2 values [s]")
+    p.add_argument("--T-grid", default="1,2,5,10,20,50", help="APTSMC T1 = T2 values [s]")
     p.add_argument("--points", type=int, default=10, help="course points of study A")
     p.add_argument("--samples", type=int, default=1000, help="noise draws per point (study A)")
     p.add_argument("--trials", type=int, default=3, help="TUNE_SEED trials of study B")
