@@ -365,7 +365,7 @@ def test_adaptation_frozen_while_saturated(name):
     far = [3.0, -2.0, 0.5, 0, 0, 0]                      # a large error: the command saturates
     for freeze, lim, grows in [(True, [2, 1.5, 1.5], False), (False, [2, 1.5, 1.5], True),
                                (True, [np.inf] * 3, True)]:
-        c = controllers.make(name, MODEL, DT, adapt_freeze=freeze, K_max=None)
+        c = controllers.make(name, MODEL, DT, adapt_freeze=freeze, K_max=None, adapt_deadzone=0.0)
         c.reset()
         K0 = c.K_hat.copy()
         cmd = c.step(_obs(far, lim))
@@ -376,16 +376,18 @@ def test_adaptation_frozen_while_saturated(name):
 def test_leakage_bounds_K_under_noise_and_deadzone_ignores_it():
     rng = np.random.default_rng(5)
     noise = rng.normal(0, 0.01, (20000, 2, 3))           # 200 s of pure measurement noise
-    ctrl_plain = ASMC(MODEL, DT, lam=1.0, k=1.0, gamma=1.0, K_max=None, adapt_freeze=False)
-    ctrl_leak = ASMC(MODEL, DT, lam=1.0, k=1.0, gamma=1.0, K_max=None, adapt_freeze=False, adapt_leakage=0.5)
+    ctrl_plain = ASMC(MODEL, DT, lam=1.0, k=1.0, gamma=1.0, K_max=None, adapt_freeze=False, adapt_deadzone=0.0)
+    ctrl_leak = ASMC(MODEL, DT, lam=1.0, k=1.0, gamma=1.0, K_max=None, adapt_freeze=False, adapt_leakage=0.5,
+                     adapt_deadzone=0.0)
     ctrl_dz = ASMC(MODEL, DT, lam=1.0, k=1.0, gamma=1.0, K_max=None, adapt_freeze=False, adapt_deadzone=0.1)
-    Ks = {"plain": np.zeros(3), "leak": np.zeros(3), "dz": np.zeros(3)}
-    s_max = 0.0
-    for n1, n2 in noise:
-        for key, c in (("plain", ctrl_plain), ("leak", ctrl_leak), ("dz", ctrl_dz)):
-            _, s, K = c.error_law(n1, n2, Ks[key], 0.0)
-            Ks[key] = np.asarray(K).ravel()
-        s_max = max(s_max, float(np.max(np.abs(np.asarray(s)))))
+    Ks = {}
+    n1, n2 = noise[:, 0].T, noise[:, 1].T
+    for key, c in (("plain", ctrl_plain), ("leak", ctrl_leak), ("dz", ctrl_dz)):
+        # The step recursion K_{k+1} = error_law(..., K_k) over the whole record in one call.
+        run = c.error_law.mapaccum("run", len(noise), [2], [2])
+        _, s, K = run(n1, n2, np.zeros(3), np.zeros((1, len(noise))))
+        Ks[key] = np.asarray(K)[:, -1]
+    s_max = float(np.max(np.abs(np.asarray(s))))
     # Without leakage K integrates |s| ~ 0.016 for 200 s; with it K <= gamma s_max / leakage.
     assert np.all(Ks["plain"] > 2.0)
     assert np.all(Ks["leak"] <= 1.0 * s_max / 0.5) and np.all(Ks["leak"] < 0.1)
