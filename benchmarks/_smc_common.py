@@ -17,12 +17,17 @@ __all__ = ["run_info", "write_json", "git_revision"]
 
 
 def git_revision() -> str:
-    """The worktree's HEAD, with ``-dirty`` if it has uncommitted changes ("unknown" outside git)."""
+    """The worktree's HEAD, with ``-dirty`` if it has uncommitted changes ("unknown" outside git).
+
+    Changes under ``results/`` do not count: they are the outputs of runs (a figure run rewrites
+    its own sidecars as it goes), not the code that produced them.
+    """
     root = Path(__file__).resolve().parents[1]
     try:
         rev = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True,
                              text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":(exclude)results"], cwd=root,
                                capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
