@@ -11,9 +11,10 @@ measured apart, and a third that the measurements turned up:
 (ii) the reaching laws' fractional powers sig^p(s), 0 < p < 1 (APTSMC's |s|^(1-k2) sgn s,
      NFTSMC's sig^rho(s)), whose slope is unbounded at s = 0, whatever T; the option ``delta``
      (``controllers.smc.sig_c1``) regularises them;
-(iii) the switching term K_hat sw(s / phi): noise in s pumps the adaptive K_hat up to K_max
-     (|s| > 0 always), and a boundary layer phi not much wider than the noise of s turns it into
-     a random force of amplitude up to K_max M.
+(iii) the switching term K_hat sw(s / phi): without a dead-zone above the noise of s, that noise
+     pumps the adaptive K_hat up to K_max (|s| > 0 always, K_hat_dot = b |s|) wherever the
+     command is not saturated (the freeze holds it otherwise), and a boundary layer phi not much
+     wider than the noise of s turns it into a random force of amplitude up to K_max M.
 
 Two studies:
 
@@ -33,8 +34,9 @@ B. closed loop, TUNE_SEED trials (``--trials``, the full 120 s run, obstacles re
 Configurations: the four controllers at their defaults; APTSMC at T1 = T2 = T for T in
 ``--T-grid`` with its default options, with ``delta = 0`` (the bare fractional power), with
 ``delta = 1`` (the top of the tuning box: xi's fractional term linear over the whole noise
-band of s) and with the switching term removed (``K_max`` tiny, i.e. no adaptive switching):
-the three mechanisms' shares.
+band of s), without the adaptation dead-zone (``adapt_deadzone = 0``, so the noise drives
+K_hat) and with the switching term removed (``K_max`` tiny, i.e. no adaptive switching): the
+three mechanisms' shares.
 
 Writes ``--out`` (default ``results/smc_noise/``): ``README.md`` (tables), ``summary.json``,
 ``config.json`` (command, seeds, versions, git revision, scenario fingerprint).
@@ -80,6 +82,7 @@ def configurations(T_grid) -> list[tuple[str, str, dict]]:
             out.append((f"aptsmc T={T:g}", "aptsmc", base))
         out.append((f"aptsmc T={T:g} delta=0", "aptsmc", {**base, "delta": 0.0}))
         out.append((f"aptsmc T={T:g} delta=1", "aptsmc", {**base, "delta": 1.0}))
+        out.append((f"aptsmc T={T:g} no dead-zone", "aptsmc", {**base, "adapt_deadzone": 0.0}))
         out.append((f"aptsmc T={T:g} no switch", "aptsmc", {**base, "K_max": NO_SWITCH}))
     return out
 
