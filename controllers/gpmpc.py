@@ -123,6 +123,13 @@ class GPMPCParams(MPCParams):
         :meth:`GPMPC.get_params` reports the loaded model's, so a run's parameters (and the
         benchmark runner's identity hash) pin the exact model, and a retrained model never
         reuses results of the old one.
+    residual_hold : bool
+        How a stage longer than the GP's base step h uses the residual: ``False`` applies
+        nominal base step + GP m times (the transition the GP learned, exact for it); ``True``
+        evaluates the GP once at the stage's start and holds it over the stage as an extra
+        force (:func:`controllers.ocp.with_residual`), one RK4 step per stage as in ``nmpc``
+        (default: half the time per step of ``False`` at the same closed-loop tracking on
+        GP_VALID_SEED trials; the stage's residual changes little over 0.3 s).
     relevance_tol : float
         Features whose ARD length scale makes the kernel vary by less than this fraction
         over the training data are frozen in the OCP's copy of the GP mean
@@ -135,6 +142,7 @@ class GPMPCParams(MPCParams):
     gp_model: str = "table5"
     gp_model_sha256: str | None = None
     relevance_tol: float = 1e-2
+    residual_hold: bool = True
     cautious: bool = False
     cautious_beta: float = 2.0
     cautious_max: float = 0.5
@@ -148,6 +156,9 @@ class GPMPCParams(MPCParams):
                 raise ValueError(
                     f"GPMPCParams.gp_model_sha256 does not match the model {self.gp_model!r} "
                     f"(its arrays have sha256 {actual}); got {self.gp_model_sha256!r}")
+        if not isinstance(self.residual_hold, bool):
+            raise ValueError(
+                f"GPMPCParams.residual_hold must be True or False; got {self.residual_hold!r}")
         if not isinstance(self.cautious, bool):
             raise ValueError(f"GPMPCParams.cautious must be True or False; got {self.cautious!r}")
         check_range(self, "cautious_beta", low=0.0)
@@ -194,7 +205,7 @@ class GPMPC(MPCController):
         return with_residual(self.model, self.period,
                              lambda x, u: gp.casadi_mean(feature_expr(x, u, names),
                                                          relevance_tol=tol),
-                             pr.n_sub)
+                             pr.n_sub, hold=pr.residual_hold)
 
     def clearance_margin(self, obs: Observation, plan: np.ndarray | None) -> np.ndarray | None:
         """Cautious tightening from the previous plan's propagated uncertainty, or None."""
@@ -220,7 +231,8 @@ class GPMPC(MPCController):
         x, u = ca.SX.sym("x", 6), ca.SX.sym("u", 3)
         var = self.gp.casadi_variance(feature_expr(x, u, self._features), latent=True)
         # A stage of m base periods applies the GP m times: linearise the stage map and add
-        # m independent base-step variances h^2 var (var evaluated at the stage's start).
+        # m independent base-step variances h^2 var (var evaluated at the stage's start); a
+        # held residual is one draw over the stage, (m h)^2 var.
         lin = {m: ca.Function(f"gp_lin{m}", [x, u], [ca.jacobian(F(x, u), x), var])
                for m, F in o.F_stage.items()}
         X, U = ca.SX.sym("X", 6, o.N + 1), ca.SX.sym("U", 3, o.N)
@@ -229,7 +241,8 @@ class GPMPC(MPCController):
         for k in range(o.N):
             m = int(o.stage_periods[k])
             A, v = lin[m](X[:, k], U[:, k])
-            Q = ca.diagcat(ca.SX.zeros(3, 3), ca.diag(m * h**2 * v))
+            scale = (m * h) ** 2 if self.params.residual_hold else m * h**2
+            Q = ca.diagcat(ca.SX.zeros(3, 3), ca.diag(scale * v))
             S = ca.mtimes([A, S, A.T]) + Q
             a, b, c = S[0, 0], S[0, 1], S[1, 1]
             lam = 0.5 * (a + c) + ca.sqrt(0.25 * (a - c) ** 2 + b**2)

@@ -221,18 +221,30 @@ def stage_map(dynamics: Callable, h: float, m: int) -> Callable:
 
 
 def with_residual(model, h: float, residual: Callable, n_sub: int = 1, *,
-                  smooth: float = ABS_SMOOTHING) -> Callable:
+                  smooth: float = ABS_SMOOTHING, hold: bool = False) -> Callable:
     """Dynamics hook for learned models: nominal RK4 plus a discrete velocity residual.
 
     x_next = F_nominal(x, u) + [0, 0, 0, h * r(x, u)], where ``residual(x, u)`` returns the
     (3,) body-acceleration residual [m/s^2, m/s^2, rad/s^2], i.e. the quantity
     (nu_next measured - nu_next nominal) / h that GP-MPC learns (Hewing et al. 2020, eq. 3:
     x+ = f(x, u) + B_d d(z)). Any SX expression works (a GP posterior mean, a network).
-    The hook takes no stage length: on a grid of longer stages the OCP applies it once per
-    base step h (:func:`stage_map`), as the residual was learned. ``smooth``: see
-    :func:`nominal_dynamics`.
+    With ``hold=False`` the hook takes no stage length: on a grid of longer stages the OCP
+    applies it once per base step h (:func:`stage_map`), as the residual was learned. With
+    ``hold=True`` the hook takes the stage length H (``f(x, u, h=H)``): the residual is
+    evaluated once, at the stage's start, and held over the stage like the force,
+    x_next = F_nominal(x, u; H) + [0, 0, 0, H r(x, u)] (one residual evaluation and one RK4
+    step per stage instead of H / h of each). ``smooth``: see :func:`nominal_dynamics`.
     """
     nominal = nominal_dynamics(model, h, n_sub, smooth=smooth)
+
+    if hold:
+        h0 = h
+
+        def f_hold(x, u, h=h0):
+            r = ca.vec(residual(x, u))
+            return nominal(x, u, h=h) + ca.vertcat(ca.DM.zeros(3), h * r)
+
+        return f_hold
 
     def f(x, u):
         r = ca.vec(residual(x, u))

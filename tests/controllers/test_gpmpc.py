@@ -135,3 +135,29 @@ def _obs_now(sc, res):
                        eta_d_ddot=ref.eta_ddot[i], reference=sc.reference,
                        obstacles=res.obstacles.snapshot(i), tau_applied=res.tau[-1],
                        tau_max=sc.tau_max)
+
+
+@pytest.mark.parametrize("hold", [True, False])
+def test_stage_map_holds_or_repeats_the_residual(hold):
+    """A 0.3 s stage: residual held (one RK4 step over the stage + H mu at its start) or the
+    learned 0.1 s transition applied three times."""
+    ctrl = G.GPMPC(MODEL, 0.01, gp_model="set-a", relevance_tol=0.0, n_obstacles=0,
+                   residual_hold=hold)
+    assert ctrl.get_params()["residual_hold"] is hold
+    F3 = ctrl.ocp.F_stage[3]
+    nominal3 = nominal_dynamics(MODEL, 0.1)
+    xs, us = ca.SX.sym("x", 6), ca.SX.sym("u", 3)
+    nom3 = ca.Function("nom3", [xs, us], [nominal3(xs, us, h=0.3)])
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        x = np.r_[rng.normal(size=3), 0.3 + 0.05 * rng.normal(), 0.1 * rng.normal(size=2)]
+        u = rng.uniform(-1, 1, 3)
+        got = np.asarray(F3(x, u)).ravel()
+        if hold:
+            mu = ctrl.gp.predict(np.r_[x[3:6], u][None])[0]
+            want = np.asarray(nom3(x, u)).ravel() + np.r_[0, 0, 0, 0.3 * mu]
+        else:
+            want = x
+            for _ in range(3):
+                want = np.asarray(ctrl.ocp.F(want, u)).ravel()
+        np.testing.assert_allclose(got, want, atol=1e-12)
