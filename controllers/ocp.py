@@ -236,21 +236,14 @@ def with_residual(model, h: float, residual: Callable, n_sub: int = 1, *,
     step per stage instead of H / h of each). ``smooth``: see :func:`nominal_dynamics`.
     """
     nominal = nominal_dynamics(model, h, n_sub, smooth=smooth)
+    h0 = h
 
-    if hold:
-        h0 = h
-
-        def f_hold(x, u, h=h0):
-            r = ca.vec(residual(x, u))
-            return nominal(x, u, h=h) + ca.vertcat(ca.DM.zeros(3), h * r)
-
-        return f_hold
-
-    def f(x, u):
+    def f(x, u, h=h0):
         r = ca.vec(residual(x, u))
-        return nominal(x, u) + ca.vertcat(ca.DM.zeros(3), h * r)
+        return nominal(x, u, h=h) + ca.vertcat(ca.DM.zeros(3), h * r)
 
-    return f
+    # Without ``h`` in its signature, stage_map applies the hook once per base step.
+    return f if hold else (lambda x, u: f(x, u))
 
 
 def default_clearance() -> tuple[float, float]:
