@@ -64,7 +64,8 @@ __all__ = [
     "Stage", "TrackingOCP", "nominal_dynamics", "with_residual", "tracking_cost",
     "input_cost", "input_rate_cost", "SolveResult", "IpoptSolver", "FatropSolver", "RTISolver",
     "make_solver", "compile_cached", "cache_dir", "MPCParams", "MPCController", "STATUS_CODES",
-    "default_clearance", "select_obstacles", "stage_map", "ABS_SMOOTHING",
+    "default_clearance", "select_obstacles", "select_obstacle_slots", "obstacle_parameters",
+    "stage_map", "ABS_SMOOTHING",
 ]
 
 NX, NU = 6, 3
@@ -447,6 +448,10 @@ class TrackingOCP:
         #: Rows of g that are clearance constraints.
         self.obs_rows = np.array([i for i, t in enumerate(tag_g) if t.startswith("obs")],
                                  dtype=int)
+        #: The clearance rows of each obstacle slot (K, N).
+        self.obs_slot_rows = np.array(
+            [[i for i, t in enumerate(tag_g) if t.startswith(f"obs{j}_")] for j in range(K)],
+            dtype=int).reshape(K, N)
 
         # Index maps (positions in w), from the symbols' own positions.
         pos = {}
@@ -698,12 +703,12 @@ class IpoptSolver(_SolverBase):
     name = "ipopt"
 
     def __init__(self, ocp: TrackingOCP, *, max_iter: int = 50, max_wall_time: float = 1.0,
-                 tol: float = 1e-6, compile: bool = False, options: dict | None = None):
+                 tol: float = 1e-4, compile: bool = False, options: dict | None = None):
         super().__init__(ocp)
         ipopt = {
             "print_level": 0, "sb": "yes", "max_iter": int(max_iter),
             "max_wall_time": float(max_wall_time), "tol": tol,
-            "acceptable_tol": 1e-4, "acceptable_iter": 5,
+            "acceptable_tol": max(tol, 1e-4), "acceptable_iter": 5,
             # Warm start: keep the shifted primal-dual guess where it is (tiny bound pushes)
             # and start the barrier small; a cold mu_init=0.1 throws the guess away. The
             # slacks of the clearance constraints get a little room (1e-3): a constraint that
@@ -713,6 +718,13 @@ class IpoptSolver(_SolverBase):
             "warm_start_bound_frac": 1e-6, "warm_start_slack_bound_push": 1e-3,
             "warm_start_slack_bound_frac": 1e-3, "warm_start_mult_bound_push": 1e-6,
             "mu_init": 1e-3, "mu_strategy": "adaptive", "nlp_scaling_method": "none",
+            # The adaptive barrier's default oracle (quality function) spends more than half
+            # of a solve in extra linear solves and its line search over sigma; LOQO's rule
+            # needs none, and a refinement step is only taken when the residual asks for it.
+            # Replaying 3,600 Table 5 problems (benchmarks.peers' trials 0-2), with
+            # tol 1e-6 -> 1e-4 (the scaled NLP error: cost and plan change by < 1e-2 on
+            # objectives of 10-100): median 3.4 -> 2.7 ms, p95 8.9 -> 6.6 ms.
+            "mu_oracle": "loqo", "min_refinement_steps": 0,
             # MUMPS's own matrix scaling costs about a quarter of a solve here and changes no
             # iteration count (the KKT matrices of this OCP are well scaled).
             "linear_solver": "mumps", "mumps_scaling": 0, "mumps_permuting_scaling": 0,
@@ -797,9 +809,13 @@ class RTISolver(_SolverBase):
                           "warm_start_primal": True, "warm_start_dual": True})
         else:
             # Riccati-based interior point over the stages (the QP solver of acados's RTI);
-            # mu0 = 100 took 8 iterations instead of 11 on this problem's QPs.
+            # mu0 = 100 took 8 iterations instead of 11 on this problem's QPs. An RTI step
+            # is one inexact Newton step of the NLP: its QP needs no 1e-8 complementarity
+            # (speed_abs's exit test): at 1e-4 the applied force moves by <= 0.02 N at p95
+            # (0.2 N at most) and a QP takes 0.41 instead of 0.52 ms (2,400 replayed QPs).
             qopts.update({**ocp.structure(), "hpipm": {"iter_max": int(qp_max_iter),
-                                                       "mode": "speed_abs", "mu0": 100.0}})
+                                                       "mode": "speed_abs", "mu0": 100.0,
+                                                       "res_m_max": 1e-4}})
         qopts.update(qp_options or {})
         self._qp_solver, self._qopts = qp_solver, qopts
         self._H_sp, self._A_sp = H.sparsity(), A.sparsity()
@@ -938,12 +954,17 @@ def make_solver(kind: str, ocp: TrackingOCP, **options):
     return cls(ocp, **options)
 
 
-def select_obstacles(snapshot, path: np.ndarray, tk: np.ndarray, K: int,
-                     r_extra: float) -> np.ndarray:
-    """The K obstacles nearest to a predicted path, as OCP parameters (5, K).
+def select_obstacle_slots(snapshot, path: np.ndarray, tk: np.ndarray, K: int,
+                          previous: np.ndarray | None = None) -> np.ndarray:
+    """Which obstacles fill the OCP's K obstacle slots: the K nearest to a predicted path.
 
     Nearness is the smallest predicted clearance over the horizon, each obstacle moving at
-    its measured velocity; absent ones are padded far away with zero radius.
+    its measured velocity. Without ``previous`` the slots are in order of nearness. With it,
+    an obstacle that was in slot j and is still among the K nearest keeps slot j, and the
+    newcomers fill the freed slots in order of nearness. The OCP is the same either way (its
+    clearance constraints are a set); the warm start is not: the shifted multipliers and
+    slacks of slot j belong to the obstacle that was in it, so a reordering hands one
+    obstacle's active constraint to another's row.
 
     Parameters
     ----------
@@ -953,22 +974,19 @@ def select_obstacles(snapshot, path: np.ndarray, tk: np.ndarray, K: int,
     tk : ndarray (N + 1,)
         Prediction times [s].
     K : int
-    r_extra : float
-        d_safe + USV radius, added to each obstacle radius [m].
+    previous : ndarray (K,) of int, optional
+        The slots of the previous call (indices into a snapshot of the same obstacles).
 
     Returns
     -------
-    ndarray (5, K)
-        Columns [p_x, p_y, v_x, v_y, r_req].
+    ndarray (K,) of int
+        Snapshot index in each slot, -1 for an empty (padded) slot.
     """
-    out = np.empty((OBS_SIZE, K))
-    out[0:2] = FAR_AWAY
-    out[2:] = 0.0
+    slots = np.full(K, -1, dtype=int)
     n = len(snapshot)
     if n == 0 or K == 0:
-        return out
+        return slots
     p, v = np.asarray(snapshot.p, dtype=float), np.asarray(snapshot.v, dtype=float)
-    r_req = np.asarray(snapshot.radius, dtype=float) + r_extra
     # Squared distances (n, N + 1) of the predicted centres from the path, per axis: a few
     # small array operations (this runs every control step).
     dx = v[:, 0:1] * tk
@@ -981,13 +999,55 @@ def select_obstacles(snapshot, path: np.ndarray, tk: np.ndarray, K: int,
     dy *= dy
     dx += dy
     d = np.sqrt(dx.min(axis=1))
-    d -= r_req
-    sel = np.argsort(d, kind="stable")[:K]
-    m = len(sel)
-    out[0:2, :m] = p[sel].T
-    out[2:4, :m] = v[sel].T
-    out[4, :m] = r_req[sel]
+    d -= np.asarray(snapshot.radius, dtype=float)
+    near = np.argsort(d, kind="stable")[:K]
+    if previous is None:
+        slots[:len(near)] = near
+        return slots
+    # K is a handful: plain lists beat np.isin's overhead here.
+    near_l = near.tolist()
+    out = [i if i in near_l else -1 for i in previous.tolist()]
+    new = iter([i for i in near_l if i not in out])
+    return np.array([next(new, -1) if i < 0 else i for i in out], dtype=int)
+
+
+def obstacle_parameters(snapshot, slots: np.ndarray, r_extra: float) -> np.ndarray:
+    """The OCP's obstacle parameters (5, K) for given slots; empty slots far away, radius 0.
+
+    Returns
+    -------
+    ndarray (5, K)
+        Columns [p_x, p_y, v_x, v_y, r_req], r_req = radius + ``r_extra`` [m].
+    """
+    out = np.empty((OBS_SIZE, len(slots)))
+    full = len(slots) and slots.min() >= 0
+    j = slice(None) if full else np.flatnonzero(slots >= 0)
+    if not full:
+        out[0:2] = FAR_AWAY
+        out[2:] = 0.0
+    i = slots[j]
+    if len(i):
+        out[0:2, j] = np.asarray(snapshot.p, dtype=float)[i].T
+        out[2:4, j] = np.asarray(snapshot.v, dtype=float)[i].T
+        out[4, j] = np.asarray(snapshot.radius, dtype=float)[i] + r_extra
     return out
+
+
+def select_obstacles(snapshot, path: np.ndarray, tk: np.ndarray, K: int,
+                     r_extra: float, previous: np.ndarray | None = None) -> np.ndarray:
+    """The K obstacles nearest to a predicted path, as OCP parameters (5, K).
+
+    :func:`select_obstacle_slots` (``previous``: sticky slots) then
+    :func:`obstacle_parameters` (``r_extra``: d_safe + USV radius, added to each obstacle
+    radius [m]).
+
+    Returns
+    -------
+    ndarray (5, K)
+        Columns [p_x, p_y, v_x, v_y, r_req].
+    """
+    return obstacle_parameters(
+        snapshot, select_obstacle_slots(snapshot, path, tk, K, previous), r_extra)
 
 
 # ============================================================================ controller
@@ -1274,6 +1334,8 @@ class MPCController(BaseController):
         # start (and, after failures, the plan applied) is that solution shifted by age + 1.
         self._base = None
         self._age = 0
+        # Obstacle slots of the solution in _base, and the snapshot length they index.
+        self._base_slots, self._n_seen = None, -1
         self._fallbacks = 0
         self._fail_run = 0
         self.last_result: SolveResult | None = None
@@ -1337,8 +1399,20 @@ class MPCController(BaseController):
         p[sl["x0"]] = x
         p[sl["u_prev"]] = obs.tau_applied
         p[sl["ref"]] = self._reference(obs.reference)(float(obs.t)).ravel(order="F")
-        obs_par = select_obstacles(obs.obstacles, w0[o.idx_x[:, 0:2]], self._tk, o.K,
-                                   self._r_extra)
+        snap = obs.obstacles
+        # Sticky slots only while the snapshot lists the same obstacles (its length is the
+        # check available; the scenarios keep every obstacle in a fixed order).
+        prev = self._base_slots if self._base is not None and len(snap) == self._n_seen else None
+        slots = select_obstacle_slots(snap, w0[o.idx_x[:, 0:2]], self._tk, o.K, prev)
+        if prev is not None:
+            changed = np.flatnonzero(slots != prev)
+            if len(changed):
+                # A slot taken over by another obstacle: its shifted slacks and multipliers
+                # were the old obstacle's; restart them as inactive (the cold start's values).
+                lam_g0[o.obs_slot_rows[changed]] = 0.0
+                w0[o.idx_s[:, changed]] = 0.0
+                lam_x0[o.idx_s[:, changed]] = -self.params.slack_l1
+        obs_par = obstacle_parameters(snap, slots, self._r_extra)
         p[sl["obs"]] = obs_par.ravel(order="F")
         margin = self.clearance_margin(obs, self._w)
         p[sl["margin"]] = 0.0 if margin is None else margin
@@ -1358,6 +1432,7 @@ class MPCController(BaseController):
         if res.ok:
             self._w, self._lam_g, self._lam_x = res.w, res.lam_g, res.lam_x
             self._base = (res.w, res.lam_g, res.lam_x)
+            self._base_slots, self._n_seen = slots, len(snap)
             self._age = 0
             self._fail_run = 0
         else:
@@ -1374,7 +1449,7 @@ class MPCController(BaseController):
             tau = self._w[o.idx_u[0]].copy()
         else:
             tau = np.zeros(NU)
-        tau = np.clip(tau, -self._tau_max, self._tau_max)
+        tau = np.minimum(np.maximum(tau, -self._tau_max), self._tau_max)
         info = {
             "solver_ok": float(res.ok), "solver_status": float(res.status),
             "iterations": float(res.iterations), "fallback": float(not res.ok),
@@ -1386,9 +1461,16 @@ class MPCController(BaseController):
             # usvopt.metrics) while a clearance constraint shapes the plan: a multiplier > 0.
             info[APF_ACTIVE_KEY] = float(np.abs(self._lam_g[o.obs_rows]).max() > ACTIVE_LAMBDA)
             info["slack_max"] = float(self._w[o.idx_s].max())
-            path = self._w[o.idx_x[:, 0:2]]
-            pred = obs_par[0:2].T[:, None, :] + self._tk[None, :, None] * obs_par[2:4].T[:, None, :]
-            d = np.sqrt(np.sum((pred - path[None]) ** 2, axis=2)) - obs_par[4][:, None]
-            # Nodes 1 .. N-1: node 0 is the measurement, node N unconstrained.
-            info["clearance_pred"] = float(d[:, 1:-1].min())
+            # Predicted clearance (K, N - 1) at nodes 1 .. N-1 (node 0 is the measurement,
+            # node N unconstrained), the obstacles at constant velocity.
+            tk = self._tk[1:-1]
+            dx = obs_par[2:3].T * tk
+            dx += obs_par[0:1].T
+            dx -= self._w[o.idx_x[1:-1, 0]]
+            dy = obs_par[3:4].T * tk
+            dy += obs_par[1:2].T
+            dy -= self._w[o.idx_x[1:-1, 1]]
+            d = np.hypot(dx, dy)
+            d -= obs_par[4:5].T
+            info["clearance_pred"] = float(d.min())
         return Command(tau, info)

@@ -152,6 +152,52 @@ def test_select_obstacles_nearest_k_and_padding():
     assert O.select_obstacles(empty, path, tk, 3, 0.85)[0, 0] == O.FAR_AWAY
 
 
+def test_obstacle_slots_are_sticky():
+    from usvopt.obstacles import ObstacleSnapshot
+
+    tk = 0.3 * np.arange(21)
+    path = np.zeros((21, 2))
+    snap = ObstacleSnapshot(p=np.array([[3.0, 0], [1.0, 0], [2.0, 0], [9.0, 0]]),
+                            v=np.zeros((4, 2)), radius=np.full(4, 0.2))
+    np.testing.assert_array_equal(O.select_obstacle_slots(snap, path, tk, 3), [1, 2, 0])
+    # Still the three nearest: each keeps its slot whatever the new order.
+    np.testing.assert_array_equal(O.select_obstacle_slots(snap, path, tk, 3, np.array([0, 1, 2])),
+                                  [0, 1, 2])
+    # Obstacle 3 left the set: its slot goes to the newcomer; an empty slot is filled too.
+    np.testing.assert_array_equal(O.select_obstacle_slots(snap, path, tk, 3, np.array([3, 2, -1])),
+                                  [1, 2, 0])
+    pad = O.select_obstacle_slots(snap, path, tk, 5, np.array([2, -1, 3, -1, 1]))
+    np.testing.assert_array_equal(pad, [2, 0, 3, -1, 1])
+    par = O.obstacle_parameters(snap, pad, 0.85)
+    np.testing.assert_allclose(par[:, 0], [2.0, 0, 0, 0, 1.05])
+    np.testing.assert_allclose(par[:, 3], [O.FAR_AWAY, O.FAR_AWAY, 0, 0, 0])
+
+
+def test_controller_keeps_an_obstacle_in_its_slot():
+    # Buoys beside the path change their nearness order as the vessel passes; with K = 2 the
+    # set changes too. An obstacle that stays selected from one step to the next keeps its
+    # slot, so the warm start's slacks and multipliers stay with it.
+    buoys = tuple(StaticObstacle(position=(x, y), radius=0.2)
+                  for x, y in ((0.6, 1.4), (1.2, -1.5), (1.8, 1.6), (2.4, -1.4)))
+    sc = straight(8.0, ObstacleLayout(static=buoys))
+    ctrl = NMPCRTI(MODEL, sc.dt, n_obstacles=2)
+    seen = []
+    solve = ctrl.solver.solve
+
+    def spy(w0, lam_g0, lam_x0, p, lbw, ubw):
+        obs = p[ctrl.ocp.p_slices["obs"]].reshape(O.OBS_SIZE, 2, order="F")
+        seen.append([tuple(np.round(obs[0:2, j], 6)) for j in range(2)])
+        return solve(w0, lam_g0, lam_x0, p, lbw, ubw)
+
+    ctrl.solver.solve = spy
+    assert simulate(sc, ctrl).ok
+    moved = changed = 0
+    for a, b in zip(seen, seen[1:]):
+        changed += a != b
+        moved += sum(1 for j, o in enumerate(a) if o in b and b.index(o) != j)
+    assert changed >= 2 and moved == 0
+
+
 def test_params_validated_and_clearance_from_scenario():
     sc = scenarios.make("sports-boundary-v1")
     p = NMPC(MODEL, 0.01).params
@@ -264,7 +310,9 @@ def test_solvers_agree_on_one_ocp():
         res = simulate(sc, ctrl)
         assert res.ok and np.all(res.telemetry["solver_ok"] == 1.0)
         first[solver] = res.tau_cmd[::10]
-    np.testing.assert_allclose(first["fatrop"], first["ipopt"], atol=1e-4)
+    # IPOPT stops at a scaled NLP error of 1e-4 (fatrop at 1e-6): forces of up to 2 N agree
+    # to 2e-4 N here; a different optimum would differ by orders of magnitude more.
+    np.testing.assert_allclose(first["fatrop"], first["ipopt"], atol=5e-4)
 
 
 def _encounter(kind: str, t0: float, duration: float):
