@@ -721,9 +721,9 @@ class IpoptSolver(_SolverBase):
             # The adaptive barrier's default oracle (quality function) spends more than half
             # of a solve in extra linear solves and its line search over sigma; LOQO's rule
             # needs none, and a refinement step is only taken when the residual asks for it.
-            # Replaying 3,600 Table 5 problems (benchmarks.peers' trials 0-2), with
-            # tol 1e-6 -> 1e-4 (the scaled NLP error: cost and plan change by < 1e-2 on
-            # objectives of 10-100): median 3.4 -> 2.7 ms, p95 8.9 -> 6.6 ms.
+            # Replaying the 3,600 problems of 3 TUNE_SEED trials, with tol 1e-6 -> 1e-4 (the
+            # scaled NLP error; the optimal cost moves by < 1e-2 on objectives of 10-100):
+            # median 3.8 -> 2.9 ms, p95 9.4 -> 7.0 ms, iterations 5.5 -> 5.3 mean.
             "mu_oracle": "loqo", "min_refinement_steps": 0,
             # MUMPS's own matrix scaling costs about a quarter of a solve here and changes no
             # iteration count (the KKT matrices of this OCP are well scaled).
@@ -811,8 +811,10 @@ class RTISolver(_SolverBase):
             # Riccati-based interior point over the stages (the QP solver of acados's RTI);
             # mu0 = 100 took 8 iterations instead of 11 on this problem's QPs. An RTI step
             # is one inexact Newton step of the NLP: its QP needs no 1e-8 complementarity
-            # (speed_abs's exit test): at 1e-4 the applied force moves by <= 0.02 N at p95
-            # (0.2 N at most) and a QP takes 0.41 instead of 0.52 ms (2,400 replayed QPs).
+            # (speed_abs's exit test). Over the 2,400 QPs of 2 TUNE_SEED trials, at 1e-4 the
+            # applied force moves by 0.016 N at p95 (0.06 N at most), against RTI's own
+            # distance from the converged NLP of 0.34 N at p95, and a step takes 0.42
+            # instead of 0.56 ms.
             qopts.update({**ocp.structure(), "hpipm": {"iter_max": int(qp_max_iter),
                                                        "mode": "speed_abs", "mu0": 100.0,
                                                        "res_m_max": 1e-4}})
