@@ -771,6 +771,9 @@ class RTISolver(_SolverBase):
     qp_solver : {"qrqp", "osqp", "hpipm"}
     qp_max_iter : int
         QP iteration cap.
+    qp_tol : float
+        HPIPM's exit tolerance on complementarity (``res_m_max``; qrqp and OSQP keep their
+        own).
     compile : bool
         Generate the whole step (linearisation and QP solver; qrqp only) as C and compile
         once into the cache.
@@ -781,8 +784,8 @@ class RTISolver(_SolverBase):
     iterative = False
 
     def __init__(self, ocp: TrackingOCP, *, qp_solver: str = "hpipm", qp_max_iter: int = 50,
-                 compile: bool = False, qp_options: dict | None = None, feas_tol: float = 1e-2,
-                 hess_reg: float = 1e-8):
+                 qp_tol: float = 1e-4, compile: bool = False, qp_options: dict | None = None,
+                 feas_tol: float = 1e-2, hess_reg: float = 1e-8):
         super().__init__(ocp)
         check_choice("RTISolver", "qp_solver", ("qrqp", "osqp", "hpipm"), qp_solver)
         if qp_solver == "hpipm" and not ocp.lifted:
@@ -817,7 +820,7 @@ class RTISolver(_SolverBase):
             # instead of 0.56 ms.
             qopts.update({**ocp.structure(), "hpipm": {"iter_max": int(qp_max_iter),
                                                        "mode": "speed_abs", "mu0": 100.0,
-                                                       "res_m_max": 1e-4}})
+                                                       "res_m_max": float(qp_tol)}})
         qopts.update(qp_options or {})
         self._qp_solver, self._qopts = qp_solver, qopts
         self._H_sp, self._A_sp = H.sparsity(), A.sparsity()
@@ -1154,10 +1157,17 @@ class MPCParams:
         Iteration cap of IPOPT / fatrop (the deterministic limit that binds).
     max_wall_time : float
         Wall-time cap per solve [s] (safety net only; see :class:`IpoptSolver`).
+    nlp_tol : float
+        Convergence tolerance of IPOPT (``tol``, the scaled NLP error) and fatrop
+        (``tolerance``). 1e-4 moves the optimal cost by < 1e-2 on objectives of 10-100 and
+        saves a quarter of IPOPT's time (see :class:`IpoptSolver`).
     qp_solver : {"qrqp", "osqp", "hpipm"}
         QP solver of the RTI variant.
     qp_max_iter : int
         Its iteration cap.
+    qp_tol : float
+        HPIPM's exit tolerance on complementarity (``res_m_max``; the other QP solvers keep
+        their own settings); see :class:`RTISolver`.
     compile : bool
         Compile the solver to C once into the on-disk cache (:func:`compile_cached`).
     warm_start : bool
@@ -1184,8 +1194,10 @@ class MPCParams:
     solver: str = "ipopt"
     max_iter: int = 50
     max_wall_time: float = 1.0
+    nlp_tol: float = 1e-4
     qp_solver: str = "hpipm"
     qp_max_iter: int = 50
+    qp_tol: float = 1e-4
     compile: bool = False
     warm_start: bool = True
 
@@ -1222,6 +1234,8 @@ class MPCParams:
         check_choice(self, "solver", ("ipopt", "fatrop", "rti"))
         check_int(self, "max_iter", low=1)
         check_range(self, "max_wall_time", low=0.0, low_open=True)
+        check_range(self, "nlp_tol", low=0.0, high=1.0, low_open=True)
+        check_range(self, "qp_tol", low=0.0, high=1.0, low_open=True)
         check_choice(self, "qp_solver", ("qrqp", "osqp", "hpipm"))
         check_int(self, "qp_max_iter", low=1)
         for name in ("compile", "warm_start"):
@@ -1321,11 +1335,11 @@ class MPCController(BaseController):
         pr = self.params
         if pr.solver == "rti":
             return RTISolver(ocp, qp_solver=pr.qp_solver, qp_max_iter=pr.qp_max_iter,
-                             compile=pr.compile)
+                             qp_tol=pr.qp_tol, compile=pr.compile)
         if pr.solver == "fatrop":
-            return FatropSolver(ocp, max_iter=pr.max_iter, compile=pr.compile)
+            return FatropSolver(ocp, max_iter=pr.max_iter, tol=pr.nlp_tol, compile=pr.compile)
         return IpoptSolver(ocp, max_iter=pr.max_iter, max_wall_time=pr.max_wall_time,
-                           compile=pr.compile)
+                           tol=pr.nlp_tol, compile=pr.compile)
 
     # ------------------------------------------------------------------ state
     def reset(self, *, seed: int | None = None) -> None:

@@ -208,6 +208,8 @@ def test_params_validated_and_clearance_from_scenario():
         NMPC(MODEL, 0.01, solver="x")
     with pytest.raises(ValueError, match=r"NMPCParams.stage_periods must have shape \(20,\)"):
         NMPC(MODEL, 0.01, stage_periods=(1, 2))
+    with pytest.raises(ValueError, match=r"NMPCParams.qp_tol must be in \(0, 1\]; got 0.0"):
+        NMPC(MODEL, 0.01, qp_tol=0.0)
     with pytest.raises(ValueError, match=r"NMPC: unknown parameter 'Q'"):
         NMPC(MODEL, 0.01, Q=1.0)
     with pytest.raises(ValueError, match="lift_inputs=True"):
@@ -306,13 +308,11 @@ def test_solvers_agree_on_one_ocp():
     sc = straight(1.0, ObstacleLayout(static=(StaticObstacle(position=(2.0, 0.3), radius=0.2),)))
     first = {}
     for solver, extra in (("ipopt", {}), ("fatrop", {})):
-        ctrl = NMPC(MODEL, sc.dt, solver=solver, **extra)
+        ctrl = NMPC(MODEL, sc.dt, solver=solver, nlp_tol=1e-6, **extra)
         res = simulate(sc, ctrl)
         assert res.ok and np.all(res.telemetry["solver_ok"] == 1.0)
         first[solver] = res.tau_cmd[::10]
-    # IPOPT stops at a scaled NLP error of 1e-4 (fatrop at 1e-6): forces of up to 2 N agree
-    # to 2e-4 N here; a different optimum would differ by orders of magnitude more.
-    np.testing.assert_allclose(first["fatrop"], first["ipopt"], atol=5e-4)
+    np.testing.assert_allclose(first["fatrop"], first["ipopt"], atol=1e-4)
 
 
 def _encounter(kind: str, t0: float, duration: float):
