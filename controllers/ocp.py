@@ -718,13 +718,14 @@ class IpoptSolver(_SolverBase):
             "warm_start_bound_frac": 1e-6, "warm_start_slack_bound_push": 1e-3,
             "warm_start_slack_bound_frac": 1e-3, "warm_start_mult_bound_push": 1e-6,
             "mu_init": 1e-3, "mu_strategy": "adaptive", "nlp_scaling_method": "none",
-            # The adaptive barrier's default oracle (quality function) spends more than half
-            # of a solve in extra linear solves and its line search over sigma; LOQO's rule
-            # needs none, and a refinement step is only taken when the residual asks for it.
-            # Replaying the 3,600 problems of 3 TUNE_SEED trials, with tol 1e-6 -> 1e-4 (the
-            # scaled NLP error; the optimal cost moves by < 1e-2 on objectives of 10-100):
-            # median 3.8 -> 2.9 ms, p95 9.4 -> 7.0 ms, iterations 5.5 -> 5.3 mean.
-            "mu_oracle": "loqo", "min_refinement_steps": 0,
+            # tol 1e-4 (the scaled NLP error; the optimal cost moves by < 1e-2 on objectives
+            # of 10-100) and no forced iterative-refinement step (one is still taken when the
+            # residual asks for it). Replaying the 3,600 problems of 3 TUNE_SEED trials:
+            # median 3.8 -> 2.7 ms, p95 9.4 -> 6.8 ms, at most 24 iterations. LOQO's barrier
+            # rule instead of the quality function was cheaper per iteration (p95 6.4 ms) but
+            # needed up to 43 iterations there and hit the cap of 50 in 54 of Table 5's
+            # 120,000 steps.
+            "min_refinement_steps": 0,
             # MUMPS's own matrix scaling costs about a quarter of a solve here and changes no
             # iteration count (the KKT matrices of this OCP are well scaled).
             "linear_solver": "mumps", "mumps_scaling": 0, "mumps_permuting_scaling": 0,
