@@ -720,11 +720,11 @@ class IpoptSolver(_SolverBase):
             "mu_init": 1e-3, "mu_strategy": "adaptive", "nlp_scaling_method": "none",
             # tol 1e-4 (the scaled NLP error; the optimal cost moves by < 1e-2 on objectives
             # of 10-100) and no forced iterative-refinement step (one is still taken when the
-            # residual asks for it). Replaying the 3,600 problems of 3 TUNE_SEED trials:
-            # median 3.8 -> 2.7 ms, p95 9.4 -> 6.8 ms, at most 24 iterations. LOQO's barrier
-            # rule instead of the quality function was cheaper per iteration (p95 6.4 ms) but
-            # needed up to 43 iterations there and hit the cap of 50 in 54 of Table 5's
-            # 120,000 steps.
+            # residual asks for it). Interleaved replays of the 3,600 problems of 3 TUNE_SEED
+            # trials: these two with LOQO's barrier rule took median 3.8 -> 2.9 ms, p95
+            # 9.4 -> 7.0 ms against the previous settings; with the default quality-function
+            # oracle instead of LOQO, p95 is 7 % higher but at most 24 iterations instead of
+            # 43 (LOQO hit the cap of 50 in 54 of Table 5's 120,000 steps).
             "min_refinement_steps": 0,
             # MUMPS's own matrix scaling costs about a quarter of a solve here and changes no
             # iteration count (the KKT matrices of this OCP are well scaled).
@@ -1026,11 +1026,9 @@ def obstacle_parameters(snapshot, slots: np.ndarray, r_extra: float) -> np.ndarr
         Columns [p_x, p_y, v_x, v_y, r_req], r_req = radius + ``r_extra`` [m].
     """
     out = np.empty((OBS_SIZE, len(slots)))
-    full = len(slots) and slots.min() >= 0
-    j = slice(None) if full else np.flatnonzero(slots >= 0)
-    if not full:
-        out[0:2] = FAR_AWAY
-        out[2:] = 0.0
+    out[0:2] = FAR_AWAY
+    out[2:] = 0.0
+    j = np.flatnonzero(slots >= 0)
     i = slots[j]
     if len(i):
         out[0:2, j] = np.asarray(snapshot.p, dtype=float)[i].T
@@ -1040,12 +1038,11 @@ def obstacle_parameters(snapshot, slots: np.ndarray, r_extra: float) -> np.ndarr
 
 
 def select_obstacles(snapshot, path: np.ndarray, tk: np.ndarray, K: int,
-                     r_extra: float, previous: np.ndarray | None = None) -> np.ndarray:
-    """The K obstacles nearest to a predicted path, as OCP parameters (5, K).
+                     r_extra: float) -> np.ndarray:
+    """The K obstacles nearest to a predicted path, in order of nearness, as OCP parameters.
 
-    :func:`select_obstacle_slots` (``previous``: sticky slots) then
-    :func:`obstacle_parameters` (``r_extra``: d_safe + USV radius, added to each obstacle
-    radius [m]).
+    :func:`select_obstacle_slots` then :func:`obstacle_parameters` (``r_extra``: d_safe +
+    USV radius, added to each obstacle radius [m]).
 
     Returns
     -------
@@ -1053,7 +1050,7 @@ def select_obstacles(snapshot, path: np.ndarray, tk: np.ndarray, K: int,
         Columns [p_x, p_y, v_x, v_y, r_req].
     """
     return obstacle_parameters(
-        snapshot, select_obstacle_slots(snapshot, path, tk, K, previous), r_extra)
+        snapshot, select_obstacle_slots(snapshot, path, tk, K), r_extra)
 
 
 # ============================================================================ controller
