@@ -4,6 +4,8 @@
     python -m benchmarks.peers --trials 5 --out results/peers
     python -m benchmarks.peers --quick --out /tmp/p  # a 10 s smoke run
     python -m benchmarks.peers --compile --fatrop    # compiled solvers, fatrop row too
+    python -m benchmarks.peers --compile --hpipm-lib "$(python -m benchmarks.get_hpipm)"
+                                                     # + RTI on HPIPM directly, two builds
 
 For each trial (``SeedSequence(seed).spawn(n)[i]``, the same draw for everyone) it runs
 ``nmpc``, ``nmpc-rti`` and a do-mpc 5.1.2 controller of the same OCP: the same horizon (20
@@ -233,6 +235,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-dompc", action="store_true", help="skip do-mpc (our variants only)")
     p.add_argument("--fatrop", action="store_true",
                    help="also run nmpc with solver='fatrop' (row nmpc-fatrop)")
+    p.add_argument("--hpipm-lib", default=None, metavar="DIR",
+                   help="also run nmpc-rti with qp_solver='hpipm-direct' on CasADi's HPIPM "
+                        "(row nmpc-rti-direct) and on the HPIPM build in DIR (row "
+                        "nmpc-rti-avx2; python -m benchmarks.get_hpipm fetches acados's "
+                        "AVX2/FMA build and prints DIR)")
     p.add_argument("--quick", action="store_true", help="1 trial of 10 s (smoke run)")
     return p
 
@@ -268,6 +275,13 @@ def main(argv: list[str] | None = None) -> int:
         entries.append(("nmpc-fatrop", NMPC, {**common, "compile": args.compile,
                                                "solver": "fatrop"}))
     entries.append(("nmpc-rti", NMPCRTI, {**common, "compile": args.compile}))
+    hpipm_build = None
+    if args.hpipm_lib:
+        rti = {**common, "compile": args.compile, "qp_solver": "hpipm-direct"}
+        entries.append(("nmpc-rti-direct", NMPCRTI, rti))
+        entries.append(("nmpc-rti-avx2", NMPCRTI, {**rti, "hpipm_lib": args.hpipm_lib}))
+        prov = Path(args.hpipm_lib) / "PROVENANCE.json"
+        hpipm_build = json.loads(prov.read_text()) if prov.is_file() else {"folder": args.hpipm_lib}
     if not args.no_dompc:
         entries.append(("do-mpc", DoMPCController, common))
     params = NMPCParams(**common)
@@ -276,7 +290,11 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     times: dict[str, list] = {name: [] for name, _, _ in entries}
     iters: dict[str, list] = {name: [] for name, _, _ in entries}
-    ctrls = {name: cls(model, sc.dt, **kw) for name, cls, kw in entries}
+    try:
+        ctrls = {name: cls(model, sc.dt, **kw) for name, cls, kw in entries}
+    except ValueError as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
     for i in range(args.trials):
         trial = sc.draw(args.seed, i)
         for name, _, _ in entries:
@@ -299,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
             })
             times[name].append(res.compute_time * 1e3)
             iters[name].append(tel.get("iterations", np.full(1, np.nan)))
-            print(f"trial {i} {name:9s} cost {rows[-1]['cost']:.4g} e_rms {ev['e_rms']:.3f} "
+            print(f"trial {i} {name:15s} cost {rows[-1]['cost']:.4g} e_rms {ev['e_rms']:.3f} "
                   f"dmin {ev['dmin']:.3f} step median {rows[-1]['step_ms_median']:.2f} ms "
                   f"p95 {ev['compute_ms_p95']:.2f} ms", flush=True)
 
@@ -349,6 +367,7 @@ def main(argv: list[str] | None = None) -> int:
         "params": {name: (ctrls[name].get_params() if hasattr(ctrls[name], "get_params") else dict(common))
                    for name in ctrls},
         "versions": _versions(), "git_revision": _git_revision(), "platform": platform.platform(),
+        "hpipm_build": hpipm_build,
         "note": "per-step times depend on machine load",
     }
     (out / "config.json").write_text(json.dumps(config, indent=2))

@@ -73,6 +73,8 @@ NX, NU = 6, 3
 OBS_SIZE = 5
 #: Where padded (absent) obstacles sit [m]: far enough that their constraint never binds.
 FAR_AWAY = 1.0e4
+#: QP solvers of :class:`RTISolver`.
+QP_SOLVERS = ("qrqp", "osqp", "hpipm", "hpipm-direct")
 #: A clearance multiplier above this counts as an active constraint (telemetry
 #: ``apf_active``); an interior-point solution leaves inactive ones at ~1e-8.
 ACTIVE_LAMBDA = 1e-3
@@ -769,7 +771,10 @@ class RTISolver(_SolverBase):
     Parameters
     ----------
     ocp : TrackingOCP
-    qp_solver : {"qrqp", "osqp", "hpipm"}
+    qp_solver : {"qrqp", "osqp", "hpipm", "hpipm-direct"}
+        ``"hpipm-direct"``: HPIPM called directly (:mod:`controllers.hpipm_direct`: its
+        structures allocated once, the stage blocks written by one Function, boxes only on
+        the controls and the initial state) instead of through ``conic("hpipm")``.
     qp_max_iter : int
         QP iteration cap.
     qp_tol : float
@@ -788,10 +793,10 @@ class RTISolver(_SolverBase):
                  qp_tol: float = 1e-4, compile: bool = False, qp_options: dict | None = None,
                  feas_tol: float = 1e-2, hess_reg: float = 1e-8):
         super().__init__(ocp)
-        check_choice("RTISolver", "qp_solver", ("qrqp", "osqp", "hpipm"), qp_solver)
-        if qp_solver == "hpipm" and not ocp.lifted:
-            raise ValueError("RTISolver with qp_solver='hpipm' needs a TrackingOCP built with "
-                             "lift_inputs=True (a stage-wise block-diagonal Hessian)")
+        check_choice("RTISolver", "qp_solver", QP_SOLVERS, qp_solver)
+        if qp_solver in ("hpipm", "hpipm-direct") and not ocp.lifted:
+            raise ValueError(f"RTISolver with qp_solver={qp_solver!r} needs a TrackingOCP built "
+                             "with lift_inputs=True (a stage-wise block-diagonal Hessian)")
         w, P = ocp.w, ocp.P
         Jr = ca.jacobian(ocp.residual, w)
         H = ca.mtimes(Jr.T, Jr)
@@ -801,6 +806,21 @@ class RTISolver(_SolverBase):
         # grad f = J_r^T r + grad(linear part): the residual Jacobian is evaluated once.
         grad = ca.mtimes(Jr.T, ocp.residual) + ca.gradient(ocp.linear_cost, w)
         A = ca.jacobian(ocp.g, w)
+        self.feas_tol = feas_tol
+        self.infeas = np.nan
+        self._qp_solver = qp_solver
+        self.compiled = bool(compile)
+        if qp_solver == "hpipm-direct":
+            from .hpipm_direct import HpipmOcpSolver
+
+            # Same settings as the "hpipm" branch below (speed_abs, mu0 = 100, res_m_max =
+            # qp_tol), overridable through qp_options (the keywords of HpipmOcpSolver:
+            # "mu0", "mode", "dual_eq", "eliminate_x0", "ipm", ...).
+            dopts = {"mu0": 100.0, "mode": "speed_abs", **(qp_options or {})}
+            self._direct = HpipmOcpSolver(ocp, H, grad, A, qp_max_iter=int(qp_max_iter),
+                                          qp_tol=float(qp_tol), compile=compile, **dopts)
+            return
+        self._direct = None
         lin = ca.Function("rti_lin", [w, P], [H, grad, ocp.g, A, ocp.f],
                           ["w", "p"], ["H", "grad", "g", "A", "f"]).expand()
         qopts = {"error_on_fail": False}
@@ -825,7 +845,6 @@ class RTISolver(_SolverBase):
         qopts.update(qp_options or {})
         self._qp_solver, self._qopts = qp_solver, qopts
         self._H_sp, self._A_sp = H.sparsity(), A.sparsity()
-        self.compiled = bool(compile)
         if compile and qp_solver == "qrqp":
             # qrqp generates C: the whole step (linearisation, QP, update) is one library.
             self._lin = lin
@@ -842,8 +861,6 @@ class RTISolver(_SolverBase):
             self._lin = lin
             self.step_fn = self._build_step()
         self._fast = FastFunction(self.step_fn)
-        self.feas_tol = feas_tol
-        self.infeas = np.nan
 
     def _build_step(self) -> ca.Function:
         """The step Function: linearisation, QP, update (one call per control step)."""
@@ -878,6 +895,8 @@ class RTISolver(_SolverBase):
             self._fast = FastFunction(self.step_fn)
 
     def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw) -> SolveResult:
+        if self._direct is not None:
+            return self._solve_direct(w0, p, lbw, ubw)
         w, lam_x, lam_g, f, viol, infeas = self._fast(w0, p, lbw, ubw, self.ocp.lbg,
                                                       self.ocp.ubg, lam_x0, lam_g0)
         self.infeas = infeas.item()
@@ -885,6 +904,17 @@ class RTISolver(_SolverBase):
         ok = finite and viol.item() <= self.feas_tol
         status = 0 if ok else STATUS_CODES["nan" if not finite else "qp_fail"]
         return SolveResult(w.copy(), lam_g.copy(), lam_x.copy(), ok, status, 1, f.item())
+
+    def _solve_direct(self, w0, p, lbw, ubw) -> SolveResult:
+        d = self._direct
+        w, lam_x, lam_g, f, viol, infeas = d.solve(w0, p, lbw, ubw)
+        self.infeas = float(infeas)
+        finite = viol != np.inf  # inf unless the whole result is finite
+        # HPIPM's flag: 0 converged, 1 iteration cap (then judged by the violation alone),
+        # 2 minimum step, 3 NaN, 4 inconsistent equalities.
+        ok = finite and viol <= self.feas_tol and d.status in (0, 1)
+        status = 0 if ok else STATUS_CODES["nan" if not finite else "qp_fail"]
+        return SolveResult(w.copy(), lam_g.copy(), lam_x.copy(), ok, status, 1, float(f))
 
 
 class FatropSolver(_SolverBase):
@@ -1159,13 +1189,19 @@ class MPCParams:
         Convergence tolerance of IPOPT (``tol``, the scaled NLP error) and fatrop
         (``tolerance``). 1e-4 moves the optimal cost by < 1e-2 on objectives of 10-100 and
         saves a quarter of IPOPT's time (see :class:`IpoptSolver`).
-    qp_solver : {"qrqp", "osqp", "hpipm"}
-        QP solver of the RTI variant.
+    qp_solver : {"qrqp", "osqp", "hpipm", "hpipm-direct"}
+        QP solver of the RTI variant (``"hpipm-direct"``: HPIPM without CasADi's interface,
+        see :class:`RTISolver`).
     qp_max_iter : int
         Its iteration cap.
     qp_tol : float
         HPIPM's exit tolerance on complementarity (``res_m_max``; the other QP solvers keep
         their own settings); see :class:`RTISolver`.
+    hpipm_lib : str, optional
+        With ``qp_solver="hpipm-direct"``: folder of the HPIPM build to call (``libhpipm.so``
+        and its ``libblasfeo.so``; :func:`controllers.hpipm_direct.hpipm_library`), such as
+        acados's x86-64 AVX2/FMA build that ``python -m benchmarks.get_hpipm`` fetches. None:
+        the one in CasADi's wheel, whose BLASFEO has generic C kernels.
     compile : bool
         Compile the solver to C once into the on-disk cache (:func:`compile_cached`).
     warm_start : bool
@@ -1196,6 +1232,7 @@ class MPCParams:
     qp_solver: str = "hpipm"
     qp_max_iter: int = 50
     qp_tol: float = 1e-4
+    hpipm_lib: str | None = None
     compile: bool = False
     warm_start: bool = True
 
@@ -1234,8 +1271,18 @@ class MPCParams:
         check_range(self, "max_wall_time", low=0.0, low_open=True)
         check_range(self, "nlp_tol", low=0.0, high=1.0, low_open=True)
         check_range(self, "qp_tol", low=0.0, high=1.0, low_open=True)
-        check_choice(self, "qp_solver", ("qrqp", "osqp", "hpipm"))
+        check_choice(self, "qp_solver", QP_SOLVERS)
         check_int(self, "qp_max_iter", low=1)
+        if self.hpipm_lib is not None:
+            if self.qp_solver != "hpipm-direct":
+                raise ValueError(f"{type(self).__name__}.hpipm_lib applies to "
+                                 f"qp_solver='hpipm-direct' only; got qp_solver="
+                                 f"{self.qp_solver!r}")
+            lib = Path(str(self.hpipm_lib)).expanduser()
+            if not ((lib / "libhpipm.so").is_file() and (lib / "libblasfeo.so").is_file()):
+                raise ValueError(f"{type(self).__name__}.hpipm_lib must be a folder holding "
+                                 f"libhpipm.so and libblasfeo.so; got {self.hpipm_lib!r}")
+            object.__setattr__(self, "hpipm_lib", str(self.hpipm_lib))
         for name in ("compile", "warm_start"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"MPCParams.{name} must be True or False; got {getattr(self, name)!r}")
@@ -1326,14 +1373,16 @@ class MPCController(BaseController):
             constraints=self.constraints(), n_obstacles=pr.n_obstacles, slack_l1=pr.slack_l1,
             slack_l2=pr.slack_l2, dynamics=self.dynamics(), n_sub=pr.n_sub,
             n_user_params=self.n_user_params(), abs_smoothing=pr.abs_smoothing,
-            lift_inputs=pr.solver == "fatrop" or (pr.solver == "rti" and pr.qp_solver == "hpipm"),
+            lift_inputs=pr.solver == "fatrop" or (pr.solver == "rti"
+                                                  and pr.qp_solver in ("hpipm", "hpipm-direct")),
         )
 
     def build_solver(self, ocp: TrackingOCP):
         pr = self.params
         if pr.solver == "rti":
+            opts = {"library": pr.hpipm_lib} if pr.qp_solver == "hpipm-direct" else None
             return RTISolver(ocp, qp_solver=pr.qp_solver, qp_max_iter=pr.qp_max_iter,
-                             qp_tol=pr.qp_tol, compile=pr.compile)
+                             qp_tol=pr.qp_tol, compile=pr.compile, qp_options=opts)
         if pr.solver == "fatrop":
             return FatropSolver(ocp, max_iter=pr.max_iter, tol=pr.nlp_tol, compile=pr.compile)
         return IpoptSolver(ocp, max_iter=pr.max_iter, max_wall_time=pr.max_wall_time,

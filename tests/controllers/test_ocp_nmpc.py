@@ -368,6 +368,7 @@ def test_readme_plugin_example_conforms_and_runs(tmp_path, monkeypatch):
 @pytest.mark.parametrize("cls,kw,lib", [
     (NMPCRTI, {}, "usvopt_rti_lin"),                        # HPIPM: linearisation compiled
     (NMPCRTI, {"qp_solver": "qrqp"}, "usvopt_rti"),         # qrqp: the whole step in C
+    (NMPCRTI, {"qp_solver": "hpipm-direct"}, "usvopt_hpipm_direct"),  # blocks + post in C
     (NMPC, {}, "usvopt_ipopt"),
     (NMPC, {"solver": "fatrop"}, "usvopt_fatrop"),
 ])

@@ -1,0 +1,736 @@
+"""A direct binding to HPIPM's OCP-QP solver (the library inside CasADi's wheel), for RTI.
+
+CasADi's ``conic("hpipm")`` rebuilds HPIPM's block matrices from the sparse QP and allocates
+HPIPM's structures and workspace on every call, and boxes every variable (infinite bounds
+replaced by 1e8). For the real-time iteration of :class:`controllers.ocp.RTISolver` on the
+lifted :class:`~controllers.ocp.TrackingOCP` this module instead
+
+* allocates HPIPM's dimension, QP, solution, option and workspace structures once (ctypes
+  buffers), with fixed ``double**`` / ``int**`` pointer arrays into one flat data buffer;
+* writes all stage data per call with ONE CasADi Function (``hpipm_blocks``) straight into
+  that buffer, already in HPIPM's layout (column-major dense blocks A_k, B_k, b_k, Q_k, S_k,
+  R_k, q_k, r_k, C_k, D_k, bounds), then calls ``d_ocp_qp_set_all``,
+  ``d_ocp_qp_ipm_solve`` and ``d_ocp_qp_sol_get_all``;
+* boxes only what has finite bounds: the controls [u_k, s_k] (infinite sides masked out with
+  HPIPM's constraint masks) and the initial state [x_0, ul_0], fixed by lbx = ubx (as acados
+  does) instead of 9 general equality rows; clearance rows lbg <= g <= inf are general
+  constraints with their upper side masked.
+
+Stage structure (HPIPM's x_{k+1} = A_k x_k + B_k u_k + b_k): stage k's "states" are
+[x_k, ul_k], its "controls" [u_k, s_k]; the gap-closing rows x_{k+1} - F_k(x_k, u_k) = 0 give
+A_k = dF/dx, B_k = dF/du, b_k = -gap(w). HPIPM's cost is 1/2 [u; x]' [R S; S' Q] [u; x] +
+r'u + q'x: the Gauss-Newton QP's blocks times ``cost_scale`` = 1/2, what CasADi's interface
+passes, so that ``qp_tol`` (HPIPM's res_m_max) and mu0 = 100 mean what they mean for
+``qp_solver="hpipm"`` and HPIPM takes the same iterations (4.7 on average at qp_tol 1e-4;
+with the unscaled cost about twice as many); the multipliers are scaled back.
+
+Accuracy: SPEED_ABS stops on complementarity alone, so two formulations of one QP stop at
+different points (at qp_tol 1e-4 the steps differ by ~2e-3 in median, up to ~0.1 in the
+slack / far-horizon directions). At qp_tol 1e-10 this binding is within 1e-5 of CasADi's
+HPIPM on QPs without active clearances, and within 3e-4 of the QP's optimum (qpOASES) with
+them; CasADi's interface, whose 1e8 stand-in boxes on every variable keep its
+complementarity from going below ~1e-10, stops there at its iteration cap 0.3-0.5 from the
+optimum (with its option ``inf`` = 1e4 it converges).
+
+Multipliers in CasADi's convention (L = f + lam_g' g + lam_x' w: positive when the upper
+bound is active): lam_x = lam_ub - lam_lb on the boxes, lam_g = lam_ug - lam_lg on path rows,
+lam_g = -pi_k on the gap rows of stage k (0 unless ``dual_eq``), and the initial-state rows
+get the stage-0 state box multipliers (their Jacobian is the identity).
+
+Time (``python -m benchmarks.rti_qp_timing``: the 1,200 solve() calls of a 120 s
+sports-boundary-v1 trial replayed through both, compiled, alternating): 0.43-0.46 ms median
+against 0.48-0.52 ms for ``qp_solver="hpipm"``, p95 0.63-0.88 against 0.67-0.93 ms (three
+runs); in the closed loop itself the two are within noise of each other (0.44-0.47 against
+0.42-0.50 ms median). HPIPM's iterations are ~75% of a step: ~50-55 us each (the BLASFEO in
+CasADi's wheel is built with its generic C kernels), 6 in median, 19 at most. The rest: the
+block Function ~23 us, d_ocp_qp_set_all ~7 us, the post-processing ~5 us, Python ~10 us.
+"""
+
+from __future__ import annotations
+
+import ctypes as C
+import math
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+__all__ = ["HpipmOcpSolver", "hpipm_library", "HPIPM_STATUS"]
+
+#: HPIPM's return flags (``enum hpipm_status``).
+HPIPM_STATUS = {0: "success", 1: "max_iter", 2: "min_step", 3: "nan_sol", 4: "incons_eq"}
+#: ``enum hpipm_mode``.
+_MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
+#: Stand-in for an infinite (masked) bound: its value never enters the iteration.
+BIG = 1e8
+
+_LIBS: dict = {}
+
+
+def _library_dir(library: str | None) -> Path:
+    """The folder of the HPIPM build to load: CasADi's wheel for None."""
+    if library is None:
+        return Path(ca.__file__).resolve().parent
+    d = Path(library).expanduser().resolve()
+    if not (d / "libhpipm.so").is_file() or not (d / "libblasfeo.so").is_file():
+        raise ValueError(f"hpipm library: a folder holding libhpipm.so and libblasfeo.so; "
+                         f"got {library!r}")
+    return d
+
+
+def hpipm_library(library: str | None = None) -> C.CDLL:
+    """An HPIPM build, loaded once per folder.
+
+    Parameters
+    ----------
+    library : str, optional
+        Folder of an HPIPM build (``libhpipm.so`` and the ``libblasfeo.so`` it links), such
+        as the one built for x86-64 with AVX2/FMA kernels that ``python -m
+        benchmarks.get_hpipm`` extracts from acados's binaries. None: the HPIPM inside
+        CasADi's wheel (BLASFEO with its generic C kernels).
+
+    The two ABIs in use are told apart by their symbols: acados's HPIPM sets soft-constraint
+    dimensions per kind (``d_ocp_qp_dim_set_all(nx, nu, nbx, nbu, ng, nsbx, nsbu, nsg)``, no
+    ``idxs_rev`` in ``d_ocp_qp_set_all``); CasADi 3.8's takes one ``ns`` and ``idxs_rev``.
+    Each build is loaded with its own symbol scope, so both can be used in one process.
+    """
+    d = _library_dir(library)
+    lib = _LIBS.get(d)
+    if lib is None:
+        if library is None:
+            lib = C.CDLL(str(d / "libhpipm.so"))
+        else:
+            # libhpipm.so names its BLASFEO by soname only (no rpath): loading this one by
+            # path first makes the loader use it (CasADi's is libblasfeo.so.0, distinct).
+            C.CDLL(str(d / "libblasfeo.so"))
+            lib = C.CDLL(str(d / "libhpipm.so"))
+        lib.acados_abi = hasattr(lib, "d_ocp_qp_dim_set_nsg")
+        vp, ip, dp = C.c_void_p, C.POINTER(C.c_int), C.POINTER(C.c_double)
+        pp = C.c_void_p  # double** / int** passed as raw addresses of pointer arrays
+        # Sizes come back as int (older HPIPM) or size_t (newer): the low 32 bits suffice.
+        for name in ("d_ocp_qp_dim_strsize", "d_ocp_qp_strsize", "d_ocp_qp_sol_strsize",
+                     "d_ocp_qp_ipm_arg_strsize", "d_ocp_qp_ipm_ws_strsize"):
+            getattr(lib, name).restype = C.c_int
+            getattr(lib, name).argtypes = []
+        lib.d_ocp_qp_dim_memsize.restype = C.c_int
+        lib.d_ocp_qp_dim_memsize.argtypes = [C.c_int]
+        lib.d_ocp_qp_dim_create.argtypes = [C.c_int, vp, vp]
+        # The HPIPM built into CasADi 3.8 (checked against its own calls in
+        # libcasadi_conic_hpipm): dim_set_all(nx, nu, nbx, nbu, ng, ns, dim), and set_all
+        # takes one more pointer array after idxs (CasADi passes NULL there; ns = 0 here).
+        # acados's: dim_set_all(nx, nu, nbx, nbu, ng, nsbx, nsbu, nsg, dim), no idxs_rev.
+        lib.d_ocp_qp_dim_set_all.argtypes = [ip] * (8 if lib.acados_abi else 6) + [vp]
+        for name in ("d_ocp_qp_memsize", "d_ocp_qp_sol_memsize", "d_ocp_qp_ipm_arg_memsize"):
+            getattr(lib, name).restype = C.c_int
+            getattr(lib, name).argtypes = [vp]
+        lib.d_ocp_qp_create.argtypes = [vp, vp, vp]
+        lib.d_ocp_qp_sol_create.argtypes = [vp, vp, vp]
+        lib.d_ocp_qp_ipm_arg_create.argtypes = [vp, vp, vp]
+        lib.d_ocp_qp_ipm_arg_set_default.argtypes = [C.c_int, vp]
+        for name in ("mu0", "tol_comp", "tol_stat", "tol_eq", "tol_ineq", "reg_prim"):
+            getattr(lib, f"d_ocp_qp_ipm_arg_set_{name}").argtypes = [dp, vp]
+        for name in ("iter_max", "warm_start", "comp_dual_sol_eq", "comp_res_exit",
+                     "pred_corr", "cond_pred_corr", "ric_alg", "split_step", "t_lam_min",
+                     "update_fact_exit"):
+            if not hasattr(lib, f"d_ocp_qp_ipm_arg_set_{name}"):
+                continue
+            getattr(lib, f"d_ocp_qp_ipm_arg_set_{name}").argtypes = [ip, vp]
+        lib.d_ocp_qp_ipm_ws_memsize.restype = C.c_int
+        lib.d_ocp_qp_ipm_ws_memsize.argtypes = [vp, vp]
+        lib.d_ocp_qp_ipm_ws_create.argtypes = [vp, vp, vp, vp]
+        lib.d_ocp_qp_set_all.argtypes = [pp] * (25 if lib.acados_abi else 26) + [vp]
+        for name in ("lbu", "ubu", "lbx", "ubx", "lg", "ug", "lls", "lus"):
+            getattr(lib, f"d_ocp_qp_set_{name}_mask").argtypes = [C.c_int, dp, vp]
+        lib.d_ocp_qp_ipm_solve.argtypes = [vp, vp, vp, vp]
+        lib.d_ocp_qp_ipm_get_status.argtypes = [vp, ip]
+        lib.d_ocp_qp_ipm_get_iter.argtypes = [vp, ip]
+        lib.d_ocp_qp_sol_get_all.argtypes = [vp] + [pp] * 11
+        _LIBS[d] = lib
+    return lib
+
+
+def _bound(b: np.ndarray, gk, big: float):
+    """b - g(w) element by element, +-big where b is infinite (a masked side)."""
+    return ca.vertcat(*[b[i] - gk[i] if np.isfinite(b[i]) else ca.SX(big)
+                        for i in range(len(b))])
+
+
+def _ptr(a: np.ndarray) -> int:
+    return a.ctypes.data
+
+
+class _Layout:
+    """Offsets of named blocks in one flat float64 buffer."""
+
+    def __init__(self):
+        self.n = 0
+        self.blocks: dict = {}
+
+    def add(self, key, size: int) -> int:
+        off = self.n
+        self.blocks[key] = (off, int(size))
+        self.n += int(size)
+        return off
+
+
+class HpipmOcpSolver:
+    """One Gauss-Newton QP of the lifted tracking OCP per call, solved by HPIPM directly.
+
+    Parameters
+    ----------
+    ocp : TrackingOCP
+        Built with ``lift_inputs=True``.
+    H, grad, A : casadi.SX
+        Gauss-Newton Hessian (with its regularisation), cost gradient and constraint
+        Jacobian at the symbolic point ``ocp.w`` (as :class:`RTISolver` builds them).
+    qp_max_iter, qp_tol, mu0, mode : HPIPM's iteration cap, complementarity tolerance
+        (``tol_comp`` = ``res_m_max``), initial barrier and mode.
+    compile : bool
+        Generate C for the block Function and compile it once into the cache.
+    cost_scale : float
+        HPIPM sees the cost times this (the multipliers come back divided by it). 0.5 is what
+        CasADi's interface passes (H/2, g/2), so that ``qp_tol`` and ``mu0`` mean the same
+        as with ``qp_solver="hpipm"``.
+    dual_eq : bool
+        Have HPIPM compute the dynamics multipliers pi (``comp_dual_sol_eq``; forced on by
+        ``eliminate_x0``). Off by default: SPEED_ABS skips them, lam_g of the gap rows is
+        then returned as 0, as CasADi's interface returns it in that mode (RTI uses no gap
+        multipliers: HPIPM starts cold), and a step takes ~8% less (0.53 against 0.57 ms
+        median over 1,200 replayed steps).
+    update_fact_exit : bool
+        HPIPM's refactorisation of the final iterate (SPEED_ABS default on; unused here).
+    ipm : dict, optional
+        Further HPIPM options by setter name (``{"pred_corr": 0, "alpha_min": 1e-10}``:
+        ints and floats as ``d_ocp_qp_ipm_arg_set_<name>`` takes them).
+    ric_alg : int, optional
+        HPIPM's Riccati recursion: 0 classical, 1 square root (the mode's default, 1 for
+        SPEED_ABS).
+    eliminate_x0 : bool
+        Give HPIPM no stage-0 states: [x_0, ul_0] are fixed by the measurement, so their step
+        is known (dx_0 = -g_init) and folded into b_0, r_0 and lg_0/ug_0; the initial rows'
+        multipliers come from the stationarity of x_0. False (default): a box lbx = ubx on
+        them, as acados does. Same iteration counts here (4.6 against 4.7 on average at
+        qp_tol 1e-4) and no measurable time saved, but at qp_tol 1e-10 its results were up to
+        3e-3 from the QP optimum (qpOASES) where the box variant's were within 3e-4.
+    library : str, optional
+        Folder of the HPIPM build to use (:func:`hpipm_library`); None: CasADi's.
+    soft_slacks : bool
+        Hand the clearance slacks s_k to HPIPM as its own soft-constraint slacks (the row
+        C x + D u + s >= lg with s >= lbw_s, cost 1/2 Zl s^2 + zl s) instead of as controls:
+        3 controls per stage instead of 6, a cheaper Riccati recursion, the same QP (the
+        upper slacks of the masked upper sides are masked too). Experimental, off by
+        default: on this OCP HPIPM then needs about twice the iterations (10.6 instead of 4.7
+        on average over the 200 steps of 20 s of sports-boundary-v1 at qp_tol 1e-4), a step
+        takes longer, and at qp_tol 1e-10 some QPs with active clearances stall at the
+        iteration cap about 1e-2 away from the optimum (the objective agrees to ~1e-8 when
+        it converges).
+    """
+
+    def __init__(self, ocp, H, grad, A, *, qp_max_iter: int = 50, qp_tol: float = 1e-4,
+                 mu0: float = 100.0, mode: str = "speed_abs", compile: bool = False,
+                 dual_eq: bool = False, cost_scale: float = 0.5, soft_slacks: bool = False,
+                 eliminate_x0: bool = False, update_fact_exit: bool = False,
+                 ric_alg: int | None = None, ipm: dict | None = None,
+                 library: str | None = None):
+        if not ocp.lifted:
+            raise ValueError("HpipmOcpSolver needs a TrackingOCP built with lift_inputs=True")
+        self.ocp = ocp
+        N = self.N = ocp.N
+        w, P = ocp.w, ocp.P
+        n_w, n_g = ocp.n_w, ocp.n_g
+        # ---- stage partition of w and g
+        X = [np.concatenate([ocp.idx_x[k], ocp.idx_l[k]]).astype(int) for k in range(N + 1)]
+        none = np.zeros(0, dtype=int)
+        soft = bool(soft_slacks) and ocp.K > 0
+        self.soft = soft
+        if soft:
+            U = [np.asarray(ocp.idx_u[k], int) for k in range(N)] + [none]
+            Sl = [np.asarray(ocp.idx_s[k], int).ravel() for k in range(N)] + [none]
+        else:
+            U = [np.concatenate([ocp.idx_u[k], ocp.idx_s[k].ravel()]).astype(int)
+                 for k in range(N)] + [none]
+            Sl = [none] * (N + 1)
+        nx = [len(x) for x in X]
+        nu = [len(u) for u in U]
+        ns = [len(v) for v in Sl]
+        self._Sl, self.ns = Sl, ns
+        if sorted(np.concatenate(X + U + Sl).tolist()) != list(range(n_w)):
+            raise ValueError("HpipmOcpSolver: stage partition does not cover w")
+        stage_g = ocp.stage_g
+        tags_g = ocp._tags["g"][1]
+        gap_rows, init_rows, path_rows = [], None, []
+        for k in range(N + 1):
+            rows = np.flatnonzero(stage_g == k)
+            ng_gap = nx[k + 1] if k < N else 0
+            gap_rows.append(rows[:ng_gap])
+            rest = rows[ng_gap:]
+            if k == 0:
+                is_init = np.array([tags_g[i].startswith("init") for i in rest], dtype=bool)
+                init_rows = rest[is_init]
+                rest = rest[~is_init]
+            path_rows.append(rest)
+        if len(init_rows) != nx[0]:
+            raise ValueError("HpipmOcpSolver: expected one initial-value row per stage-0 state")
+        ng = [len(r) for r in path_rows]
+        self.nx, self.nu, self.ng = nx, nu, ng
+        self._X, self._U = X, U
+        # HPIPM's states per stage (none at stage 0 when x_0 is eliminated).
+        e0 = self.e0 = bool(eliminate_x0)
+        HX = [none if (k == 0 and e0) else X[k] for k in range(N + 1)]
+        nxh = [len(v) for v in HX]
+        self._HX, self.nxh = HX, nxh
+
+        # ---- structure checks (the QP must be what HPIPM's OCP form can hold)
+        Hs, As = H.sparsity(), A.sparsity()
+        st_w = np.empty(n_w, dtype=int)
+        for k in range(N + 1):
+            st_w[X[k]] = k
+            st_w[U[k]] = k
+            st_w[Sl[k]] = k
+        hr, hc = Hs.get_triplet()
+        if np.any(st_w[np.asarray(hr, int)] != st_w[np.asarray(hc, int)]):
+            raise ValueError("HpipmOcpSolver: the Hessian is not block diagonal by stage")
+        ar, ac = (np.asarray(v, int) for v in As.get_triplet())
+        row_st = np.asarray(stage_g, int)
+        col_st = st_w[ac]
+        is_gap = np.zeros(n_g, dtype=bool)
+        is_gap[np.concatenate(gap_rows)] = True
+        ok = np.where(is_gap[ar], (col_st == row_st[ar]) | (col_st == row_st[ar] + 1),
+                      col_st == row_st[ar])
+        if not np.all(ok):
+            raise ValueError("HpipmOcpSolver: a constraint couples variables of other stages")
+        # Gap rows: d gap_k / d state_{k+1} = I; initial rows: d g / d state_0 = I.
+        probe = ca.Function("probe", [w], [ca.vertcat(*[
+            ca.vec(A[gap_rows[k].tolist(), X[k + 1].tolist()]) for k in range(N)] + [
+            ca.vec(A[init_rows.tolist(), X[0].tolist()])])])
+        vals = np.asarray(probe(np.random.default_rng(0).normal(size=n_w))).ravel()
+        eye = np.concatenate([np.eye(nx[k + 1]).ravel(order="F") for k in range(N)]
+                             + [np.eye(nx[0]).ravel(order="F")])
+        if not np.allclose(vals, eye):
+            raise ValueError("HpipmOcpSolver: gap / initial rows are not x_{k+1} - F_k and "
+                             "x_0 - x_meas")
+        self._gap_rows, self._init_rows, self._path_rows = gap_rows, init_rows, path_rows
+        # Soft slacks: each slack sits on the diagonal of H only, and in exactly one path
+        # row of its stage, with coefficient 1 (the row g + s >= lbg).
+        soft_pos = [none] * (N + 1)
+        if soft:
+            hr, hc = (np.asarray(v, int) for v in (hr, hc))
+            coef = []
+            for k in range(N):
+                pos = []
+                for c in Sl[k]:
+                    if set(hr[hc == c].tolist()) - {c}:
+                        raise ValueError("HpipmOcpSolver: a slack couples in the Hessian")
+                    rows = ar[ac == c]
+                    if len(rows) != 1 or rows[0] not in set(path_rows[k].tolist()):
+                        raise ValueError("HpipmOcpSolver: a slack is not in one path row")
+                    pos.append(int(np.flatnonzero(path_rows[k] == rows[0])[0]))
+                    coef.append(A[int(rows[0]), int(c)])
+                soft_pos[k] = np.asarray(pos, dtype=int)
+            cf = ca.Function("coef", [w], [ca.vertcat(*coef)])
+            if not np.allclose(np.asarray(cf(np.ones(n_w))).ravel(), 1.0):
+                raise ValueError("HpipmOcpSolver: slacks enter their rows with coefficient != 1")
+        self._soft_pos = soft_pos
+
+        # ---- boxes: every control (infinite sides masked), the stage-0 states (lbx = ubx)
+        nbu = list(nu)
+        nbx = [0 if e0 else nx[0]] + [0] * N
+        self.nbu, self.nbx = nbu, nbx
+
+        # ---- the block Function: all stage data in HPIPM's layout in one vector
+        lbw_s, ubw_s = ca.SX.sym("lbw", n_w), ca.SX.sym("ubw", n_w)
+        g = ocp.g
+        lbg, ubg = ocp.lbg, ocp.ubg
+        L = _Layout()
+        parts = []
+        cs = float(cost_scale)
+        self._lam_scale = 1.0 / cs
+
+        def put(key, expr):
+            expr = ca.densify(ca.SX(expr))
+            L.add(key, expr.numel())
+            parts.append(ca.vec(expr))
+
+        def sub(M, r, c):
+            return M[np.asarray(r).tolist(), np.asarray(c).tolist()]
+
+        dx0 = -g[init_rows.tolist()]  # the step of [x_0, ul_0] (initial rows: Jacobian I)
+        if e0:
+            # Stage-0 blocks on x_0, kept for the post-processing only.
+            A0f = -sub(A, gap_rows[0], X[0])
+            S0f = cs * sub(H, U[0], X[0])
+            C0f = sub(A, path_rows[0], X[0])
+            put(("dx0", 0), dx0)
+            put(("A0f", 0), A0f)
+            put(("Q0f", 0), cs * sub(H, X[0], X[0]))
+            put(("S0f", 0), S0f)
+            put(("q0f", 0), cs * grad[X[0].tolist()])
+            put(("C0f", 0), C0f)
+        for k in range(N):
+            put(("A", k), -sub(A, gap_rows[k], HX[k]))
+            put(("B", k), -sub(A, gap_rows[k], U[k]))
+            bk = -g[gap_rows[k].tolist()]
+            put(("b", k), bk + ca.mtimes(A0f, dx0) if (k == 0 and e0) else bk)
+        for k in range(N + 1):
+            put(("Q", k), cs * sub(H, HX[k], HX[k]))
+            put(("S", k), cs * sub(H, U[k], HX[k]))
+            put(("R", k), cs * sub(H, U[k], U[k]))
+            put(("q", k), cs * grad[HX[k].tolist()])
+            rk = cs * grad[U[k].tolist()]
+            put(("r", k), rk + ca.mtimes(S0f, dx0) if (k == 0 and e0) else rk)
+            if nbx[k]:
+                put(("lbx", k), -g[init_rows.tolist()])
+                put(("ubx", k), -g[init_rows.tolist()])
+            if nbu[k]:
+                iu = U[k].tolist()
+                put(("lbu", k), ca.fmax(lbw_s[iu] - w[iu], -BIG))
+                put(("ubu", k), ca.fmin(ubw_s[iu] - w[iu], BIG))
+            if ng[k]:
+                rows = path_rows[k]
+                put(("C", k), sub(A, rows, HX[k]))
+                put(("D", k), sub(A, rows, U[k]))
+                gk = g[rows.tolist()]
+                if k == 0 and e0:
+                    gk = gk + ca.mtimes(C0f, dx0)  # lg - g - C0 dx0 <= D du <= ug - g - ...
+                lo = _bound(lbg[rows], gk, -BIG)
+                # A soft row in the new slack value s = w_s + ds: C dx + D du + s >= lg + w_s.
+                for pos, c in zip(soft_pos[k], Sl[k]):
+                    lo[int(pos)] = lo[int(pos)] + w[int(c)]
+                put(("lg", k), lo)
+                put(("ug", k), _bound(ubg[rows], gk, BIG))
+            if ns[k]:
+                cl = Sl[k].tolist()
+                hss = ca.vertcat(*[H[c, c] for c in cl])
+                # 1/2 h (s - w_s)^2 + g_s (s - w_s) = 1/2 h s^2 + (g_s - h w_s) s + const.
+                put(("Zl", k), cs * hss)
+                put(("Zu", k), cs * hss)
+                put(("zl", k), cs * (grad[cl] - hss * w[cl]))
+                put(("zu", k), ca.SX.zeros(ns[k]))
+                put(("lls", k), ca.fmax(lbw_s[cl], -BIG))
+                put(("lus", k), ca.SX.zeros(ns[k]))
+        # Cost at w and the infeasibility of the linearisation point.
+        fin_lo, fin_hi = np.isfinite(lbg), np.isfinite(ubg)
+        viol = []
+        if np.any(fin_lo):
+            viol.append(ca.fmax(ca.DM(lbg[fin_lo]) - g[np.flatnonzero(fin_lo).tolist()], 0))
+        if np.any(fin_hi):
+            viol.append(ca.fmax(g[np.flatnonzero(fin_hi).tolist()] - ca.DM(ubg[fin_hi]), 0))
+        put("f", ocp.f)
+        put("infeas", ca.mmax(ca.vertcat(*viol)) if viol else ca.SX(0))
+        data = ca.vertcat(*parts)
+        blocks_fn = ca.Function("hpipm_blocks", [w, P, lbw_s, ubw_s], [data],
+                                ["w", "p", "lbw", "ubw"], ["data"])
+        self.layout = L
+        self.data = np.zeros(L.n)
+        self._i_f = L.blocks["f"][0]
+        self._i_infeas = L.blocks["infeas"][0]
+
+        # ---- HPIPM structures, allocated once
+        lib = self._lib = hpipm_library(library)
+        self.library = library
+        self._keep = []
+        I = lambda v: (C.c_int * len(v))(*[int(x) for x in v])  # noqa: E731
+        self._nx_c, self._nu_c = I(nxh), I(nu)
+        self._nbx_c, self._nbu_c, self._ng_c = I(nbx), I(nbu), I(ng)
+        zeros = I([0] * (N + 1))
+        self._zeros_c = zeros
+
+        def raw(n):
+            b = C.create_string_buffer(max(int(n), 1) + 64)
+            self._keep.append(b)
+            return C.addressof(b)
+
+        self._dim = raw(lib.d_ocp_qp_dim_strsize())
+        lib.d_ocp_qp_dim_create(N, self._dim, raw(lib.d_ocp_qp_dim_memsize(N)))
+        self._ns_c = I(ns)
+        if lib.acados_abi:
+            lib.d_ocp_qp_dim_set_all(self._nx_c, self._nu_c, self._nbx_c, self._nbu_c, self._ng_c,
+                                     self._zeros_c, self._zeros_c, self._ns_c, self._dim)
+        else:
+            lib.d_ocp_qp_dim_set_all(self._nx_c, self._nu_c, self._nbx_c, self._nbu_c, self._ng_c,
+                                     self._ns_c, self._dim)
+        self._qp = raw(lib.d_ocp_qp_strsize())
+        lib.d_ocp_qp_create(self._dim, self._qp, raw(lib.d_ocp_qp_memsize(self._dim)))
+        self._sol = raw(lib.d_ocp_qp_sol_strsize())
+        lib.d_ocp_qp_sol_create(self._dim, self._sol, raw(lib.d_ocp_qp_sol_memsize(self._dim)))
+        self._arg = raw(lib.d_ocp_qp_ipm_arg_strsize())
+        lib.d_ocp_qp_ipm_arg_create(self._dim, self._arg,
+                                    raw(lib.d_ocp_qp_ipm_arg_memsize(self._dim)))
+        lib.d_ocp_qp_ipm_arg_set_default(_MODES[mode], self._arg)
+        dref = lambda v: C.byref(C.c_double(float(v)))  # noqa: E731
+        iref = lambda v: C.byref(C.c_int(int(v)))  # noqa: E731
+        lib.d_ocp_qp_ipm_arg_set_mu0(dref(mu0), self._arg)
+        lib.d_ocp_qp_ipm_arg_set_iter_max(iref(qp_max_iter), self._arg)
+        lib.d_ocp_qp_ipm_arg_set_tol_comp(dref(qp_tol), self._arg)
+        lib.d_ocp_qp_ipm_arg_set_warm_start(iref(0), self._arg)
+        if dual_eq or e0:
+            lib.d_ocp_qp_ipm_arg_set_comp_dual_sol_eq(iref(1), self._arg)
+        self.dual_eq = bool(dual_eq or e0)
+        # No Riccati factorisation of the final iterate (SPEED_ABS makes one for sensitivities
+        # by default): nothing here uses it.
+        if hasattr(lib, "d_ocp_qp_ipm_arg_set_update_fact_exit"):
+            lib.d_ocp_qp_ipm_arg_set_update_fact_exit(iref(int(update_fact_exit)), self._arg)
+        elif update_fact_exit:
+            raise ValueError("HpipmOcpSolver: update_fact_exit=True needs an HPIPM with that "
+                             "option; this build has none")
+        if ric_alg is not None:  # before the workspace is created: it caches the choice
+            lib.d_ocp_qp_ipm_arg_set_ric_alg(iref(int(ric_alg)), self._arg)
+        for key, val in (ipm or {}).items():  # any other d_ocp_qp_ipm_arg_set_<key>
+            fn = getattr(lib, f"d_ocp_qp_ipm_arg_set_{key}")
+            fn(iref(val) if isinstance(val, (bool, int)) else dref(val), self._arg)
+        self._ws = raw(lib.d_ocp_qp_ipm_ws_strsize())
+        lib.d_ocp_qp_ipm_ws_create(self._dim, self._arg, self._ws,
+                                   raw(lib.d_ocp_qp_ipm_ws_memsize(self._dim, self._arg)))
+
+        # ---- fixed pointer arrays into the data buffer
+        base = _ptr(self.data)
+
+        def parr(field, n_stages):
+            arr = (C.c_void_p * n_stages)()
+            for k in range(n_stages):
+                blk = L.blocks.get((field, k))
+                arr[k] = base + 8 * blk[0] if blk else None
+            self._keep.append(arr)
+            return C.addressof(arr)
+
+        idxbx = [np.arange(nbx[k], dtype=np.int32) for k in range(N + 1)]
+        idxbu = [np.arange(nbu[k], dtype=np.int32) for k in range(N + 1)]
+        # Soft constraints are numbered over [boxes, general rows] of their stage.
+        idxs = [(nbu[k] + nbx[k] + soft_pos[k]).astype(np.int32) for k in range(N + 1)]
+        self._keep += idxbx + idxbu + idxs
+
+        def iarr(lst):
+            arr = (C.c_void_p * len(lst))(*[_ptr(a) if len(a) else None for a in lst])
+            self._keep.append(arr)
+            return C.addressof(arr)
+
+        null = (C.c_void_p * (N + 1))()
+        self._keep.append(null)
+        pnull = C.addressof(null)
+        self._set_all_args = (
+            parr("A", N), parr("B", N), parr("b", N), parr("Q", N + 1), parr("S", N + 1),
+            parr("R", N + 1), parr("q", N + 1), parr("r", N + 1),
+            iarr(idxbx), parr("lbx", N + 1), parr("ubx", N + 1),
+            iarr(idxbu), parr("lbu", N + 1), parr("ubu", N + 1),
+            parr("C", N + 1), parr("D", N + 1), parr("lg", N + 1), parr("ug", N + 1),
+            parr("Zl", N + 1), parr("Zu", N + 1), parr("zl", N + 1), parr("zu", N + 1),
+            iarr(idxs), *(() if lib.acados_abi else (None,)), parr("lls", N + 1), parr("lus", N + 1), self._qp)
+
+        # ---- solution buffer: [u_0, x_0, u_1, x_1, ..., x_N], pi, lam_lb, lam_ub, lam_lg,
+        # lam_ug (stage by stage)
+        S = _Layout()
+        for k in range(N + 1):
+            S.add(("u", k), nu[k])
+            S.add(("x", k), nxh[k])
+        for k in range(N):
+            S.add(("pi", k), nx[k + 1])
+        for k in range(N + 1):
+            S.add(("lam_lb", k), nbu[k] + nbx[k])
+        for k in range(N + 1):
+            S.add(("lam_ub", k), nbu[k] + nbx[k])
+        for k in range(N + 1):
+            S.add(("lam_lg", k), ng[k])
+        for k in range(N + 1):
+            S.add(("lam_ug", k), ng[k])
+        for field in ("ls", "us", "lam_ls", "lam_us"):
+            for k in range(N + 1):
+                S.add((field, k), ns[k])
+        self.sol = np.zeros(S.n)
+        sbase = _ptr(self.sol)
+
+        def sarr(field, n_stages):
+            arr = (C.c_void_p * n_stages)()
+            for k in range(n_stages):
+                off, size = S.blocks[(field, k)]
+                arr[k] = sbase + 8 * off if size else None
+            self._keep.append(arr)
+            return C.addressof(arr)
+
+        self._get_all_args = (
+            self._sol, sarr("u", N + 1), sarr("x", N + 1), sarr("ls", N + 1), sarr("us", N + 1),
+            sarr("pi", N), sarr("lam_lb", N + 1), sarr("lam_ub", N + 1), sarr("lam_lg", N + 1),
+            sarr("lam_ug", N + 1), sarr("lam_ls", N + 1), sarr("lam_us", N + 1))
+
+        # ---- the post-processing Function: w + dw, multipliers, the QP's own violation
+        post_fn = self._post_function(S)
+        self.compiled = bool(compile)
+        if compile:
+            from .ocp import compile_cached
+
+            def generate(name):
+                cg = ca.CodeGenerator(name, {"with_header": False})
+                cg.add(blocks_fn)
+                cg.add(post_fn)
+                cg.generate()
+
+            so = compile_cached(generate, "usvopt_hpipm_direct")
+            blocks_fn = ca.external("hpipm_blocks", str(so))
+            post_fn = ca.external("hpipm_post", str(so))
+        self.blocks_fn, self.post_fn = blocks_fn, post_fn
+        # Inputs w, p, lbw, ubw; the blocks write into self.data, the post step reads w,
+        # data and sol and writes w_next, lam_x, lam_g, [viol, probe].
+        self._in = [np.zeros(n_w), np.zeros(ocp.n_p), np.zeros(n_w), np.zeros(n_w)]
+        self._buf, self._eval = blocks_fn.buffer()
+        for i, a in enumerate(self._in):
+            self._buf.set_arg(i, memoryview(a))
+        self._buf.set_res(0, memoryview(self.data))
+        self.w_next, self.lam_x, self.lam_g = np.zeros(n_w), np.zeros(n_w), np.zeros(n_g)
+        self._checks = np.zeros(2)
+        self._pbuf, self._peval = post_fn.buffer()
+        for i, a in enumerate((self._in[0], self.data, self.sol)):
+            self._pbuf.set_arg(i, memoryview(a))
+        for i, a in enumerate((self.w_next, self.lam_x, self.lam_g, self._checks)):
+            self._pbuf.set_res(i, memoryview(a))
+
+        self._mask_key = None
+        self.status = -1
+        self.iterations = 0
+        self.qp_viol = np.nan
+        self._status_c, self._iter_c = C.c_int(0), C.c_int(0)
+        self._status_ref, self._iter_ref = C.byref(self._status_c), C.byref(self._iter_c)
+        self._x_state = np.concatenate(X)
+
+    # ------------------------------------------------------------------ helpers
+    def _post_function(self, S: _Layout) -> ca.Function:
+        """(w, data, sol) -> (w + dw, lam_x, lam_g, [viol, probe]) in CasADi's conventions.
+
+        viol is the largest violation of the QP's own constraints by its result (dynamics,
+        boxes, general rows; masked sides hold +-BIG and never count), probe the sum of the
+        solution (not finite if any entry is not)."""
+        N, nx, nu, ng, nbu, nbx = self.N, self.nxh, self.nu, self.ng, self.nbu, self.nbx
+        L, X, U = self.layout, self._X, self._U
+        ocp = self.ocp
+        wv = ca.SX.sym("w", ocp.n_w)
+        dv = ca.SX.sym("data", L.n)
+        sv = ca.SX.sym("sol", S.n)
+
+        def blk(field, k, shape=None):
+            off, n = L.blocks[(field, k)]
+            v = dv[off:off + n]
+            return ca.reshape(v, *shape) if shape else v
+
+        def sblk(field, k):
+            off, n = S.blocks[(field, k)]
+            return sv[off:off + n]
+
+        dw = ca.SX.zeros(ocp.n_w)
+        for k in range(N + 1):
+            if nu[k]:
+                dw[U[k].tolist()] = sblk("u", k)
+            if nx[k]:
+                dw[X[k].tolist()] = sblk("x", k)
+            else:
+                dw[X[k].tolist()] = blk("dx0", 0)
+            if self.ns[k]:
+                dw[self._Sl[k].tolist()] = sblk("ls", k) - wv[self._Sl[k].tolist()]
+        c = self._lam_scale
+        lam_x = ca.SX.zeros(ocp.n_w)
+        lam_g = ca.SX.zeros(ocp.n_g)
+        viol = []
+        for k in range(N + 1):
+            uk, xk = sblk("u", k), sblk("x", k)
+            lam_lb, lam_ub = sblk("lam_lb", k), sblk("lam_ub", k)
+            if nbu[k]:
+                lam_x[U[k].tolist()] = c * (lam_ub[:nbu[k]] - lam_lb[:nbu[k]])
+                viol += [blk("lbu", k) - uk, uk - blk("ubu", k)]
+            if nbx[k]:
+                lam_g[self._init_rows.tolist()] = c * (lam_ub[nbu[k]:] - lam_lb[nbu[k]:])
+                viol += [ca.fabs(xk - blk("lbx", k))]
+            if k < N and self.dual_eq:
+                lam_g[self._gap_rows[k].tolist()] = -c * sblk("pi", k)
+            if k < N:
+                pred = ca.mtimes(blk("B", k, (nx[k + 1], nu[k])), uk) + blk("b", k)
+                if nx[k]:
+                    pred += ca.mtimes(blk("A", k, (nx[k + 1], nx[k])), xk)
+                viol.append(ca.fabs(sblk("x", k + 1) - pred))
+            if self.ns[k]:
+                sl = sblk("ls", k)
+                lam_x[self._Sl[k].tolist()] = -c * sblk("lam_ls", k)
+                viol.append(blk("lls", k) - sl)
+            if ng[k]:
+                lam_g[self._path_rows[k].tolist()] = c * (sblk("lam_ug", k) - sblk("lam_lg", k))
+                gx = ca.SX.zeros(ng[k])
+                if nx[k]:
+                    gx += ca.mtimes(blk("C", k, (ng[k], nx[k])), xk)
+                if nu[k]:
+                    gx += ca.mtimes(blk("D", k, (ng[k], nu[k])), uk)
+                for j, pos in enumerate(self._soft_pos[k]):
+                    gx[int(pos)] = gx[int(pos)] + sl[j]
+                viol += [blk("lg", k) - gx, gx - blk("ug", k)]
+        if self.e0:
+            # Stationarity of x_0: H dw + grad + A' lam_g = 0 on its rows, the initial rows'
+            # Jacobian being I; the step of x_0 is dx0, its Hessian row is stage 0's.
+            nx0 = self.nx[0]
+            Q0, S0 = blk("Q0f", 0, (nx0, nx0)), blk("S0f", 0, (nu[0], nx0))
+            A0f = blk("A0f", 0, (self.nx[1], nx0))
+            C0f = blk("C0f", 0, (ng[0], nx0))
+            hx = c * (ca.mtimes(Q0, blk("dx0", 0)) + ca.mtimes(S0.T, sblk("u", 0))
+                      + blk("q0f", 0))
+            lam_gap0 = lam_g[self._gap_rows[0].tolist()]
+            lam_path0 = lam_g[self._path_rows[0].tolist()]
+            lam_g[self._init_rows.tolist()] = -(hx - ca.mtimes(A0f.T, lam_gap0)
+                                                + ca.mtimes(C0f.T, lam_path0))
+        checks = ca.vertcat(ca.mmax(ca.vertcat(*viol)), ca.sum1(sv))
+        return ca.Function("hpipm_post", [wv, dv, sv], [wv + dw, lam_x, lam_g, checks],
+                           ["w", "data", "sol"], ["w_next", "lam_x", "lam_g", "checks"])
+
+    def _set_masks(self, lbw, ubw):
+        """Mask the infinite sides of the control boxes (and check the states are free)."""
+        fl, fu = np.isfinite(lbw), np.isfinite(ubw)
+        if np.any(fl[self._x_state]) or np.any(fu[self._x_state]):
+            raise ValueError("hpipm-direct: bounds on states are not supported")
+        if self.soft and np.any(fu[np.concatenate(self._Sl)]):
+            raise ValueError("hpipm-direct: upper bounds on the clearance slacks are not "
+                             "supported (soft_slacks=True)")
+        lib = self._lib
+        dp = C.POINTER(C.c_double)
+        for k in range(self.N + 1):
+            if self.nbu[k]:
+                ml = np.ascontiguousarray(fl[self._U[k]], dtype=float)
+                mu = np.ascontiguousarray(fu[self._U[k]], dtype=float)
+                lib.d_ocp_qp_set_lbu_mask(k, ml.ctypes.data_as(dp), self._qp)
+                lib.d_ocp_qp_set_ubu_mask(k, mu.ctypes.data_as(dp), self._qp)
+        ocp = self.ocp
+        for k in range(self.N + 1):
+            if self.ng[k]:
+                rows = self._path_rows[k]
+                ml = np.ascontiguousarray(np.isfinite(ocp.lbg[rows]), dtype=float)
+                mu = np.ascontiguousarray(np.isfinite(ocp.ubg[rows]), dtype=float)
+                lib.d_ocp_qp_set_lg_mask(k, ml.ctypes.data_as(dp), self._qp)
+                lib.d_ocp_qp_set_ug_mask(k, mu.ctypes.data_as(dp), self._qp)
+            if self.ns[k]:
+                ml = np.ascontiguousarray(fl[self._Sl[k]], dtype=float)
+                lib.d_ocp_qp_set_lls_mask(k, ml.ctypes.data_as(dp), self._qp)
+                # The upper slacks belong to the masked upper sides: free them too (a bound
+                # su >= 0 with zero cost would be degenerate and stall the iteration).
+                mz = np.zeros(self.ns[k])
+                lib.d_ocp_qp_set_lus_mask(k, mz.ctypes.data_as(dp), self._qp)
+
+    # ------------------------------------------------------------------ the call
+    def solve(self, w, p, lbw, ubw):
+        """The RTI step at w: returns (w_next, lam_x, lam_g, f, qp_viol, infeas). The arrays
+        are this solver's buffers (copy to keep); qp_viol is inf unless the whole result is
+        finite. Also sets ``status`` (HPIPM's flag) and ``iterations``."""
+        key = np.isfinite(lbw).tobytes() + np.isfinite(ubw).tobytes()
+        if key != self._mask_key:
+            self._set_masks(lbw, ubw)
+            self._mask_key = key
+        a = self._in
+        a[0][:] = w
+        a[1][:] = p
+        a[2][:] = lbw
+        a[3][:] = ubw
+        self._eval()
+        lib = self._lib
+        lib.d_ocp_qp_set_all(*self._set_all_args)
+        lib.d_ocp_qp_ipm_solve(self._qp, self._sol, self._arg, self._ws)
+        lib.d_ocp_qp_ipm_get_status(self._ws, self._status_ref)
+        lib.d_ocp_qp_ipm_get_iter(self._ws, self._iter_ref)
+        lib.d_ocp_qp_sol_get_all(*self._get_all_args)
+        self.status, self.iterations = self._status_c.value, self._iter_c.value
+        self._peval()
+        viol, probe = self._checks.tolist()
+        viol = viol if math.isfinite(probe) and math.isfinite(viol) else math.inf
+        self.qp_viol = viol
+        d = self.data
+        return self.w_next, self.lam_x, self.lam_g, d[self._i_f], viol, d[self._i_infeas]
