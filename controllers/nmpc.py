@@ -35,6 +35,7 @@ Vanroye et al., IROS 2023 (fatrop).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 from .ocp import MPCController, MPCParams
 
@@ -58,11 +59,34 @@ class NMPC(MPCController):
 @dataclass(frozen=True, kw_only=True)
 class NMPCRTIParams(MPCParams):
     """Parameters of ``nmpc-rti`` (see :class:`~controllers.ocp.MPCParams`); one SQP
-    iteration per step with a Gauss-Newton Hessian, the QP by HPIPM."""
+    iteration per step with a Gauss-Newton Hessian, the QP by HPIPM.
+
+    Beyond :class:`~controllers.ocp.MPCParams`:
+
+    hpipm_lib : str, optional
+        With ``qp_solver="hpipm-direct"``: folder of the HPIPM build to call (``libhpipm.so``
+        and its ``libblasfeo.so``; :func:`controllers.hpipm_direct.hpipm_library`), such as
+        acados's x86-64 AVX2/FMA build that ``python -m benchmarks.get_hpipm`` fetches. None:
+        the one in CasADi's wheel, whose BLASFEO has generic C kernels.
+    """
 
     solver: str = "rti"
     qp_solver: str = "hpipm"
     qp_max_iter: int = 50
+    hpipm_lib: str | None = None
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.hpipm_lib is not None:
+            if self.qp_solver != "hpipm-direct":
+                raise ValueError(f"{type(self).__name__}.hpipm_lib applies to "
+                                 f"qp_solver='hpipm-direct' only; got qp_solver="
+                                 f"{self.qp_solver!r}")
+            lib = Path(str(self.hpipm_lib)).expanduser()
+            if not ((lib / "libhpipm.so").is_file() and (lib / "libblasfeo.so").is_file()):
+                raise ValueError(f"{type(self).__name__}.hpipm_lib must be a folder holding "
+                                 f"libhpipm.so and libblasfeo.so; got {self.hpipm_lib!r}")
+            object.__setattr__(self, "hpipm_lib", str(self.hpipm_lib))
 
 
 class NMPCRTI(MPCController):

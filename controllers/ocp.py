@@ -1197,11 +1197,6 @@ class MPCParams:
     qp_tol : float
         HPIPM's exit tolerance on complementarity (``res_m_max``; the other QP solvers keep
         their own settings); see :class:`RTISolver`.
-    hpipm_lib : str, optional
-        With ``qp_solver="hpipm-direct"``: folder of the HPIPM build to call (``libhpipm.so``
-        and its ``libblasfeo.so``; :func:`controllers.hpipm_direct.hpipm_library`), such as
-        acados's x86-64 AVX2/FMA build that ``python -m benchmarks.get_hpipm`` fetches. None:
-        the one in CasADi's wheel, whose BLASFEO has generic C kernels.
     compile : bool
         Compile the solver to C once into the on-disk cache (:func:`compile_cached`).
     warm_start : bool
@@ -1232,7 +1227,6 @@ class MPCParams:
     qp_solver: str = "hpipm"
     qp_max_iter: int = 50
     qp_tol: float = 1e-4
-    hpipm_lib: str | None = None
     compile: bool = False
     warm_start: bool = True
 
@@ -1273,16 +1267,6 @@ class MPCParams:
         check_range(self, "qp_tol", low=0.0, high=1.0, low_open=True)
         check_choice(self, "qp_solver", QP_SOLVERS)
         check_int(self, "qp_max_iter", low=1)
-        if self.hpipm_lib is not None:
-            if self.qp_solver != "hpipm-direct":
-                raise ValueError(f"{type(self).__name__}.hpipm_lib applies to "
-                                 f"qp_solver='hpipm-direct' only; got qp_solver="
-                                 f"{self.qp_solver!r}")
-            lib = Path(str(self.hpipm_lib)).expanduser()
-            if not ((lib / "libhpipm.so").is_file() and (lib / "libblasfeo.so").is_file()):
-                raise ValueError(f"{type(self).__name__}.hpipm_lib must be a folder holding "
-                                 f"libhpipm.so and libblasfeo.so; got {self.hpipm_lib!r}")
-            object.__setattr__(self, "hpipm_lib", str(self.hpipm_lib))
         for name in ("compile", "warm_start"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"MPCParams.{name} must be True or False; got {getattr(self, name)!r}")
@@ -1380,7 +1364,9 @@ class MPCController(BaseController):
     def build_solver(self, ocp: TrackingOCP):
         pr = self.params
         if pr.solver == "rti":
-            opts = {"library": pr.hpipm_lib} if pr.qp_solver == "hpipm-direct" else None
+            # hpipm_lib: a field of NMPCRTIParams (the RTI configuration) only.
+            lib = getattr(pr, "hpipm_lib", None)
+            opts = {"library": lib} if pr.qp_solver == "hpipm-direct" else None
             return RTISolver(ocp, qp_solver=pr.qp_solver, qp_max_iter=pr.qp_max_iter,
                              qp_tol=pr.qp_tol, compile=pr.compile, qp_options=opts)
         if pr.solver == "fatrop":

@@ -17,7 +17,7 @@ import pytest
 
 from benchmarks.rti_qp_timing import record_solves
 from controllers import ocp as O
-from controllers.nmpc import NMPCRTI
+from controllers.nmpc import NMPCRTI, NMPCRTIParams
 from usvopt import scenarios
 from usvopt.model import VesselModel
 from usvopt.obstacles import StaticObstacle
@@ -213,10 +213,10 @@ def test_haswell_build_in_the_closed_loop(haswell):
 
 def test_hpipm_lib_is_validated(tmp_path):
     with pytest.raises(ValueError, match=r"hpipm_lib applies to qp_solver='hpipm-direct' only"):
-        O.MPCParams(solver="rti", qp_solver="hpipm", hpipm_lib=str(tmp_path))
+        NMPCRTIParams(qp_solver="hpipm", hpipm_lib=str(tmp_path))
     with pytest.raises(ValueError, match=r"hpipm_lib must be a folder holding libhpipm.so and "
                                          r"libblasfeo.so; got '.*nothing-here'"):
-        O.MPCParams(solver="rti", qp_solver="hpipm-direct", hpipm_lib=str(tmp_path / "nothing-here"))
+        NMPCRTIParams(qp_solver="hpipm-direct", hpipm_lib=str(tmp_path / "nothing-here"))
     from controllers.hpipm_direct import hpipm_library
 
     with pytest.raises(ValueError, match="a folder holding libhpipm.so"):
