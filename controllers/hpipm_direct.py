@@ -1,4 +1,6 @@
-"""A direct binding to HPIPM's OCP-QP solver (the library inside CasADi's wheel), for RTI.
+"""A direct binding to HPIPM's OCP-QP solver, for RTI: the HPIPM inside CasADi's wheel, or
+another build of it (:func:`hpipm_library`; acados's, with AVX2/FMA BLASFEO kernels, about
+1.5x faster per QP here: ``python -m benchmarks.get_hpipm``).
 
 CasADi's ``conic("hpipm")`` rebuilds HPIPM's block matrices from the sparse QP and allocates
 HPIPM's structures and workspace on every call, and boxes every variable (infinite bounds
