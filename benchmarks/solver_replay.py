@@ -53,7 +53,7 @@ IPOPT_VARIANTS = {
 RTI_VARIANTS = {"qp_tol=1e-8": 1e-8, "qp_tol=1e-4": 1e-4, "qp_tol=1e-3": 1e-3}
 
 
-def record(kind: str, seed: int, trials: int, duration: float | None):
+def record(kind: str, seed: int, trials: int, duration: float | None, compile: bool = True):
     """Closed-loop runs of ``nmpc`` (kind "ipopt") or ``nmpc-rti`` ("rti"): the controller
     and the list of (solve() argument tuple, SolveResult) of every step."""
     from controllers.nmpc import NMPC, NMPCRTI
@@ -64,7 +64,7 @@ def record(kind: str, seed: int, trials: int, duration: float | None):
     over = {} if duration is None else {"duration": duration}
     sc = scenarios.make("sports-boundary-v1", **over)
     cls = NMPC if kind == "ipopt" else NMPCRTI
-    ctrl = cls(VesselModel(), sc.dt, slack_l2=0.0, compile=True)
+    ctrl = cls(VesselModel(), sc.dt, slack_l2=0.0, compile=compile)
     rec = []
     solve = ctrl.solver.solve
 
@@ -84,16 +84,16 @@ def _stats(t_ms: np.ndarray) -> dict:
             "max_ms": float(t_ms.max())}
 
 
-def replay(kind: str, ctrl, rec, nlp_every: int = 4) -> dict:
+def replay(kind: str, ctrl, rec, nlp_every: int = 4, compile: bool = True) -> dict:
     """Solve every recorded problem with each variant in turn; per-variant statistics."""
     from controllers.ocp import IpoptSolver, RTISolver
 
     ocp = ctrl.ocp
     if kind == "ipopt":
-        solvers = {name: IpoptSolver(ocp, compile=True, tol=tol, options=opts)
+        solvers = {name: IpoptSolver(ocp, compile=compile, tol=tol, options=opts)
                    for name, (tol, opts) in IPOPT_VARIANTS.items()}
     else:
-        solvers = {name: RTISolver(ocp, compile=True, qp_tol=tol)
+        solvers = {name: RTISolver(ocp, compile=compile, qp_tol=tol)
                    for name, tol in RTI_VARIANTS.items()}
     names = list(solvers)
     T = np.zeros((len(names), len(rec)))
@@ -102,7 +102,7 @@ def replay(kind: str, ctrl, rec, nlp_every: int = 4) -> dict:
     DU = np.zeros_like(T)
     OK = np.zeros_like(T)
     iu = ocp.idx_u[0]
-    nlp = IpoptSolver(ocp, compile=True, tol=1e-8) if kind == "rti" else None
+    nlp = IpoptSolver(ocp, compile=compile, tol=1e-8) if kind == "rti" else None
     du_nlp = {name: [] for name in names}
     for j, (args, res0) in enumerate(rec):
         u = {}
@@ -169,6 +169,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="trial length [s] (scenario's)")
     p.add_argument("--nlp-every", type=int, default=4,
                    help="rti: compare with the converged NLP on every n-th problem [4]")
+    p.add_argument("--no-compile", action="store_true",
+                   help="CasADi's virtual machine instead of compiled solvers (smoke runs)")
     p.add_argument("--out", default=None, help="output folder [results/solver_replay/KIND]")
     return p
 
@@ -181,8 +183,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--trials and --nlp-every must be >= 1")
     out = Path(args.out or f"results/solver_replay/{args.kind}")
     t0 = time.perf_counter()
-    sc, ctrl, rec = record(args.kind, args.seed, trials, args.duration)
-    summary = replay(args.kind, ctrl, rec, args.nlp_every)
+    compile = not args.no_compile
+    sc, ctrl, rec = record(args.kind, args.seed, trials, args.duration, compile)
+    summary = replay(args.kind, ctrl, rec, args.nlp_every, compile)
     wall = time.perf_counter() - t0
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")

@@ -722,11 +722,11 @@ class IpoptSolver(_SolverBase):
             "mu_init": 1e-3, "mu_strategy": "adaptive", "nlp_scaling_method": "none",
             # tol 1e-4 (the scaled NLP error; the optimal cost moves by < 1e-2 on objectives
             # of 10-100) and no forced iterative-refinement step (one is still taken when the
-            # residual asks for it). Interleaved replays of the 3,600 problems of 3 TUNE_SEED
-            # trials: these two with LOQO's barrier rule took median 3.8 -> 2.9 ms, p95
-            # 9.4 -> 7.0 ms against the previous settings; with the default quality-function
-            # oracle instead of LOQO, p95 is 7 % higher but at most 24 iterations instead of
-            # 43 (LOQO hit the cap of 50 in 54 of Table 5's 120,000 steps).
+            # residual asks for it). On the 3,600 recorded problems of 3 TUNE_SEED trials
+            # (python -m benchmarks.solver_replay ipopt): median 3.98 -> 3.20 ms, p95 9.53 ->
+            # 8.01 ms against the previous settings; LOQO's barrier rule instead of the default
+            # quality-function oracle: p95 7.25 ms but up to 44 iterations instead of 27 (it
+            # hit the cap of 50 in 54 of Table 5's 120,000 steps).
             "min_refinement_steps": 0,
             # MUMPS's own matrix scaling costs about a quarter of a solve here and changes no
             # iteration count (the KKT matrices of this OCP are well scaled).
@@ -835,10 +835,10 @@ class RTISolver(_SolverBase):
             # Riccati-based interior point over the stages (the QP solver of acados's RTI);
             # mu0 = 100 took 8 iterations instead of 11 on this problem's QPs. An RTI step
             # is one inexact Newton step of the NLP: its QP needs no 1e-8 complementarity
-            # (speed_abs's exit test). Over the 2,400 QPs of 2 TUNE_SEED trials, at 1e-4 the
-            # applied force moves by 0.016 N at p95 (0.06 N at most), against RTI's own
-            # distance from the converged NLP of 0.34 N at p95, and a step takes 0.42
-            # instead of 0.56 ms.
+            # (speed_abs's exit test). Over the 2,400 QPs of 2 TUNE_SEED trials (python -m
+            # benchmarks.solver_replay rti), at 1e-4 the first force moves by 0.020 N at p95,
+            # against RTI's own distance from the converged NLP of 0.33 N at p95, and the
+            # solve takes 0.46 instead of 0.60 ms (median).
             qopts.update({**ocp.structure(), "hpipm": {"iter_max": int(qp_max_iter),
                                                        "mode": "speed_abs", "mu0": 100.0,
                                                        "res_m_max": float(qp_tol)}})
