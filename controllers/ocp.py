@@ -1018,32 +1018,25 @@ def select_obstacle_slots(snapshot, path: np.ndarray, tk: np.ndarray, K: int,
     ndarray (K,) of int
         Snapshot index in each slot, -1 for an empty (padded) slot.
     """
-    slots = np.full(K, -1, dtype=int)
     n = len(snapshot)
     if n == 0 or K == 0:
-        return slots
-    p, v = np.asarray(snapshot.p, dtype=float), np.asarray(snapshot.v, dtype=float)
-    # Squared distances (n, N + 1) of the predicted centres from the path, per axis: a few
-    # small array operations (this runs every control step).
-    dx = v[:, 0:1] * tk
-    dx += p[:, 0:1]
-    dx -= path[:, 0]
-    dy = v[:, 1:2] * tk
-    dy += p[:, 1:2]
-    dy -= path[:, 1]
-    dx *= dx
-    dy *= dy
-    dx += dy
-    d = np.sqrt(dx.min(axis=1))
-    d -= np.asarray(snapshot.radius, dtype=float)
-    near = np.argsort(d, kind="stable")[:K]
-    if previous is None:
-        slots[:len(near)] = near
-        return slots
+        return np.full(K, -1, dtype=int)
+    # Positions as complex numbers x + iy (views, no copies): one array operation per step
+    # of the prediction instead of one per axis (this runs every control step).
+    p = np.ascontiguousarray(snapshot.p, dtype=float).view(complex)  # (n, 1)
+    v = np.ascontiguousarray(snapshot.v, dtype=float).view(complex)
+    q = np.ascontiguousarray(path, dtype=float).view(complex)  # (N + 1, 1)
+    d = v * tk
+    d += p
+    d -= q.T
+    dist = np.abs(d).min(axis=1)
+    dist -= snapshot.radius
     # K is a handful: plain lists beat np.isin's overhead here.
-    near_l = near.tolist()
-    out = [i if i in near_l else -1 for i in previous.tolist()]
-    new = iter([i for i in near_l if i not in out])
+    near = np.argsort(dist, kind="stable")[:K].tolist()
+    if previous is None:
+        return np.array(near + [-1] * (K - len(near)), dtype=int)
+    out = [i if i in near else -1 for i in previous.tolist()]
+    new = iter([i for i in near if i not in out])
     return np.array([next(new, -1) if i < 0 else i for i in out], dtype=int)
 
 
@@ -1055,16 +1048,14 @@ def obstacle_parameters(snapshot, slots: np.ndarray, r_extra: float) -> np.ndarr
     ndarray (5, K)
         Columns [p_x, p_y, v_x, v_y, r_req], r_req = radius + ``r_extra`` [m].
     """
-    out = np.empty((OBS_SIZE, len(slots)))
-    out[0:2] = FAR_AWAY
-    out[2:] = 0.0
-    j = np.flatnonzero(slots >= 0)
-    i = slots[j]
-    if len(i):
-        out[0:2, j] = np.asarray(snapshot.p, dtype=float)[i].T
-        out[2:4, j] = np.asarray(snapshot.v, dtype=float)[i].T
-        out[4, j] = np.asarray(snapshot.radius, dtype=float)[i] + r_extra
-    return out
+    n = len(snapshot)
+    m = np.empty((n + 1, OBS_SIZE))
+    m[:n, 0:2] = snapshot.p
+    m[:n, 2:4] = snapshot.v
+    np.add(snapshot.radius, r_extra, out=m[:n, 4])
+    m[n, 0:2] = FAR_AWAY
+    m[n, 2:] = 0.0
+    return m[slots].T  # an empty slot (-1) takes the padding row, the last
 
 
 def select_obstacles(snapshot, path: np.ndarray, tk: np.ndarray, K: int,
