@@ -79,6 +79,7 @@ def _smoke_test(dest: Path) -> None:
     """Load the build and solve one small tracking QP with it (raises on failure)."""
     import numpy as np
 
+    from benchmarks.seeds import TUNE_SEED
     from controllers.hpipm_direct import hpipm_library
     from controllers.nmpc import NMPCRTI
     from usvopt import scenarios
@@ -91,7 +92,7 @@ def _smoke_test(dest: Path) -> None:
                          f"interface")
     sc = scenarios.make("sports-boundary-v1", duration=2.0)
     res = simulate(sc, NMPCRTI(VesselModel(), sc.dt, qp_solver="hpipm-direct",
-                               hpipm_lib=str(dest)), trial=sc.draw(0, 0))
+                               hpipm_lib=str(dest)), trial=sc.draw(TUNE_SEED, 0))
     if not np.all(res.telemetry["solver_ok"] == 1.0):
         raise FetchError("get_hpipm: the fetched HPIPM failed on a 2 s smoke run")
 
