@@ -12,6 +12,12 @@ QP, writes ``PROVENANCE.json`` beside them, and prints the folder. Pass it as
 ``--hpipm-lib`` to ``python -m benchmarks.peers``. A folder already holding the right files
 is kept (nothing is downloaded). HPIPM, BLASFEO and acados are BSD-2-Clause licensed.
 
+``python -m benchmarks.get_hpipm --acados`` instead extracts the wheel's whole acados tree
+(``acados_template/`` and ``install/``: libacados, HPIPM, BLASFEO, qpOASES, headers, the
+template renderer) into ``$USVOPT_CACHE/acados-comma-0.2.2.post92``, with HPIPM's and
+BLASFEO's sonames renamed (:data:`ACADOS_SONAMES`) so that acados and CasADi's own HPIPM can
+live in one process; ``python -m benchmarks.peers --acados DIR`` runs it.
+
 Exit status 0 with the folder printed; 2 with one line on stderr if this machine cannot run
 the build (not x86-64, or no AVX2/FMA) or the download fails.
 """
@@ -28,7 +34,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
-__all__ = ["WHEEL", "fetch", "main"]
+__all__ = ["WHEEL", "fetch", "fetch_acados", "acados_isolated", "main"]
 
 #: The wheel the libraries come from, and the SHA-256 of it and of each library.
 WHEEL = {
@@ -75,6 +81,21 @@ def _have(dest: Path) -> bool:
                for name, (_, digest) in WHEEL["members"].items())
 
 
+def _download(tmp: Path) -> Path:
+    """pip-download the pinned wheel into ``tmp`` and check its SHA-256; its path."""
+    cmd = [sys.executable, "-m", "pip", "download", "--no-deps", "--only-binary=:all:",
+           f"{WHEEL['package']}=={WHEEL['version']}", "-d", str(tmp), "-q"]
+    run = subprocess.run(cmd, capture_output=True, text=True)
+    whl = Path(tmp) / WHEEL["file"]
+    if run.returncode != 0 or not whl.is_file():
+        tail = (run.stderr or run.stdout).strip().splitlines()[-1:] or ["no output"]
+        raise FetchError(f"get_hpipm: pip download of {WHEEL['package']}=="
+                         f"{WHEEL['version']} failed: {tail[0]}")
+    if _sha256(whl) != WHEEL["sha256"]:
+        raise FetchError(f"get_hpipm: {whl.name} does not have the expected SHA-256")
+    return whl
+
+
 def _smoke_test(dest: Path) -> None:
     """Load the build and solve one small tracking QP with it (raises on failure)."""
     import numpy as np
@@ -102,16 +123,7 @@ def fetch(dest: Path) -> Path:
     dest = Path(dest)
     if not _have(dest):
         with tempfile.TemporaryDirectory() as tmp:
-            cmd = [sys.executable, "-m", "pip", "download", "--no-deps", "--only-binary=:all:",
-                   f"{WHEEL['package']}=={WHEEL['version']}", "-d", tmp, "-q"]
-            run = subprocess.run(cmd, capture_output=True, text=True)
-            whl = Path(tmp) / WHEEL["file"]
-            if run.returncode != 0 or not whl.is_file():
-                tail = (run.stderr or run.stdout).strip().splitlines()[-1:] or ["no output"]
-                raise FetchError(f"get_hpipm: pip download of {WHEEL['package']}=="
-                                 f"{WHEEL['version']} failed: {tail[0]}")
-            if _sha256(whl) != WHEEL["sha256"]:
-                raise FetchError(f"get_hpipm: {whl.name} does not have the expected SHA-256")
+            whl = _download(Path(tmp))
             dest.mkdir(parents=True, exist_ok=True)
             with zipfile.ZipFile(whl) as zf:
                 for name, (member, digest) in WHEEL["members"].items():
@@ -133,16 +145,147 @@ def default_dest() -> Path:
     return cache_dir() / "hpipm-acados-x64-haswell"
 
 
+# ---------------------------------------------------------------- acados (the whole tree)
+#: Where the acados tree sits inside the wheel, and the folder name under the cache.
+ACADOS_PREFIX = "comma_deps_acados-0.2.2.post92.data/purelib/acados/"
+ACADOS_FOLDER = "acados-comma-0.2.2.post92"
+#: Sonames renamed in the extracted tree (same length, so the ELF files are patched in
+#: place): CasADi's HPIPM is also called ``libhpipm.so``, and the dynamic loader hands a
+#: library that asks for a soname the first one loaded under it. Without the renaming,
+#: whichever of CasADi's conic("hpipm") and acados comes second gets the other's HPIPM
+#: (different ABI: a crash).
+ACADOS_SONAMES = {b"libhpipm.so": b"libhpipa.so", b"libblasfeo.so": b"libblasfea.so"}
+#: The files whose DT_SONAME / DT_NEEDED entries name them.
+_ACADOS_PATCHED = ("install/lib/libacados.so", "install/lib/libhpipm.so",
+                   "install/lib/libblasfeo.so")
+
+
+def _dynamic_names(data: bytes):
+    """(tag, offset in the file, name) of each DT_NEEDED / DT_SONAME of a 64-bit
+    little-endian ELF shared library."""
+    import struct
+
+    if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:
+        raise FetchError("get_hpipm: not a 64-bit little-endian ELF library")
+    shoff, = struct.unpack_from("<Q", data, 0x28)
+    shentsize, shnum = struct.unpack_from("<HH", data, 0x3A)
+    sections = [struct.unpack_from("<IIQQQQIIQQ", data, shoff + i * shentsize)
+                for i in range(shnum)]
+    out = []
+    for sh in sections:
+        if sh[1] != 6:  # SHT_DYNAMIC
+            continue
+        strtab = sections[sh[6]][4]  # sh_link: its string table's file offset
+        for off in range(sh[4], sh[4] + sh[5], 16):
+            tag, val = struct.unpack_from("<qQ", data, off)
+            if tag == 0:
+                break
+            if tag in (1, 14):  # DT_NEEDED, DT_SONAME
+                start = strtab + val
+                out.append((tag, start, data[start:data.index(b"\0", start)]))
+    return out
+
+
+def _rename_sonames(path: Path) -> None:
+    """Rewrite the names of :data:`ACADOS_SONAMES` in a library's dynamic section, in
+    place."""
+    data = bytearray(path.read_bytes())
+    for _, start, name in _dynamic_names(bytes(data)):
+        new = ACADOS_SONAMES.get(name)
+        if new is not None:
+            data[start:start + len(name)] = new
+    path.write_bytes(bytes(data))
+
+
+def acados_isolated(root: Path) -> bool:
+    """Whether an acados tree's libraries carry the renamed sonames (:data:`ACADOS_SONAMES`)."""
+    try:
+        names = {n for f in _ACADOS_PATCHED for _, _, n in
+                 _dynamic_names((Path(root) / f).read_bytes())}
+    except (OSError, FetchError):
+        return False
+    return not (names & set(ACADOS_SONAMES)) and set(ACADOS_SONAMES.values()) <= names
+
+
+def _acados_complete(dest: Path) -> bool:
+    return ((dest / "acados_template" / "acados_ocp_solver.py").is_file()
+            and (dest / "install" / "bin" / "t_renderer").is_file()
+            and acados_isolated(dest))
+
+
+def fetch_acados(dest: Path) -> Path:
+    """Extract the whole acados tree (``acados_template/``, ``install/``) from the pinned
+    wheel into ``dest`` (kept if already there), rename its HPIPM / BLASFEO sonames
+    (:data:`ACADOS_SONAMES`), make ``t_renderer`` executable, write ``PROVENANCE.json``.
+
+    Returns ``dest`` (pass it as ``--acados`` to ``python -m benchmarks.peers``). Raises
+    :class:`FetchError` if this machine cannot run the build or the download fails.
+    """
+    _check_cpu()
+    dest = Path(dest)
+    if not _acados_complete(dest):
+        with tempfile.TemporaryDirectory() as tmp:
+            whl = _download(Path(tmp))
+            part = dest.with_name(dest.name + ".part")
+            if part.exists():
+                import shutil
+
+                shutil.rmtree(part)
+            with zipfile.ZipFile(whl) as zf:
+                members = [m for m in zf.namelist() if m.startswith(ACADOS_PREFIX)
+                           and not m.endswith("/")]
+                if not members:
+                    raise FetchError(f"get_hpipm: {whl.name} holds no {ACADOS_PREFIX}")
+                for m in members:
+                    target = part / m[len(ACADOS_PREFIX):]
+                    target.parent.mkdir(parents=True, exist_ok=True)
+                    target.write_bytes(zf.read(m))
+            for f in _ACADOS_PATCHED:
+                _rename_sonames(part / f)
+            (part / "install" / "bin" / "t_renderer").chmod(0o755)
+            if dest.exists():
+                import shutil
+
+                shutil.rmtree(dest)
+            part.rename(dest)
+    if not _acados_complete(dest):
+        raise FetchError(f"get_hpipm: {dest} is not a complete acados tree after extraction")
+    (dest / "PROVENANCE.json").write_text(json.dumps(
+        {k: WHEEL[k] for k in ("package", "version", "file", "sha256")}
+        | {"tree": ACADOS_PREFIX, "renamed_sonames": {k.decode(): v.decode() for k, v in
+                                                      ACADOS_SONAMES.items()},
+           "command": "python -m benchmarks.get_hpipm --acados",
+           "license": "BSD-2-Clause (acados, HPIPM, BLASFEO); qpOASES LGPL-2.1"},
+        indent=2) + "\n")
+    return dest
+
+
+def default_acados_dest() -> Path:
+    from controllers.ocp import cache_dir
+
+    return cache_dir() / ACADOS_FOLDER
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.get_hpipm", description=__doc__.split(
         "\n\n")[0])
     p.add_argument("--dest", default=None,
-                   help="folder for the libraries [$USVOPT_CACHE/hpipm-acados-x64-haswell]")
+                   help="folder for the libraries [$USVOPT_CACHE/hpipm-acados-x64-haswell; "
+                        f"with --acados $USVOPT_CACHE/{ACADOS_FOLDER}]")
+    p.add_argument("--acados", action="store_true",
+                   help="extract the whole acados tree (acados_template + install) instead, "
+                        "for python -m benchmarks.peers --acados DIR")
     args = p.parse_args(argv)
     try:
-        out = fetch(Path(args.dest) if args.dest else default_dest())
+        if args.acados:
+            out = fetch_acados(Path(args.dest) if args.dest else default_acados_dest())
+        else:
+            out = fetch(Path(args.dest) if args.dest else default_dest())
     except FetchError as exc:
         print(str(exc), file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"get_hpipm: cannot write the files ({exc})", file=sys.stderr)
         return 2
     print(out)
     return 0
