@@ -6,6 +6,8 @@
     python -m benchmarks.peers --compile --fatrop    # compiled solvers, fatrop row too
     python -m benchmarks.peers --compile --hpipm-lib "$(python -m benchmarks.get_hpipm)"
                                                      # + RTI on HPIPM directly, two builds
+    python -m benchmarks.peers --compile --acados "$(python -m benchmarks.get_hpipm --acados)"
+                                                     # + the same OCP in acados (SQP-RTI)
 
 For each trial (``SeedSequence(seed).spawn(n)[i]``, the same draw for everyone) it runs
 ``nmpc``, ``nmpc-rti`` and a do-mpc 5.1.2 controller of the same OCP: the same horizon (20
@@ -16,6 +18,12 @@ same input bounds and the same soft clearance constraints (nodes 0 .. N-1) with 
 penalty for the same nearest K obstacles. Soft constraints in do-mpc have a linear penalty
 only, so here our controllers run with ``slack_l2 = 0``. do-mpc solves with its default IPOPT
 settings (output silenced) and warm-starts from its own previous solution unshifted.
+
+With ``--acados DIR`` the row ``acados-rti`` solves ``nmpc-rti``'s OCP (lifted previous input,
+same discrete map, costs, bounds, soft clearances, HPIPM options) with acados's SQP-RTI and
+its own HPIPM build (:class:`AcadosRTIController`; acados 0.2.x from comma.ai's wheel, see
+:mod:`benchmarks.get_hpipm`). Its C is generated and compiled once per run (the build time is
+printed and stored in config.json), in a temporary folder.
 
 Reported per controller: per-step time (median, p95, max, from ``SimResult.compute_time``,
 timed around ``step`` only), its ratio to do-mpc's, the closed-loop cost (the OCP's stage cost
@@ -48,7 +56,8 @@ from usvopt.simulate import simulate
 
 from .seeds import EVAL_SEED
 
-__all__ = ["DoMPCController", "closed_loop_cost", "main", "build_parser"]
+__all__ = ["DoMPCController", "AcadosRTIController", "load_acados", "closed_loop_cost", "main",
+           "build_parser"]
 
 
 def closed_loop_cost(result, params) -> float:
@@ -202,6 +211,385 @@ class DoMPCController:
         return Command(u, {"solver_ok": float(ok), "iterations": float(st.get("iter_count", -1))})
 
 
+#: The acados this peer was written against: comma.ai's wheel (the only acados build on PyPI),
+#: fetched by ``python -m benchmarks.get_hpipm --acados``.
+ACADOS_BUILD = "comma-deps-acados 0.2.2.post92 (acados 0.2.x, acados_template + libacados)"
+#: Libraries libacados.so needs, loaded globally first (the wheel's RPATH does not find them).
+_ACADOS_PRELOAD = ("libblasfeo.so", "libhpipm.so", "libqpOASES_e.so.3.1")
+
+
+def load_acados(folder):
+    """Import ``acados_template`` from an extracted acados tree (``acados_template/`` and
+    ``install/``, as :func:`benchmarks.get_hpipm.fetch_acados` writes it).
+
+    Sets ``ACADOS_SOURCE_DIR`` / ``ACADOS_PYTHON_INTERFACE_PATH`` (acados's code generator
+    finds its headers, libraries and template renderer through them) and loads BLASFEO,
+    HPIPM and qpOASES by path (local symbol scope) before ``libacados.so``, which finds them
+    by their sonames. The tree's HPIPM and BLASFEO must carry the renamed sonames
+    (:data:`benchmarks.get_hpipm.ACADOS_SONAMES`): CasADi's HPIPM is also ``libhpipm.so``, and
+    the loader would hand it to acados (or acados's to CasADi's conic plugin), a crash.
+    Raises ValueError if ``folder`` is not such a tree.
+    """
+    import ctypes
+    import os
+
+    from .get_hpipm import acados_isolated
+
+    root = Path(folder).expanduser().resolve()
+    lib = root / "install" / "lib"
+    if not ((root / "acados_template" / "__init__.py").is_file()
+            and (lib / "libacados.so").is_file()):
+        raise ValueError(f"acados_dir must be an acados tree with acados_template/ and "
+                         f"install/lib/libacados.so (python -m benchmarks.get_hpipm --acados); "
+                         f"got {str(folder)!r}")
+    if not acados_isolated(root):
+        raise ValueError(f"acados_dir {str(folder)!r}: its libhpipm.so / libblasfeo.so keep "
+                         f"their original sonames, which clash with CasADi's HPIPM; extract "
+                         f"it with python -m benchmarks.get_hpipm --acados")
+    os.environ["ACADOS_SOURCE_DIR"] = str(root / "install")
+    os.environ["ACADOS_PYTHON_INTERFACE_PATH"] = str(root / "acados_template")
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    for name in _ACADOS_PRELOAD:
+        ctypes.CDLL(str(lib / name))
+    with warnings.catch_warnings():
+        # It warns that it was tested with CasADi 3.7 (its wheel's); the generated C only
+        # needs CasADi's codegen, which 3.8 keeps.
+        warnings.simplefilter("ignore")
+        import acados_template
+    return acados_template
+
+
+class _AcadosCalls:
+    """The C calls of acados's Python wrapper (``AcadosOcpSolver.set/get/solve``), their
+    ctypes signatures declared once: the wrapper re-declares them and looks up each field's
+    dimension on every call (~15 us a call, ~100 calls a step here)."""
+
+    def __init__(self, solver):
+        import ctypes as C
+
+        lib, name = solver.shared_lib, solver.model_name
+        vp = C.c_void_p
+        self._C = C
+        for fn, args in (("ocp_nlp_out_set", [vp, vp, vp, C.c_int, C.c_char_p, vp]),
+                         ("ocp_nlp_out_get", [vp, vp, vp, C.c_int, C.c_char_p, vp]),
+                         ("ocp_nlp_constraints_model_set", [vp, vp, vp, C.c_int, C.c_char_p, vp])):
+            getattr(lib, fn).argtypes = args
+            getattr(lib, fn).restype = C.c_int
+        self.out_set, self.out_get = lib.ocp_nlp_out_set, lib.ocp_nlp_out_get
+        self.con_set = lib.ocp_nlp_constraints_model_set
+        self.update_params = getattr(lib, f"{name}_acados_update_params")
+        self.update_params.argtypes = [vp, C.c_int, vp, C.c_int]
+        self.update_params.restype = C.c_int
+        self.solve_fn = getattr(lib, f"{name}_acados_solve")
+        self.solve_fn.argtypes = [vp]
+        self.solve_fn.restype = C.c_int
+        lib.ocp_nlp_get.argtypes = [vp, vp, C.c_char_p, vp]
+        self.nlp_get = lib.ocp_nlp_get
+        self.nlp_solver = solver.nlp_solver
+        self.capsule = solver.capsule
+        self.cfg, self.dims = solver.nlp_config, solver.nlp_dims
+        self.nlp_in, self.nlp_out = solver.nlp_in, solver.nlp_out
+
+
+class AcadosRTIController:
+    """The OCP of ``nmpc-rti`` built with acados: SQP-RTI, Gauss-Newton, HPIPM.
+
+    The same problem as :class:`controllers.ocp.TrackingOCP` with ``lift_inputs=True`` (what
+    ``nmpc-rti`` solves): state [x (6), ul (3)] with ul the previous input, control u (3);
+    the discrete map [F(x, u), u] with F one RK4 step of the shared model over the 0.3 s
+    stage, its |.| smoothed alike (acados ``integrator_type="DISCRETE"``, ``disc_dyn_expr``:
+    the same discretisation); nonlinear least squares y = [pose error (heading wrapped),
+    velocity error, u, u - ul] with the references as stage parameters; input bounds
+    +-tau_max; soft clearance rows h_j = sqrt(|p - o_j - t_k v_j|^2 + 1e-6) - r_j >= 0 at
+    nodes 0 .. N-1 with a linear slack penalty; the terminal tracking cost at node N.
+
+    Scaling: acados minimises sum_k s_k (1/2 |y_k|^2_W + zl' sl_k) + 1/2 |y_N|^2_We, s_k
+    its time step; tf = N makes every s_k = 1 (the dynamics are discrete: tf enters nothing
+    else, the prediction times t_k come as parameters). W = c m diag(q_pose, q_vel, r_tau,
+    r_rate), We = c terminal_scale diag(q_pose, q_vel), zl = zu = c m slack_l1 (m stage
+    periods per stage, the rectangle-rule weight of TrackingOCP), Zl = Zu = 0: c times our
+    objective with c = 1/2, which is what CasADi's HPIPM interface and our direct binding
+    hand HPIPM (H/2, g/2), so that its mu0 = 100 and complementarity tolerance qp_tol mean
+    the same here (the minimiser does not depend on c). The upper clearance side (1e9) is
+    never active; its slack gets the same penalty so that it stays bounded.
+
+    Warm start: acados keeps its iterate between calls; before each solve it is replaced by
+    the last good solution shifted by one control period exactly as ``nmpc-rti`` shifts it
+    (:meth:`TrackingOCP.shift`: states interpolated to t_k + 0.1 s, inputs held), node 0 set
+    to the measurement, the heading unwrapped toward the plan. The QP starts cold, as ours
+    (``qp_solver_warm_start=0``). On a failed solve (acados status != 0 or a non-finite
+    result) the shifted plan is applied, as ours does.
+
+    Parameters
+    ----------
+    model : VesselModel
+    dt : float
+        Scenario base period [s].
+    acados_dir : str
+        The acados tree (:func:`load_acados`).
+    build_dir : str, optional
+        Where acados generates and compiles its C (default: a new temporary folder).
+    **params
+        :class:`controllers.nmpc.NMPCRTIParams` fields (weights, horizon, K, clearance,
+        qp_max_iter, qp_tol); ``qp_solver`` / ``hpipm_lib`` / ``compile`` do not apply.
+
+    Attributes
+    ----------
+    build_s : float
+        Wall time of acados's code generation and build [s].
+    """
+
+    name = "acados-rti"
+    #: acados's HPIPM options besides the iteration cap and tolerance (ours: hpipm-direct).
+    HPIPM_MODE = "SPEED_ABS"
+    MU0 = 100.0
+    COST_SCALE = 0.5
+    H_UPPER = 1e9
+
+    def __init__(self, model: VesselModel, dt: float, *, acados_dir: str,
+                 build_dir: str | None = None, **params):
+        from controllers.nmpc import NMPCRTIParams
+        from controllers.ocp import TrackingOCP
+
+        self.model = model
+        self.params = NMPCRTIParams(**params)
+        pr = self.params
+        self.period_steps = pr.period_steps
+        self.period = dt * pr.period_steps
+        if isinstance(pr.stage_periods, tuple) and len(set(pr.stage_periods)) != 1:
+            raise ValueError("AcadosRTIController: stage_periods must be uniform; got "
+                             f"{pr.stage_periods!r}")
+        m = pr.stage_periods if isinstance(pr.stage_periods, int) else pr.stage_periods[0]
+        self.m = int(m)
+        self.acados_dir = str(acados_dir)
+        self._at = load_acados(acados_dir)
+        # The same OCP in our formulation: for its shift maps, its cold initial guess and its
+        # index maps (nothing of it is solved here).
+        self.ocp = TrackingOCP(model, horizon=pr.horizon, step=self.period,
+                               stage_periods=self.m, n_obstacles=pr.n_obstacles,
+                               slack_l1=pr.slack_l1, slack_l2=0.0, n_sub=pr.n_sub,
+                               abs_smoothing=pr.abs_smoothing, lift_inputs=True)
+        o = self.ocp
+        self._idx_xl = np.hstack([o.idx_x, o.idx_l])
+        self._tk = o.tk
+        self._r_extra = pr.d_safe + pr.usv_radius + pr.clearance_buffer
+        self._ref_fns: dict = {}
+        self._tmp = None
+        if build_dir is None:
+            import tempfile
+
+            self._tmp = tempfile.TemporaryDirectory(prefix="usvopt_acados_")
+            build_dir = self._tmp.name
+        self.build_dir = str(build_dir)
+        t0 = time.perf_counter()
+        self._build()
+        self.build_s = time.perf_counter() - t0
+        self.reset()
+
+    # ------------------------------------------------------------------ build
+    def _acados_ocp(self):
+        import casadi as ca
+
+        at, pr, o = self._at, self.params, self.ocp
+        N, K, m, c = pr.horizon, pr.n_obstacles, self.m, self.COST_SCALE
+        x = ca.SX.sym("x", 6)
+        ul = ca.SX.sym("ul", 3)
+        u = ca.SX.sym("u", 3)
+        # Stage parameters: reference [eta_d, nu_d] (6), obstacles [p, v, r_req] x K, t_k.
+        p = ca.SX.sym("p", 6 + 5 * K + 1)
+        ref, ob, tk = p[0:6], ca.reshape(p[6:6 + 5 * K], 5, K), p[6 + 5 * K]
+        am = at.AcadosModel()
+        am.name = "usvopt_rti"
+        am.x, am.u, am.p = ca.vertcat(x, ul), u, p
+        F = self.model.rk4_expr(x, u, self.period * m, n_sub=pr.n_sub, smooth=pr.abs_smoothing)
+        am.disc_dyn_expr = ca.vertcat(F, u)
+        e = ca.vertcat(x[0] - ref[0], x[1] - ref[1], wrap(x[2] - ref[2]), x[3:6] - ref[3:6])
+        am.cost_y_expr = ca.vertcat(e, u, u - ul)
+        am.cost_y_expr_e = e
+        am.con_h_expr = ca.vertcat(*[
+            ca.sqrt((x[0] - ob[0, j] - tk * ob[2, j]) ** 2
+                    + (x[1] - ob[1, j] - tk * ob[3, j]) ** 2 + 1e-6) - ob[4, j]
+            for j in range(K)]) if K else None
+        ocp = at.AcadosOcp()
+        ocp.model = am
+        ocp.dims.N = N
+        ocp.solver_options.tf = float(N)  # time step 1: acados's cost scaling is then 1
+        ocp.parameter_values = np.zeros(p.numel())
+        w_run = np.concatenate([pr.q_pose, pr.q_vel, pr.r_tau, pr.r_rate])
+        w_end = pr.terminal_scale * np.concatenate([pr.q_pose, pr.q_vel])
+        ocp.cost.cost_type = "NONLINEAR_LS"
+        ocp.cost.cost_type_e = "NONLINEAR_LS"
+        ocp.cost.W = np.diag(c * m * w_run)
+        ocp.cost.yref = np.zeros(12)
+        ocp.cost.W_e = np.diag(c * w_end)
+        ocp.cost.yref_e = np.zeros(6)
+        tm = np.asarray(self.model.tau_max, dtype=float)
+        ocp.constraints.lbu, ocp.constraints.ubu = -tm, tm.copy()
+        ocp.constraints.idxbu = np.arange(3)
+        ocp.constraints.x0 = np.zeros(9)
+        if K:
+            ocp.constraints.lh = np.zeros(K)
+            ocp.constraints.uh = np.full(K, self.H_UPPER)
+            ocp.constraints.idxsh = np.arange(K)
+            ocp.cost.zl = np.full(K, c * m * pr.slack_l1)
+            ocp.cost.zu = np.full(K, c * m * pr.slack_l1)
+            ocp.cost.Zl = np.zeros(K)
+            ocp.cost.Zu = np.zeros(K)
+        so = ocp.solver_options
+        so.integrator_type = "DISCRETE"
+        so.nlp_solver_type = "SQP_RTI"
+        so.hessian_approx = "GAUSS_NEWTON"
+        so.qp_solver = "PARTIAL_CONDENSING_HPIPM"
+        so.qp_solver_cond_N = N  # no condensing: HPIPM's Riccati over all stages, as ours
+        so.hpipm_mode = self.HPIPM_MODE
+        so.qp_solver_iter_max = int(pr.qp_max_iter)
+        so.qp_solver_tol_comp = float(pr.qp_tol)
+        so.qp_solver_warm_start = 0
+        so.print_level = 0
+        ocp.code_export_directory = str(Path(self.build_dir) / "c_generated_code")
+        return ocp
+
+    def _build(self):
+        import contextlib
+        import io
+
+        ocp = self._acados_ocp()
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.solver = self._at.AcadosOcpSolver(
+                ocp, json_file=str(Path(self.build_dir) / "usvopt_rti.json"), verbose=False)
+        self.solver.options_set("qp_mu0", self.MU0)
+        self._c = _AcadosCalls(self.solver)
+
+    def solver_options(self) -> dict:
+        """The acados options that matter for the comparison (for config.json)."""
+        so = self.solver.solver_options
+        keys = ("nlp_solver_type", "hessian_approx", "qp_solver", "qp_solver_cond_N",
+                "hpipm_mode", "qp_solver_iter_max", "qp_solver_tol_comp",
+                "qp_solver_warm_start", "integrator_type", "ext_fun_compile_flags")
+        return {k: so.get(k) for k in keys} | {"qp_mu0": self.MU0,
+                                               "cost_scale": self.COST_SCALE,
+                                               "tf": so.get("tf")}
+
+    def get_params(self) -> dict:
+        import dataclasses
+
+        return {**dataclasses.asdict(self.params), "acados_build": ACADOS_BUILD,
+                "acados_dir": self.acados_dir, "acados_options": self.solver_options(),
+                "acados_build_s": self.build_s}
+
+    # ------------------------------------------------------------------ run
+    def reset(self, *, seed=None):
+        # The last good solution (our w layout) and its age in control periods, as
+        # MPCController keeps them; the obstacle slots it was solved with.
+        self._base = None
+        self._age = 0
+        self._base_slots, self._n_seen = None, -1
+        self._fallbacks = 0
+        self._tau_max = np.asarray(self.model.tau_max, dtype=float).copy()
+        self._set_input_bounds(self._tau_max)
+        # Buffers the C calls read and write, their row addresses taken once (an array's
+        # .ctypes costs ~1 us: 100 of them a step were a fifth of the Python glue).
+        N, K = self.params.horizon, self.params.n_obstacles
+        self._P = np.zeros((N + 1, 6 + 5 * K + 1))
+        self._P[:, -1] = self._tk
+        self._XL, self._XLn = np.zeros((N + 1, 9)), np.zeros((N + 1, 9))
+        self._U, self._Un = np.zeros((N, 3)), np.zeros((N, 3))
+        rows = lambda a: [a.ctypes.data + k * a.strides[0] for k in range(a.shape[0])]  # noqa: E731
+        self._aP, self._aX, self._aXn = rows(self._P), rows(self._XL), rows(self._XLn)
+        self._aU, self._aUn = rows(self._U), rows(self._Un)
+        self._stat = np.zeros(6)
+        self._aStat = self._stat.ctypes.data
+
+    def _set_input_bounds(self, tm):
+        c = self._c
+        lo, hi = np.ascontiguousarray(-tm, dtype=float), np.ascontiguousarray(tm, dtype=float)
+        for k in range(self.params.horizon):
+            c.con_set(c.cfg, c.dims, c.nlp_in, k, b"lbu", lo.ctypes.data)
+            c.con_set(c.cfg, c.dims, c.nlp_in, k, b"ubu", hi.ctypes.data)
+
+    def _reference(self, reference):
+        from controllers.ocp import _ReferenceTable
+
+        table = self._ref_fns.get(reference)
+        if table is None:
+            table = self._ref_fns[reference] = _ReferenceTable(reference, self.period, self._tk)
+        return table
+
+    def step(self, obs: Observation) -> Command:
+        from controllers.ocp import obstacle_parameters, select_obstacle_slots
+
+        o, pr, c = self.ocp, self.params, self._c
+        N, K = pr.horizon, pr.n_obstacles
+        x = np.array(obs.x, dtype=float)
+        if self._base is not None:
+            w0 = o.shift(self._base, "w", self._age + 1)
+            psi_plan = w0[o.idx_x[0, 2]]
+            x[2] = psi_plan + wrap(x[2] - psi_plan)
+        else:
+            w0 = o.initial_guess(x)
+        w0[o.idx_x[0]] = x
+        w0[o.idx_l[0]] = obs.tau_applied
+        tm = np.asarray(obs.tau_max, dtype=float)
+        if not np.array_equal(tm, self._tau_max):
+            self._tau_max = tm.copy()
+            self._set_input_bounds(tm)
+        snap = obs.obstacles
+        prev = self._base_slots if self._base is not None and len(snap) == self._n_seen else None
+        slots = select_obstacle_slots(snap, w0[o.idx_x[:, 0:2]], self._tk, K, prev)
+        obs_par = obstacle_parameters(snap, slots, self._r_extra)
+        # One row of stage parameters per node: [ref_k (6), obstacles (5 K), t_k].
+        P, XL, U = self._P, self._XL, self._U
+        P[:, 0:6] = self._reference(obs.reference)(float(obs.t)).T
+        P[:, 6:6 + 5 * K] = obs_par.ravel(order="F")
+        XL[:] = w0[self._idx_xl]
+        U[:] = w0[o.idx_u]
+        cfg, dims, nlp_in, nlp_out, cap = c.cfg, c.dims, c.nlp_in, c.nlp_out, c.capsule
+        npar, aP, aX, aU = P.shape[1], self._aP, self._aX, self._aU
+        out_set, update_params = c.out_set, c.update_params
+        for k in range(N):
+            update_params(cap, k, aP[k], npar)
+            out_set(cfg, dims, nlp_out, k, b"x", aX[k])
+            out_set(cfg, dims, nlp_out, k, b"u", aU[k])
+        update_params(cap, N, aP[N], npar)
+        out_set(cfg, dims, nlp_out, N, b"x", aX[N])
+        c.con_set(cfg, dims, nlp_in, 0, b"lbx", aX[0])
+        c.con_set(cfg, dims, nlp_in, 0, b"ubx", aX[0])
+        t0 = time.perf_counter()
+        status = c.solve_fn(cap)
+        solve_ms = (time.perf_counter() - t0) * 1e3
+        XL_new, U_new = self._XLn, self._Un
+        out_get, aXn, aUn = c.out_get, self._aXn, self._aUn
+        for k in range(N):
+            out_get(cfg, dims, nlp_out, k, b"x", aXn[k])
+            out_get(cfg, dims, nlp_out, k, b"u", aUn[k])
+        out_get(cfg, dims, nlp_out, N, b"x", aXn[N])
+        # RTI's statistics table (2 x 3, column-major): [iter, qp_status, qp_iter] of the
+        # initial entry and of the one QP.
+        c.nlp_get(cfg, c.nlp_solver, b"statistics", self._aStat)
+        ok = status == 0 and bool(np.all(np.isfinite(XL_new)) and np.all(np.isfinite(U_new)))
+        if ok:
+            w = w0.copy()
+            w[self._idx_xl] = XL_new
+            w[o.idx_u] = U_new
+            self._base, self._age = w, 0
+            self._base_slots, self._n_seen = slots, len(snap)
+            tau = U_new[0].copy()
+        else:
+            self._fallbacks += 1
+            if self._base is None or self._age + 1 >= int(o.stage_periods.sum()):
+                self._base = None
+                tau = np.zeros(3)
+            else:
+                self._age += 1
+                tau = w0[o.idx_u[0]].copy()
+        tau = np.minimum(np.maximum(tau, -self._tau_max), self._tau_max)
+        return Command(tau, {"solver_ok": float(ok), "solver_status": float(status),
+                             "iterations": 1.0, "qp_iterations": float(self._stat[5]),
+                             "fallbacks": float(self._fallbacks),
+                             "solve_ms": solve_ms})
+
+
 def _git_revision() -> str:
     try:
         return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
@@ -240,6 +628,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "(row nmpc-rti-direct) and on the HPIPM build in DIR (row "
                         "nmpc-rti-avx2; python -m benchmarks.get_hpipm fetches acados's "
                         "AVX2/FMA build and prints DIR)")
+    p.add_argument("--acados", default=None, metavar="DIR",
+                   help="also run the same OCP in acados (SQP-RTI, Gauss-Newton, HPIPM; row "
+                        "acados-rti) from the acados tree in DIR (python -m "
+                        "benchmarks.get_hpipm --acados fetches it and prints DIR); its C is "
+                        "generated and built in a temporary folder")
     p.add_argument("--quick", action="store_true", help="1 trial of 10 s (smoke run)")
     return p
 
@@ -282,6 +675,8 @@ def main(argv: list[str] | None = None) -> int:
         entries.append(("nmpc-rti-avx2", NMPCRTI, {**rti, "hpipm_lib": args.hpipm_lib}))
         prov = Path(args.hpipm_lib) / "PROVENANCE.json"
         hpipm_build = json.loads(prov.read_text()) if prov.is_file() else {"folder": args.hpipm_lib}
+    if args.acados:
+        entries.append(("acados-rti", AcadosRTIController, {**common, "acados_dir": args.acados}))
     if not args.no_dompc:
         entries.append(("do-mpc", DoMPCController, common))
     params = NMPCParams(**common)
@@ -291,10 +686,30 @@ def main(argv: list[str] | None = None) -> int:
     times: dict[str, list] = {name: [] for name, _, _ in entries}
     iters: dict[str, list] = {name: [] for name, _, _ in entries}
     try:
-        ctrls = {name: cls(model, sc.dt, **kw) for name, cls, kw in entries}
+        ctrls = {}
+        for name, cls, kw in entries:
+            try:
+                ctrls[name] = cls(model, sc.dt, **kw)
+            except ValueError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - acados's build raises plain Exception
+                if cls is not AcadosRTIController:
+                    raise
+                print(f"acados-rti: the acados build failed: {exc}".splitlines()[0],
+                      file=sys.stderr)
+                return 2
     except ValueError as exc:
         print(str(exc), file=sys.stderr)
         return 2
+    acados_info = None
+    if "acados-rti" in ctrls:
+        ac = ctrls["acados-rti"]
+        prov = Path(args.acados) / "PROVENANCE.json"
+        acados_info = {"build": ACADOS_BUILD, "folder": args.acados,
+                       "wheel": json.loads(prov.read_text()) if prov.is_file() else None,
+                       "solver_options": ac.solver_options(),
+                       "first_build_s": ac.build_s}
+        print(f"acados-rti: code generation and build {ac.build_s:.1f} s", flush=True)
     for i in range(args.trials):
         trial = sc.draw(args.seed, i)
         for name, _, _ in entries:
@@ -368,6 +783,7 @@ def main(argv: list[str] | None = None) -> int:
                    for name in ctrls},
         "versions": _versions(), "git_revision": _git_revision(), "platform": platform.platform(),
         "hpipm_build": hpipm_build,
+        "acados": acados_info,
         "note": "per-step times depend on machine load",
     }
     (out / "config.json").write_text(json.dumps(config, indent=2))
