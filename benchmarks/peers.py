@@ -319,7 +319,15 @@ class AcadosRTIController:
     (:meth:`TrackingOCP.shift`: states interpolated to t_k + 0.1 s, inputs held), node 0 set
     to the measurement, the heading unwrapped toward the plan. The QP starts cold, as ours
     (``qp_solver_warm_start=0``). On a failed solve (acados status != 0 or a non-finite
-    result) the shifted plan is applied, as ours does.
+    result) the shifted plan is applied, as ours does. acados's RTI, like ours, accepts a QP
+    stopped at HPIPM's iteration cap; ours also rejects a QP result that breaks its own
+    constraints by more than 1e-2, a check acados does not make.
+
+    Python glue per step (timed with the step, as for every row): the shift, the obstacle
+    selection and the reference (the same code as ours), then N + 1 parameter, N + 1 state
+    and N input writes, the x0 bounds, the solve, N + 1 + N reads and the statistics: the C
+    functions acados's ``AcadosOcpSolver.set/get/solve`` call (:class:`_AcadosCalls`). This
+    acados version has no batch setters.
 
     Parameters
     ----------
@@ -391,7 +399,7 @@ class AcadosRTIController:
     def _acados_ocp(self):
         import casadi as ca
 
-        at, pr, o = self._at, self.params, self.ocp
+        at, pr = self._at, self.params
         N, K, m, c = pr.horizon, pr.n_obstacles, self.m, self.COST_SCALE
         x = ca.SX.sym("x", 6)
         ul = ca.SX.sym("ul", 3)
@@ -725,6 +733,9 @@ def main(argv: list[str] | None = None) -> int:
                 "step_ms_p95": ev["compute_ms_p95"], "step_ms_max": ev["compute_ms_max"],
                 "fallbacks": float(np.nansum(1.0 - tel.get("solver_ok", np.ones(1)))),
                 "iterations_mean": float(np.nanmean(tel.get("iterations", np.full(1, np.nan)))),
+                # HPIPM iterations per step, where the controller reports them (acados-rti).
+                "qp_iterations_mean": (float(np.mean(tel["qp_iterations"]))
+                                       if "qp_iterations" in tel else float("nan")),
                 "wall_s": wall,
                 # Python glue around our solvers: the step's time minus the solve's.
                 "glue_ms_median": (float(np.median(res.compute_time * 1e3 - tel["solve_ms"]))
@@ -753,6 +764,7 @@ def main(argv: list[str] | None = None) -> int:
             "iterations_mean": float(np.nanmean(np.concatenate(iters[name]))),
             "iterations_p95": float(np.nanpercentile(np.concatenate(iters[name]), 95)),
             "iterations_max": float(np.nanmax(np.concatenate(iters[name]))),
+            "qp_iterations_mean": float(np.mean([r["qp_iterations_mean"] for r in mine])),
         }
     if "do-mpc" in summary:
         ref = summary["do-mpc"]

@@ -133,6 +133,7 @@ def test_quick_run_with_acados(tmp_path, acados_dir):
     assert set(summary) == {"nmpc", "nmpc-rti", "acados-rti"}
     assert summary["acados-rti"]["fallbacks"] == 0
     assert summary["acados-rti"]["failed_trials"] == 0
+    assert 1 <= summary["acados-rti"]["qp_iterations_mean"] <= 50  # HPIPM's, capped at 50
     # The same OCP and the same RTI scheme: the same closed loop, up to QP tolerances.
     assert summary["acados-rti"]["cost_mean"] == pytest.approx(
         summary["nmpc-rti"]["cost_mean"], rel=0.02)
