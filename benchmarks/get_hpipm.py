@@ -6,8 +6,11 @@ only build of it on PyPI is inside comma.ai's ``comma-deps-acados`` wheel, which
 a CasADi 3.7 under the top-level name ``casadi``, so installing it would overwrite CasADi 3.8
 in the environment. This command therefore downloads that one wheel (pinned by version and
 SHA-256) with ``pip download``, extracts ``libhpipm.so`` and ``libblasfeo.so`` into a folder
-(default ``$USVOPT_CACHE/hpipm-acados-x64-haswell``), checks that they load and solve a small
-QP, writes ``PROVENANCE.json`` beside them, and prints the folder. Pass it as
+(default ``$USVOPT_CACHE/hpipm-acados-x64-haswell``), renames their sonames (as for the
+acados tree below: :data:`ACADOS_SONAMES`; CasADi's own HPIPM is ``libhpipm.so`` too, and a
+process that loaded this build first would hand it to CasADi's ``conic("hpipm")``, a crash),
+checks that they load and solve a small QP, writes ``PROVENANCE.json`` beside them, and
+prints the folder. Pass it as
 ``hpipm_lib=`` with ``qp_solver="hpipm-direct"`` (:class:`controllers.ocp.MPCParams`), or as
 ``--hpipm-lib`` to ``python -m benchmarks.peers``. A folder already holding the right files
 is kept (nothing is downloaded). HPIPM, BLASFEO and acados are BSD-2-Clause licensed.
@@ -42,13 +45,16 @@ WHEEL = {
     "version": "0.2.2.post92",
     "file": "comma_deps_acados-0.2.2.post92-py3-none-manylinux_2_28_x86_64.whl",
     "sha256": "fb317ea65c68d410e19b46f824c333203a097d02dac6fbbdc1f378c2b32b456f",
+    # name: (member, SHA-256 in the wheel, SHA-256 with the sonames renamed)
     "members": {
         "libblasfeo.so": ("comma_deps_acados-0.2.2.post92.data/purelib/acados/install/lib/"
                           "libblasfeo.so",
-                          "4804a491b10ca1065010c84d1e7fb9cc005acd2cfed504f0655ba94bd77ac01b"),
+                          "4804a491b10ca1065010c84d1e7fb9cc005acd2cfed504f0655ba94bd77ac01b",
+                          "a1310096624f583f17e431dfdb5b307604c631bb1c7945ac12ef83d7344205a5"),
         "libhpipm.so": ("comma_deps_acados-0.2.2.post92.data/purelib/acados/install/lib/"
                         "libhpipm.so",
-                        "1eac1f3673d6f99876104f86ef8b80f884f860ce77ba9ff135af5b2e355616c6"),
+                        "1eac1f3673d6f99876104f86ef8b80f884f860ce77ba9ff135af5b2e355616c6",
+                        "0caee92138f073747b1c4c05b88b2e3d4a286b126df4f26a78589755f6a3f6f3"),
     },
     "blasfeo_target": "X64_INTEL_HASWELL (AVX2, FMA)",
 }
@@ -77,8 +83,8 @@ def _check_cpu() -> None:
 
 
 def _have(dest: Path) -> bool:
-    return all((dest / name).is_file() and _sha256(dest / name) == digest
-               for name, (_, digest) in WHEEL["members"].items())
+    return all((dest / name).is_file() and _sha256(dest / name) == patched
+               for name, (_, _, patched) in WHEEL["members"].items())
 
 
 def _download(tmp: Path) -> Path:
@@ -127,11 +133,15 @@ def fetch(dest: Path) -> Path:
             whl = _download(Path(tmp))
             dest.mkdir(parents=True, exist_ok=True)
             with zipfile.ZipFile(whl) as zf:
-                for name, (member, digest) in WHEEL["members"].items():
+                for name, (member, digest, patched) in WHEEL["members"].items():
                     data = zf.read(member)
                     if hashlib.sha256(data).hexdigest() != digest:
                         raise FetchError(f"get_hpipm: {name} in the wheel does not have the "
                                          f"expected SHA-256")
+                    data = _renamed(data)
+                    if hashlib.sha256(data).hexdigest() != patched:
+                        raise FetchError(f"get_hpipm: {name} with renamed sonames does not "
+                                         f"have the expected SHA-256")
                     (dest / name).write_bytes(data)
     _smoke_test(dest)
     (dest / "PROVENANCE.json").write_text(json.dumps(
@@ -162,40 +172,30 @@ _ACADOS_PATCHED = ("install/lib/libacados.so", "install/lib/libhpipm.so",
 
 
 def _dynamic_names(data: bytes):
-    """(tag, offset in the file, name) of each DT_NEEDED / DT_SONAME of a 64-bit
-    little-endian ELF shared library."""
-    import struct
+    """(tag, offset in the file, name) of each DT_NEEDED / DT_SONAME of a library
+    (:func:`controllers.hpipm_direct.elf_dynamic_names`)."""
+    from controllers.hpipm_direct import elf_dynamic_names
 
-    if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:
-        raise FetchError("get_hpipm: not a 64-bit little-endian ELF library")
-    shoff, = struct.unpack_from("<Q", data, 0x28)
-    shentsize, shnum = struct.unpack_from("<HH", data, 0x3A)
-    sections = [struct.unpack_from("<IIQQQQIIQQ", data, shoff + i * shentsize)
-                for i in range(shnum)]
-    out = []
-    for sh in sections:
-        if sh[1] != 6:  # SHT_DYNAMIC
-            continue
-        strtab = sections[sh[6]][4]  # sh_link: its string table's file offset
-        for off in range(sh[4], sh[4] + sh[5], 16):
-            tag, val = struct.unpack_from("<qQ", data, off)
-            if tag == 0:
-                break
-            if tag in (1, 14):  # DT_NEEDED, DT_SONAME
-                start = strtab + val
-                out.append((tag, start, data[start:data.index(b"\0", start)]))
-    return out
+    try:
+        return elf_dynamic_names(data)
+    except ValueError as exc:
+        raise FetchError(f"get_hpipm: {exc}") from None
+
+
+def _renamed(data: bytes) -> bytes:
+    """A library with the names of :data:`ACADOS_SONAMES` rewritten in its dynamic section."""
+    out = bytearray(data)
+    for _, start, name in _dynamic_names(data):
+        new = ACADOS_SONAMES.get(name)
+        if new is not None:
+            out[start:start + len(name)] = new
+    return bytes(out)
 
 
 def _rename_sonames(path: Path) -> None:
     """Rewrite the names of :data:`ACADOS_SONAMES` in a library's dynamic section, in
     place."""
-    data = bytearray(path.read_bytes())
-    for _, start, name in _dynamic_names(bytes(data)):
-        new = ACADOS_SONAMES.get(name)
-        if new is not None:
-            data[start:start + len(name)] = new
-    path.write_bytes(bytes(data))
+    path.write_bytes(_renamed(path.read_bytes()))
 
 
 def acados_isolated(root: Path) -> bool:

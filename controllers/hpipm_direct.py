@@ -67,6 +67,61 @@ _MODES = {"speed_abs": 0, "speed": 1, "balance": 2, "robust": 3}
 BIG = 1e8
 
 _LIBS: dict = {}
+#: The sonames under which CasADi loads its own HPIPM and BLASFEO. Another build must not use
+#: them: the dynamic loader hands a library that asks for a soname whatever was loaded
+#: under it first, so CasADi's conic("hpipm") would get the other HPIPM (another ABI: a
+#: crash), or the other build CasADi's.
+CASADI_SONAMES = (b"libhpipm.so", b"libblasfeo.so.0")
+
+
+def elf_dynamic_names(data: bytes) -> list:
+    """(tag, offset in the file, name) of each DT_NEEDED (tag 1) and DT_SONAME (14) entry of
+    a 64-bit little-endian ELF shared library's dynamic section."""
+    import struct
+
+    if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:
+        raise ValueError("not a 64-bit little-endian ELF library")
+    shoff, = struct.unpack_from("<Q", data, 0x28)
+    shentsize, shnum = struct.unpack_from("<HH", data, 0x3A)
+    sections = [struct.unpack_from("<IIQQQQIIQQ", data, shoff + i * shentsize)
+                for i in range(shnum)]
+    out = []
+    for sh in sections:
+        if sh[1] != 6:  # SHT_DYNAMIC
+            continue
+        strtab = sections[sh[6]][4]  # sh_link: its string table's file offset
+        for off in range(sh[4], sh[4] + sh[5], 16):
+            tag, val = struct.unpack_from("<qQ", data, off)
+            if tag == 0:
+                break
+            if tag in (1, 14):
+                start = strtab + val
+                out.append((tag, start, data[start:data.index(b"\0", start)]))
+    return out
+
+
+def _check_sonames(d: Path) -> None:
+    """A build other than CasADi's: its sonames must differ from CasADi's, and its HPIPM must
+    link the BLASFEO beside it (ValueError otherwise)."""
+    names = {}
+    for lib in ("libhpipm.so", "libblasfeo.so"):
+        try:
+            entries = elf_dynamic_names((d / lib).read_bytes())
+        except (OSError, ValueError) as exc:
+            raise ValueError(f"hpipm library {str(d)!r}: cannot read {lib} ({exc})") from None
+        names[lib] = ({n for t, _, n in entries if t == 14}, {n for t, _, n in entries if t == 1})
+    own = names["libhpipm.so"][0] | names["libblasfeo.so"][0]
+    clash = sorted(n.decode() for n in own & set(CASADI_SONAMES))
+    if clash:
+        raise ValueError(f"hpipm library {str(d)!r}: soname {', '.join(clash)} is also CasADi's "
+                         f"(the loader would mix the two builds up); fetch it with python -m "
+                         f"benchmarks.get_hpipm, which renames them, or rename them with "
+                         f"patchelf --set-soname / --replace-needed")
+    if not names["libblasfeo.so"][0] <= names["libhpipm.so"][1]:
+        raise ValueError(f"hpipm library {str(d)!r}: its libhpipm.so does not link the "
+                         f"libblasfeo.so beside it")
+
+
 
 
 def _library_dir(library: str | None) -> Path:
@@ -102,8 +157,10 @@ def hpipm_library(library: str | None = None) -> C.CDLL:
         if library is None:
             lib = C.CDLL(str(d / "libhpipm.so"))
         else:
+            _check_sonames(d)
             # libhpipm.so names its BLASFEO by soname only (no rpath): loading this one by
-            # path first makes the loader use it (CasADi's is libblasfeo.so.0, distinct).
+            # path first makes the loader use it (its soname differs from CasADi's, checked
+            # by _library_dir).
             C.CDLL(str(d / "libblasfeo.so"))
             lib = C.CDLL(str(d / "libhpipm.so"))
         lib.acados_abi = hasattr(lib, "d_ocp_qp_dim_set_nsg")

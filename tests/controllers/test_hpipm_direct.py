@@ -233,3 +233,42 @@ def test_get_hpipm_refuses_a_cpu_without_avx2(monkeypatch, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["get_hpipm: the build needs AVX2 and FMA; this CPU lacks avx2"]
     assert not (tmp_path / "out").exists()
+
+
+def test_another_build_loaded_first_leaves_casadis_hpipm_alone(haswell):
+    # In a fresh process (a mix-up would be a segmentation fault): the fetched build first,
+    # then CasADi's conic("hpipm"), then both again.
+    import subprocess
+    import sys
+
+    code = f"""
+from controllers.hpipm_direct import hpipm_library
+hpipm_library({haswell!r})
+from usvopt import scenarios
+from usvopt.model import VesselModel
+from usvopt.simulate import simulate
+from controllers.nmpc import NMPCRTI
+sc = scenarios.make("sports-boundary-v1", duration=1.0)
+for kw in ({{}}, {{"qp_solver": "hpipm-direct", "hpipm_lib": {haswell!r}}}):
+    res = simulate(sc, NMPCRTI(VesselModel(), sc.dt, **kw), trial=sc.draw(1001, 0))
+    assert (res.telemetry["solver_ok"] == 1.0).all()
+print("ok")
+"""
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert run.stdout.strip() == "ok"
+
+
+def test_a_build_under_casadis_sonames_is_refused(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    from controllers.hpipm_direct import hpipm_library
+
+    src = Path(ca.__file__).resolve().parent
+    for lib in ("libhpipm.so", "libblasfeo.so"):
+        shutil.copy(src / lib, tmp_path / lib)
+    with pytest.raises(ValueError, match=r"soname libblasfeo.so.0, libhpipm.so is also "
+                                         r"CasADi's .* python -m benchmarks.get_hpipm"):
+        hpipm_library(str(tmp_path))
