@@ -18,9 +18,11 @@ on ``TUNE_SEED`` trials, never the evaluation trials; compiled; ``slack_l2 = 0``
     the recorded solve.
 ``rti``
     ``nmpc-rti``'s QP (HPIPM through CasADi). Variants: HPIPM's complementarity exit
-    ``qp_tol`` = 1e-8 (the previous setting), 1e-4 (current) and 1e-3. Reports time and the
-    first force's distance from the 1e-8 QP's and from the converged NLP's (IPOPT at tol
-    1e-8 from the same point, on every ``--nlp-every``-th problem).
+    ``qp_tol`` = 1e-8, 1e-4 and 1e-3. Reports time and the first force's distance from the
+    1e-8 QP's and from the converged NLP's (IPOPT at tol 1e-8 from the same point, on every
+    ``--nlp-every``-th problem). With ``--closed-loop N`` also runs ``nmpc`` and each variant
+    in closed loop on N trials of the seed: the closed-loop cost relative to ``nmpc`` per
+    trial (``benchmarks.peers.closed_loop_cost``) and the per-step time.
 
 Writes ``summary.md``, ``summary.json`` and ``config.json`` (command line, seed, trials,
 scenario fingerprint, versions, git revision, machine) to ``--out``.
@@ -137,6 +139,44 @@ def replay(kind: str, ctrl, rec, nlp_every: int = 4, compile: bool = True) -> di
     return out
 
 
+def closed_loop(seed: int, trials: int, duration: float | None, compile: bool = True) -> dict:
+    """``nmpc`` and ``nmpc-rti`` at each of :data:`RTI_VARIANTS` in closed loop on the same
+    trials: per variant the cost ratio to ``nmpc`` per trial, and step times."""
+    from controllers.nmpc import NMPC, NMPCParams, NMPCRTI
+    from usvopt import scenarios
+    from usvopt.model import VesselModel
+    from usvopt.simulate import simulate
+
+    from .peers import closed_loop_cost
+
+    over = {} if duration is None else {"duration": duration}
+    sc = scenarios.make("sports-boundary-v1", **over)
+    model = VesselModel()
+    ctrls = {"nmpc": NMPC(model, sc.dt, slack_l2=0.0, compile=compile)}
+    ctrls.update({name: NMPCRTI(model, sc.dt, slack_l2=0.0, compile=compile, qp_tol=tol)
+                  for name, tol in RTI_VARIANTS.items()})
+    params = NMPCParams(slack_l2=0.0)
+    cost = {name: [] for name in ctrls}
+    times = {name: [] for name in ctrls}
+    fallbacks = {name: 0 for name in ctrls}
+    for i in range(trials):
+        trial = sc.draw(seed, i)
+        for name, ctrl in ctrls.items():
+            res = simulate(sc, ctrl, trial=trial)
+            cost[name].append(closed_loop_cost(res, params))
+            times[name].append(res.compute_time * 1e3)
+            fallbacks[name] += int(np.sum(res.telemetry["solver_ok"] != 1.0))
+    out = {}
+    for name in ctrls:
+        ratio = np.asarray(cost[name]) / np.asarray(cost["nmpc"])
+        t = np.concatenate(times[name])
+        out[name] = {"cost_ratio_per_trial": [float(r) for r in ratio],
+                     "cost_ratio_mean": float(ratio.mean()),
+                     "step_median_ms": float(np.median(t)),
+                     "step_p95_ms": float(np.percentile(t, 95)), "fallbacks": fallbacks[name]}
+    return out
+
+
 def _table(kind: str, summary: dict) -> list[str]:
     if kind == "ipopt":
         lines = ["| variant | median ms | p95 ms | max ms | iterations mean / p95 / max | "
@@ -147,6 +187,7 @@ def _table(kind: str, summary: dict) -> list[str]:
                          f"{s['iterations_p95']:.0f} / {s['iterations_max']} | "
                          f"{s['cost_change_max']:.1e} | {s['failed']} |")
         return lines
+    summary = {k: v for k, v in summary.items() if k != "closed_loop"}
     first = next(iter(summary))
     lines = ["| variant | median ms | p95 ms | max ms | first force vs " + first +
              " p95 / max [N] | first force vs converged NLP p95 / max [N] | failed |",
@@ -169,6 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="trial length [s] (scenario's)")
     p.add_argument("--nlp-every", type=int, default=4,
                    help="rti: compare with the converged NLP on every n-th problem [4]")
+    p.add_argument("--closed-loop", type=int, default=0, metavar="N",
+                   help="rti: also run nmpc and each variant in closed loop on N trials [0]")
     p.add_argument("--no-compile", action="store_true",
                    help="CasADi's virtual machine instead of compiled solvers (smoke runs)")
     p.add_argument("--out", default=None, help="output folder [results/solver_replay/KIND]")
@@ -179,18 +222,28 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     trials = args.trials if args.trials is not None else (3 if args.kind == "ipopt" else 2)
-    if trials < 1 or args.nlp_every < 1:
-        parser.error("--trials and --nlp-every must be >= 1")
+    if trials < 1 or args.nlp_every < 1 or args.closed_loop < 0:
+        parser.error("--trials and --nlp-every must be >= 1, --closed-loop >= 0")
     out = Path(args.out or f"results/solver_replay/{args.kind}")
     t0 = time.perf_counter()
     compile = not args.no_compile
     sc, ctrl, rec = record(args.kind, args.seed, trials, args.duration, compile)
     summary = replay(args.kind, ctrl, rec, args.nlp_every, compile)
+    lines = _table(args.kind, summary)
+    if args.kind == "rti" and args.closed_loop > 0:
+        cl = summary["closed_loop"] = closed_loop(args.seed, args.closed_loop, args.duration,
+                                                  compile)
+        lines += ["", f"Closed loop, {args.closed_loop} trials of seed {args.seed}:", "",
+                  "| controller | cost / nmpc per trial | mean | step median ms | p95 ms | "
+                  "fallbacks |", "|---|---|---:|---:|---:|---:|"]
+        for name, c in cl.items():
+            lines.append(f"| {name} | {' '.join(f'{r:.4f}' for r in c['cost_ratio_per_trial'])}"
+                         f" | {c['cost_ratio_mean']:.4f} | {c['step_median_ms']:.3f} | "
+                         f"{c['step_p95_ms']:.3f} | {c['fallbacks']} |")
     wall = time.perf_counter() - t0
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     cmd = provenance.command_line(MODULE, argv)
-    lines = _table(args.kind, summary)
     (out / "summary.md").write_text(
         f"Produced by `{cmd}` ({wall:.0f} s): {len(rec)} recorded problems of {trials} "
         f"trial(s) of seed {args.seed}, each solved by every variant in turn. Times depend "

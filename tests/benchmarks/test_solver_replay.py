@@ -39,3 +39,15 @@ def test_bad_trials_exit_2(capsys):
         solver_replay.main(["ipopt", "--trials", "0"])
     assert exc.value.code == 2
     assert "--trials and --nlp-every must be >= 1" in capsys.readouterr().err
+
+
+def test_rti_closed_loop_section(tmp_path):
+    out = tmp_path / "rti"
+    assert solver_replay.main(["rti", "--trials", "1", "--duration", "1.0", "--no-compile",
+                               "--closed-loop", "1", "--out", str(out)]) == 0
+    cl = json.loads((out / "summary.json").read_text())["closed_loop"]
+    assert list(cl) == ["nmpc", *solver_replay.RTI_VARIANTS]
+    assert cl["nmpc"]["cost_ratio_per_trial"] == [1.0]
+    for c in cl.values():
+        assert c["fallbacks"] == 0 and 0.9 < c["cost_ratio_mean"] < 1.1
+    assert "Closed loop, 1 trials of seed" in (out / "summary.md").read_text()
