@@ -63,14 +63,6 @@ class NMPCRTIParams(MPCParams):
 
     Beyond :class:`~controllers.ocp.MPCParams`:
 
-    qp_tol : float
-        HPIPM's complementarity exit, 1e-3 here (MPCParams: 1e-4). An RTI step is one inexact
-        Newton step: on the recorded problems of 2 TUNE_SEED trials its first force is 0.33 N
-        (p95) from the converged NLP's at any QP tolerance; 1e-3 moves it by 0.06 N (p95)
-        from the 1e-8 QP's and saves 10 % of the solve; in closed loop on 6 TUNE_SEED trials
-        the cost over ``nmpc`` is +1.18 % at 1e-3, +1.38 % at 1e-4, +1.50 % at 1e-8, the
-        step 0.51 / 0.55 / 0.68 ms (median) (``python -m benchmarks.solver_replay rti
-        --closed-loop 6``, ``results/solver_replay/rti/``).
     hpipm_lib : str, optional
         With ``qp_solver="hpipm-direct"``: folder of the HPIPM build to call (``libhpipm.so``
         and its ``libblasfeo.so``; :func:`controllers.hpipm_direct.hpipm_library`), such as
@@ -81,7 +73,6 @@ class NMPCRTIParams(MPCParams):
     solver: str = "rti"
     qp_solver: str = "hpipm"
     qp_max_iter: int = 50
-    qp_tol: float = 1e-3
     hpipm_lib: str | None = None
 
     def __post_init__(self):
