@@ -838,7 +838,7 @@ class RTISolver(_SolverBase):
             # (speed_abs's exit test). Over the 2,400 QPs of 2 TUNE_SEED trials (python -m
             # benchmarks.solver_replay rti), at 1e-4 the first force moves by 0.020 N at p95,
             # against RTI's own distance from the converged NLP of 0.33 N at p95, and the
-            # solve takes 0.46 instead of 0.60 ms (median).
+            # solve takes 0.45 instead of 0.58 ms (median).
             qopts.update({**ocp.structure(), "hpipm": {"iter_max": int(qp_max_iter),
                                                        "mode": "speed_abs", "mu0": 100.0,
                                                        "res_m_max": float(qp_tol)}})
