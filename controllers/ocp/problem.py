@@ -58,7 +58,7 @@ from usvopt.fastcall import FastFunction
 from usvopt.interface import Command, Observation
 from usvopt.metrics import APF_ACTIVE_KEY
 
-from .base import BaseController
+from ..base import BaseController
 
 __all__ = [
     "Stage", "TrackingOCP", "nominal_dynamics", "with_residual", "tracking_cost",
