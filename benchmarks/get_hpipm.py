@@ -107,7 +107,7 @@ def _smoke_test(dest: Path) -> None:
     import numpy as np
 
     from benchmarks.seeds import TUNE_SEED
-    from controllers.hpipm_direct import hpipm_library
+    from controllers.ocp.hpipm_direct import hpipm_library
     from controllers.nmpc import NMPCRTI
     from usvopt import scenarios
     from usvopt.model import VesselModel
@@ -174,7 +174,7 @@ _ACADOS_PATCHED = ("install/lib/libacados.so", "install/lib/libhpipm.so",
 def _dynamic_names(data: bytes):
     """(tag, offset in the file, name) of each DT_NEEDED / DT_SONAME of a library
     (:func:`controllers.hpipm_direct.elf_dynamic_names`)."""
-    from controllers.hpipm_direct import elf_dynamic_names
+    from controllers.ocp.hpipm_direct import elf_dynamic_names
 
     try:
         return elf_dynamic_names(data)

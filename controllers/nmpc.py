@@ -65,7 +65,7 @@ class NMPCRTIParams(MPCParams):
 
     hpipm_lib : str, optional
         With ``qp_solver="hpipm-direct"``: folder of the HPIPM build to call (``libhpipm.so``
-        and its ``libblasfeo.so``; :func:`controllers.hpipm_direct.hpipm_library`), such as
+        and its ``libblasfeo.so``; :func:`controllers.ocp.hpipm_direct.hpipm_library`), such as
         acados's x86-64 AVX2/FMA build that ``python -m benchmarks.get_hpipm`` fetches. None:
         the one in CasADi's wheel, whose BLASFEO has generic C kernels.
     """
@@ -94,3 +94,11 @@ class NMPCRTI(MPCController):
 
     Params = NMPCRTIParams
     name = "nmpc-rti"
+
+    def solver_options(self) -> dict:
+        """:meth:`MPCController.solver_options`, and with ``qp_solver="hpipm-direct"`` the
+        HPIPM build of ``hpipm_lib`` (:func:`controllers.ocp.hpipm_direct.hpipm_library`)."""
+        opts = super().solver_options()
+        if self.params.qp_solver == "hpipm-direct":
+            opts["qp_options"] = {"library": self.params.hpipm_lib}
+        return opts

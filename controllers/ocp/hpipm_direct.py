@@ -614,7 +614,7 @@ class HpipmOcpSolver:
         post_fn = self._post_function(S)
         self.compiled = bool(compile)
         if compile:
-            from .problem import compile_cached
+            from .codegen import compile_cached
 
             def generate(name):
                 cg = ca.CodeGenerator(name, {"with_header": False})

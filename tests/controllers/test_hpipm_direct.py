@@ -180,7 +180,7 @@ def haswell():
 
 
 def test_haswell_build_solves_the_same_qps(boundary, buoy, haswell):
-    from controllers.hpipm_direct import hpipm_library
+    from controllers.ocp.hpipm_direct import hpipm_library
 
     assert hpipm_library(haswell).acados_abi and not hpipm_library(None).acados_abi
     for ctrl, _, rec in (boundary, buoy):
@@ -217,7 +217,7 @@ def test_hpipm_lib_is_validated(tmp_path):
     with pytest.raises(ValueError, match=r"hpipm_lib must be a folder holding libhpipm.so and "
                                          r"libblasfeo.so; got '.*nothing-here'"):
         NMPCRTIParams(qp_solver="hpipm-direct", hpipm_lib=str(tmp_path / "nothing-here"))
-    from controllers.hpipm_direct import hpipm_library
+    from controllers.ocp.hpipm_direct import hpipm_library
 
     with pytest.raises(ValueError, match="a folder holding libhpipm.so"):
         hpipm_library(str(tmp_path))
@@ -242,7 +242,7 @@ def test_another_build_loaded_first_leaves_casadis_hpipm_alone(haswell):
     import sys
 
     code = f"""
-from controllers.hpipm_direct import hpipm_library
+from controllers.ocp.hpipm_direct import hpipm_library
 hpipm_library({haswell!r})
 from usvopt import scenarios
 from usvopt.model import VesselModel
@@ -264,7 +264,7 @@ def test_a_build_under_casadis_sonames_is_refused(tmp_path):
     import shutil
     from pathlib import Path
 
-    from controllers.hpipm_direct import hpipm_library
+    from controllers.ocp.hpipm_direct import hpipm_library
 
     src = Path(ca.__file__).resolve().parent
     for lib in ("libhpipm.so", "libblasfeo.so"):

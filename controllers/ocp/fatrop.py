@@ -1,0 +1,79 @@
+"""fatrop on the lifted tracking OCP (its stage structure given explicitly)."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .codegen import compile_cached
+from .problem import TrackingOCP
+from .solverbase import STATUS_CODES, SolveResult, _BufferedSolver, _SolverBase
+
+__all__ = ["FatropSolver"]
+
+
+class FatropSolver(_SolverBase):
+    """fatrop (Vanroye et al. 2023), CasADi's structure-exploiting interior point for OCPs.
+
+    fatrop factorises the KKT system by a Riccati recursion over the stages, which needs the
+    OCP in its stage structure: per stage the gap-closing rows x_{k+1} - F_k(x_k, u_k) = 0
+    first (that sign), then the stage's path constraints, and a Hessian that is block
+    diagonal by stage. :class:`TrackingOCP` orders its rows so, and with ``lift_inputs=True``
+    carries u_{k-1} as a state so that the input-rate cost stays within a stage (without it
+    fatrop silently drops the cross-stage Hessian blocks and converges only linearly). The
+    structure is given explicitly (``structure_detection="manual"``, :meth:`TrackingOCP.
+    structure`).
+
+    Limitation (CasADi 3.8.2): the interface hands fatrop the primal guess only, and creates
+    and destroys the fatrop solver on every call, so there is no dual warm start; each solve
+    re-runs the barrier from ``mu_init``.
+
+    Parameters
+    ----------
+    ocp : TrackingOCP
+        Built with ``lift_inputs=True``.
+    max_iter : int
+    tol : float
+        fatrop's ``tolerance``.
+    mu_init : float
+        Initial barrier parameter.
+    compile : bool
+        Generate C for the NLP callbacks and compile once into the cache.
+    options : dict, optional
+        Extra fatrop options.
+    """
+
+    name = "fatrop"
+
+    @classmethod
+    def needs_lifted_inputs(cls, **options) -> bool:
+        """Always: fatrop's Riccati recursion drops cross-stage Hessian blocks."""
+        return True
+
+    def __init__(self, ocp: TrackingOCP, *, max_iter: int = 50, tol: float = 1e-6,
+                 mu_init: float = 1e-2, compile: bool = False, options: dict | None = None):
+        super().__init__(ocp)
+        self._max_iter = int(max_iter)
+        fopts = {"print_level": 0, "max_iter": int(max_iter), "tolerance": float(tol),
+                 "mu_init": float(mu_init)}
+        fopts.update(options or {})
+        opts = {"print_time": False, "error_on_fail": False, "calc_lam_p": False,
+                "structure_detection": "manual", **ocp.structure(), "fatrop": fopts}
+        if compile:
+            probe = ca.nlpsol("nlp_probe", "fatrop", ocp.nlp, {**opts, "expand": True})
+            so = compile_cached(lambda fn: probe.generate_dependencies(fn), "usvopt_fatrop")
+            # An external oracle is already expanded ("expand" would try to differentiate it).
+            self.solver = ca.nlpsol("nlp", "fatrop", str(so), opts)
+        else:
+            self.solver = ca.nlpsol("nlp", "fatrop", ocp.nlp, {**opts, "expand": True})
+        self._fast = _BufferedSolver(self.solver)
+        self.compiled = compile
+
+    def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw) -> SolveResult:
+        w, f, _g, lam_x, lam_g, _lp = self._fast(w0, p, lbw, ubw, self.ocp.lbg, self.ocp.ubg,
+                                                 lam_x0, lam_g0)
+        st = self._fast.stats()
+        ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w)))
+        it = int(st.get("iter_count", -1))
+        status = 0 if ok else STATUS_CODES["max_iter" if it >= self._max_iter else "other"]
+        return SolveResult(w.copy(), lam_g.copy(), lam_x.copy(), ok, status, it, f.item())

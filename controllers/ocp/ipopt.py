@@ -1,0 +1,91 @@
+"""IPOPT on the tracking OCP (``nlpsol``), warm-started primal and dual."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .codegen import compile_cached
+from .problem import TrackingOCP
+from .solverbase import STATUS_CODES, SolveResult, _BufferedSolver, _SolverBase
+
+__all__ = ["IpoptSolver"]
+
+_IPOPT_STATUS = {
+    "Solve_Succeeded": "ok", "Solved_To_Acceptable_Level": "ok",
+    "Maximum_Iterations_Exceeded": "max_iter", "Maximum_WallTime_Exceeded": "max_time",
+    "Maximum_CpuTime_Exceeded": "max_time", "Infeasible_Problem_Detected": "infeasible",
+    "Invalid_Number_Detected": "nan",
+}
+
+
+
+class IpoptSolver(_SolverBase):
+    """IPOPT on the OCP, SX-expanded, warm-started primal and dual.
+
+    Parameters
+    ----------
+    ocp : TrackingOCP
+    max_iter : int
+        Iteration cap (the limit that binds in normal operation: deterministic).
+    max_wall_time : float
+        Wall-time cap per solve [s] (a safety net, set well above normal solve times, since a
+        binding wall-time cap makes results depend on machine load).
+    tol : float
+        IPOPT's convergence tolerance.
+    compile : bool
+        Generate C for the NLP callbacks and compile once into the cache.
+    options : dict, optional
+        Extra IPOPT options (``{"mu_init": ...}``), override the defaults.
+    """
+
+    name = "ipopt"
+
+    def __init__(self, ocp: TrackingOCP, *, max_iter: int = 50, max_wall_time: float = 1.0,
+                 tol: float = 1e-4, compile: bool = False, options: dict | None = None):
+        super().__init__(ocp)
+        ipopt = {
+            "print_level": 0, "sb": "yes", "max_iter": int(max_iter),
+            "max_wall_time": float(max_wall_time), "tol": tol,
+            "acceptable_tol": max(tol, 1e-4), "acceptable_iter": 5,
+            # Warm start: keep the shifted primal-dual guess where it is (tiny bound pushes)
+            # and start the barrier small; a cold mu_init=0.1 throws the guess away. The
+            # slacks of the clearance constraints get a little room (1e-3): a constraint that
+            # becomes active blocked the first steps at the boundary (mean 6.2 -> 5.7
+            # iterations, p95 15 -> 13 on a TUNE_SEED trial's 1,200 problems).
+            "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
+            "warm_start_bound_frac": 1e-6, "warm_start_slack_bound_push": 1e-3,
+            "warm_start_slack_bound_frac": 1e-3, "warm_start_mult_bound_push": 1e-6,
+            "mu_init": 1e-3, "mu_strategy": "adaptive", "nlp_scaling_method": "none",
+            # tol 1e-4 (the scaled NLP error; the optimal cost moves by < 1e-2 on objectives
+            # of 10-100) and no forced iterative-refinement step (one is still taken when the
+            # residual asks for it). On the 3,600 recorded problems of 3 TUNE_SEED trials
+            # (python -m benchmarks.solver_replay ipopt): median 3.98 -> 3.20 ms, p95 9.53 ->
+            # 8.01 ms against the previous settings; LOQO's barrier rule instead of the default
+            # quality-function oracle: p95 7.25 ms but up to 44 iterations instead of 27 (it
+            # hit the cap of 50 in 54 of Table 5's 120,000 steps).
+            "min_refinement_steps": 0,
+            # MUMPS's own matrix scaling costs about a quarter of a solve here and changes no
+            # iteration count (the KKT matrices of this OCP are well scaled).
+            "linear_solver": "mumps", "mumps_scaling": 0, "mumps_permuting_scaling": 0,
+        }
+        ipopt.update(options or {})
+        opts = {"ipopt": ipopt, "print_time": False, "error_on_fail": False,
+                "calc_lam_p": False}
+        if compile:
+            probe = ca.nlpsol("nlp_probe", "ipopt", ocp.nlp, opts)
+            so = compile_cached(lambda fn: probe.generate_dependencies(fn), "usvopt_ipopt")
+            self.solver = ca.nlpsol("nlp", "ipopt", str(so), opts)
+        else:
+            self.solver = ca.nlpsol("nlp", "ipopt", ocp.nlp, opts)
+        self._fast = _BufferedSolver(self.solver)
+        self.compiled = compile
+
+    def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw) -> SolveResult:
+        w, f, _g, lam_x, lam_g, _lp = self._fast(w0, p, lbw, ubw, self.ocp.lbg, self.ocp.ubg,
+                                                 lam_x0, lam_g0)
+        st = self._fast.stats()
+        status = STATUS_CODES[_IPOPT_STATUS.get(st.get("return_status", ""), "other")]
+        ok = bool(st.get("success", False)) and status == 0 and np.all(np.isfinite(w))
+        return SolveResult(w.copy(), lam_g.copy(), lam_x.copy(), ok, status,
+                           int(st.get("iter_count", -1)), f.item())
