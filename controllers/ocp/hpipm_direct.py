@@ -52,10 +52,13 @@ from __future__ import annotations
 
 import ctypes as C
 import math
+import struct
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
+
+from .codegen import compile_cached
 
 __all__ = ["HpipmOcpSolver", "hpipm_library", "HPIPM_STATUS"]
 
@@ -77,8 +80,6 @@ CASADI_SONAMES = (b"libhpipm.so", b"libblasfeo.so.0")
 def elf_dynamic_names(data: bytes) -> list:
     """(tag, offset in the file, name) of each DT_NEEDED (tag 1) and DT_SONAME (14) entry of
     a 64-bit little-endian ELF shared library's dynamic section."""
-    import struct
-
     if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:
         raise ValueError("not a 64-bit little-endian ELF library")
     shoff, = struct.unpack_from("<Q", data, 0x28)
@@ -214,6 +215,11 @@ def _bound(b: np.ndarray, gk, big: float):
                         for i in range(len(b))])
 
 
+def _sub(M, r, c):
+    """The block M[r, c] (index arrays)."""
+    return M[np.asarray(r).tolist(), np.asarray(c).tolist()]
+
+
 def _ptr(a: np.ndarray) -> int:
     return a.ctypes.data
 
@@ -294,10 +300,43 @@ class HpipmOcpSolver:
         if not ocp.lifted:
             raise ValueError("HpipmOcpSolver needs a TrackingOCP built with lift_inputs=True")
         self.ocp = ocp
-        N = self.N = ocp.N
-        w, P = ocp.w, ocp.P
-        n_w, n_g = ocp.n_w, ocp.n_g
-        # ---- stage partition of w and g
+        self.N = ocp.N
+        self._partition_variables(soft_slacks)
+        self._partition_rows()
+        # HPIPM's states per stage (none at stage 0 when x_0 is eliminated).
+        e0 = self.e0 = bool(eliminate_x0)
+        none = np.zeros(0, dtype=int)
+        self._HX = [none if (k == 0 and e0) else self._X[k] for k in range(self.N + 1)]
+        self.nxh = [len(v) for v in self._HX]
+        self._check_structure(H, A)
+        # Boxes: every control (infinite sides masked), the stage-0 states (lbx = ubx).
+        self.nbu = list(self.nu)
+        self.nbx = [0 if e0 else self.nx[0]] + [0] * self.N
+        blocks_fn = self._block_function(H, grad, A, float(cost_scale))
+        self._create_hpipm(library, mode=mode, mu0=mu0, qp_max_iter=qp_max_iter,
+                           qp_tol=qp_tol, dual_eq=dual_eq, update_fact_exit=update_fact_exit,
+                           ric_alg=ric_alg, ipm=ipm)
+        self._set_all_args = self._data_pointers()
+        S = self._solution_layout()
+        post_fn = self._post_function(S)
+        self.compiled = bool(compile)
+        if compile:
+            blocks_fn, post_fn = self._compiled(blocks_fn, post_fn)
+        self._bind_buffers(blocks_fn, post_fn)
+        self._mask_key = None
+        self.status = -1
+        self.iterations = 0
+        self.qp_viol = np.nan
+        self._status_c, self._iter_c = C.c_int(0), C.c_int(0)
+        self._status_ref, self._iter_ref = C.byref(self._status_c), C.byref(self._iter_c)
+        self._x_state = np.concatenate(self._X)
+
+    # ------------------------------------------------------------------ construction steps
+    def _partition_variables(self, soft_slacks: bool) -> None:
+        """Stage partition of w: HPIPM's states [x_k, ul_k] (``_X``), controls [u_k, s_k] or
+        [u_k] with the slacks as HPIPM's soft-constraint slacks (``_U``, ``_Sl``), and their
+        sizes ``nx``, ``nu``, ``ns``."""
+        ocp, N = self.ocp, self.N
         X = [np.concatenate([ocp.idx_x[k], ocp.idx_l[k]]).astype(int) for k in range(N + 1)]
         none = np.zeros(0, dtype=int)
         soft = bool(soft_slacks) and ocp.K > 0
@@ -309,12 +348,17 @@ class HpipmOcpSolver:
             U = [np.concatenate([ocp.idx_u[k], ocp.idx_s[k].ravel()]).astype(int)
                  for k in range(N)] + [none]
             Sl = [none] * (N + 1)
-        nx = [len(x) for x in X]
-        nu = [len(u) for u in U]
-        ns = [len(v) for v in Sl]
-        self._Sl, self.ns = Sl, ns
-        if sorted(np.concatenate(X + U + Sl).tolist()) != list(range(n_w)):
+        self.nx = [len(x) for x in X]
+        self.nu = [len(u) for u in U]
+        self.ns = [len(v) for v in Sl]
+        self._X, self._U, self._Sl = X, U, Sl
+        if sorted(np.concatenate(X + U + Sl).tolist()) != list(range(ocp.n_w)):
             raise ValueError("HpipmOcpSolver: stage partition does not cover w")
+
+    def _partition_rows(self) -> None:
+        """Stage partition of g: the gap-closing rows of each stage, the initial-value rows
+        and the path rows (``_gap_rows``, ``_init_rows``, ``_path_rows``; sizes ``ng``)."""
+        ocp, N, nx = self.ocp, self.N, self.nx
         stage_g = ocp.stage_g
         tags_g = ocp._tags["g"][1]
         gap_rows, init_rows, path_rows = [], None, []
@@ -330,16 +374,19 @@ class HpipmOcpSolver:
             path_rows.append(rest)
         if len(init_rows) != nx[0]:
             raise ValueError("HpipmOcpSolver: expected one initial-value row per stage-0 state")
-        ng = [len(r) for r in path_rows]
-        self.nx, self.nu, self.ng = nx, nu, ng
-        self._X, self._U = X, U
-        # HPIPM's states per stage (none at stage 0 when x_0 is eliminated).
-        e0 = self.e0 = bool(eliminate_x0)
-        HX = [none if (k == 0 and e0) else X[k] for k in range(N + 1)]
-        nxh = [len(v) for v in HX]
-        self._HX, self.nxh = HX, nxh
+        self.ng = [len(r) for r in path_rows]
+        self._gap_rows, self._init_rows, self._path_rows = gap_rows, init_rows, path_rows
 
-        # ---- structure checks (the QP must be what HPIPM's OCP form can hold)
+    def _check_structure(self, H, A) -> None:
+        """The QP must be what HPIPM's OCP form can hold (ValueError otherwise): H block
+        diagonal by stage, each row coupling its stage (gap rows: and the next), the gap and
+        initial rows x_{k+1} - F_k and x_0 - x_meas; with soft slacks, each slack alone on
+        H's diagonal and in one path row of its stage with coefficient 1 (``_soft_pos``: its
+        position among the stage's path rows)."""
+        ocp, N = self.ocp, self.N
+        w, n_w, n_g = ocp.w, ocp.n_w, ocp.n_g
+        X, U, Sl, nx = self._X, self._U, self._Sl, self.nx
+        gap_rows, init_rows, path_rows = self._gap_rows, self._init_rows, self._path_rows
         Hs, As = H.sparsity(), A.sparsity()
         st_w = np.empty(n_w, dtype=int)
         for k in range(N + 1):
@@ -350,7 +397,7 @@ class HpipmOcpSolver:
         if np.any(st_w[np.asarray(hr, int)] != st_w[np.asarray(hc, int)]):
             raise ValueError("HpipmOcpSolver: the Hessian is not block diagonal by stage")
         ar, ac = (np.asarray(v, int) for v in As.get_triplet())
-        row_st = np.asarray(stage_g, int)
+        row_st = np.asarray(ocp.stage_g, int)
         col_st = st_w[ac]
         is_gap = np.zeros(n_g, dtype=bool)
         is_gap[np.concatenate(gap_rows)] = True
@@ -368,11 +415,11 @@ class HpipmOcpSolver:
         if not np.allclose(vals, eye):
             raise ValueError("HpipmOcpSolver: gap / initial rows are not x_{k+1} - F_k and "
                              "x_0 - x_meas")
-        self._gap_rows, self._init_rows, self._path_rows = gap_rows, init_rows, path_rows
         # Soft slacks: each slack sits on the diagonal of H only, and in exactly one path
         # row of its stage, with coefficient 1 (the row g + s >= lbg).
+        none = np.zeros(0, dtype=int)
         soft_pos = [none] * (N + 1)
-        if soft:
+        if self.soft:
             hr, hc = (np.asarray(v, int) for v in (hr, hc))
             coef = []
             for k in range(N):
@@ -391,18 +438,21 @@ class HpipmOcpSolver:
                 raise ValueError("HpipmOcpSolver: slacks enter their rows with coefficient != 1")
         self._soft_pos = soft_pos
 
-        # ---- boxes: every control (infinite sides masked), the stage-0 states (lbx = ubx)
-        nbu = list(nu)
-        nbx = [0 if e0 else nx[0]] + [0] * N
-        self.nbu, self.nbx = nbu, nbx
-
-        # ---- the block Function: all stage data in HPIPM's layout in one vector
+    def _block_function(self, H, grad, A, cs: float) -> ca.Function:
+        """The block Function ``hpipm_blocks(w, p, lbw, ubw) -> data``: all stage data in
+        HPIPM's layout in one vector (``layout``), then the cost at w and the infeasibility
+        of the linearisation point; ``cs`` is ``cost_scale``."""
+        ocp, N, e0 = self.ocp, self.N, self.e0
+        w, P, n_w = ocp.w, ocp.P, ocp.n_w
+        X, U, Sl, HX = self._X, self._U, self._Sl, self._HX
+        ng, ns, nbx, nbu = self.ng, self.ns, self.nbx, self.nbu
+        gap_rows, init_rows, path_rows = self._gap_rows, self._init_rows, self._path_rows
+        soft_pos = self._soft_pos
         lbw_s, ubw_s = ca.SX.sym("lbw", n_w), ca.SX.sym("ubw", n_w)
         g = ocp.g
         lbg, ubg = ocp.lbg, ocp.ubg
         L = _Layout()
         parts = []
-        cs = float(cost_scale)
         self._lam_scale = 1.0 / cs
 
         def put(key, expr):
@@ -410,9 +460,7 @@ class HpipmOcpSolver:
             L.add(key, expr.numel())
             parts.append(ca.vec(expr))
 
-        def sub(M, r, c):
-            return M[np.asarray(r).tolist(), np.asarray(c).tolist()]
-
+        sub = _sub
         dx0 = -g[init_rows.tolist()]  # the step of [x_0, ul_0] (initial rows: Jacobian I)
         if e0:
             # Stage-0 blocks on x_0, kept for the post-processing only.
@@ -483,25 +531,31 @@ class HpipmOcpSolver:
         self.data = np.zeros(L.n)
         self._i_f = L.blocks["f"][0]
         self._i_infeas = L.blocks["infeas"][0]
+        return blocks_fn
 
-        # ---- HPIPM structures, allocated once
+    def _raw(self, n) -> int:
+        """Address of a new zeroed buffer of n bytes (kept alive by this solver)."""
+        b = C.create_string_buffer(max(int(n), 1) + 64)
+        self._keep.append(b)
+        return C.addressof(b)
+
+    def _create_hpipm(self, library, *, mode, mu0, qp_max_iter, qp_tol, dual_eq,
+                      update_fact_exit, ric_alg, ipm) -> None:
+        """HPIPM's dimension, QP, solution, option and workspace structures, allocated once,
+        and the options set."""
+        N, e0 = self.N, self.e0
         lib = self._lib = hpipm_library(library)
         self.library = library
         self._keep = []
         I = lambda v: (C.c_int * len(v))(*[int(x) for x in v])  # noqa: E731
-        self._nx_c, self._nu_c = I(nxh), I(nu)
-        self._nbx_c, self._nbu_c, self._ng_c = I(nbx), I(nbu), I(ng)
+        self._nx_c, self._nu_c = I(self.nxh), I(self.nu)
+        self._nbx_c, self._nbu_c, self._ng_c = I(self.nbx), I(self.nbu), I(self.ng)
         zeros = I([0] * (N + 1))
         self._zeros_c = zeros
-
-        def raw(n):
-            b = C.create_string_buffer(max(int(n), 1) + 64)
-            self._keep.append(b)
-            return C.addressof(b)
-
+        raw = self._raw
         self._dim = raw(lib.d_ocp_qp_dim_strsize())
         lib.d_ocp_qp_dim_create(N, self._dim, raw(lib.d_ocp_qp_dim_memsize(N)))
-        self._ns_c = I(ns)
+        self._ns_c = I(self.ns)
         if lib.acados_abi:
             lib.d_ocp_qp_dim_set_all(self._nx_c, self._nu_c, self._nbx_c, self._nbu_c, self._ng_c,
                                      self._zeros_c, self._zeros_c, self._ns_c, self._dim)
@@ -541,7 +595,11 @@ class HpipmOcpSolver:
         lib.d_ocp_qp_ipm_ws_create(self._dim, self._arg, self._ws,
                                    raw(lib.d_ocp_qp_ipm_ws_memsize(self._dim, self._arg)))
 
-        # ---- fixed pointer arrays into the data buffer
+    def _data_pointers(self) -> tuple:
+        """The arguments of ``d_ocp_qp_set_all``: fixed pointer arrays into the data buffer
+        (and the box / soft-constraint index arrays)."""
+        N, L, lib = self.N, self.layout, self._lib
+        nbx, nbu, soft_pos = self.nbx, self.nbu, self._soft_pos
         base = _ptr(self.data)
 
         def parr(field, n_stages):
@@ -565,8 +623,7 @@ class HpipmOcpSolver:
 
         null = (C.c_void_p * (N + 1))()
         self._keep.append(null)
-        pnull = C.addressof(null)
-        self._set_all_args = (
+        return (
             parr("A", N), parr("B", N), parr("b", N), parr("Q", N + 1), parr("S", N + 1),
             parr("R", N + 1), parr("q", N + 1), parr("r", N + 1),
             iarr(idxbx), parr("lbx", N + 1), parr("ubx", N + 1),
@@ -575,8 +632,12 @@ class HpipmOcpSolver:
             parr("Zl", N + 1), parr("Zu", N + 1), parr("zl", N + 1), parr("zu", N + 1),
             iarr(idxs), *(() if lib.acados_abi else (None,)), parr("lls", N + 1), parr("lus", N + 1), self._qp)
 
-        # ---- solution buffer: [u_0, x_0, u_1, x_1, ..., x_N], pi, lam_lb, lam_ub, lam_lg,
-        # lam_ug (stage by stage)
+    def _solution_layout(self) -> _Layout:
+        """The solution buffer ``sol`` ([u_0, x_0, u_1, x_1, ..., x_N], pi, lam_lb, lam_ub,
+        lam_lg, lam_ug stage by stage, then the soft slacks and their multipliers) and the
+        arguments of ``d_ocp_qp_sol_get_all`` pointing into it; returns its layout."""
+        N, nx, nu, nxh, ng, ns = self.N, self.nx, self.nu, self.nxh, self.ng, self.ns
+        nbu, nbx = self.nbu, self.nbx
         S = _Layout()
         for k in range(N + 1):
             S.add(("u", k), nu[k])
@@ -609,25 +670,27 @@ class HpipmOcpSolver:
             self._sol, sarr("u", N + 1), sarr("x", N + 1), sarr("ls", N + 1), sarr("us", N + 1),
             sarr("pi", N), sarr("lam_lb", N + 1), sarr("lam_ub", N + 1), sarr("lam_lg", N + 1),
             sarr("lam_ug", N + 1), sarr("lam_ls", N + 1), sarr("lam_us", N + 1))
+        return S
 
-        # ---- the post-processing Function: w + dw, multipliers, the QP's own violation
-        post_fn = self._post_function(S)
-        self.compiled = bool(compile)
-        if compile:
-            from .codegen import compile_cached
+    @staticmethod
+    def _compiled(blocks_fn: ca.Function, post_fn: ca.Function) -> tuple:
+        """Both Functions generated as one C file, compiled once into the cache, loaded."""
+        def generate(name):
+            cg = ca.CodeGenerator(name, {"with_header": False})
+            cg.add(blocks_fn)
+            cg.add(post_fn)
+            cg.generate()
 
-            def generate(name):
-                cg = ca.CodeGenerator(name, {"with_header": False})
-                cg.add(blocks_fn)
-                cg.add(post_fn)
-                cg.generate()
+        so = compile_cached(generate, "usvopt_hpipm_direct")
+        return ca.external("hpipm_blocks", str(so)), ca.external("hpipm_post", str(so))
 
-            so = compile_cached(generate, "usvopt_hpipm_direct")
-            blocks_fn = ca.external("hpipm_blocks", str(so))
-            post_fn = ca.external("hpipm_post", str(so))
+    def _bind_buffers(self, blocks_fn: ca.Function, post_fn: ca.Function) -> None:
+        """Bind both Functions to fixed numpy buffers: inputs w, p, lbw, ubw; the blocks write
+        into ``data``, the post step reads w, data and sol and writes w_next, lam_x, lam_g,
+        [viol, probe]."""
+        ocp = self.ocp
+        n_w, n_g = ocp.n_w, ocp.n_g
         self.blocks_fn, self.post_fn = blocks_fn, post_fn
-        # Inputs w, p, lbw, ubw; the blocks write into self.data, the post step reads w,
-        # data and sol and writes w_next, lam_x, lam_g, [viol, probe].
         self._in = [np.zeros(n_w), np.zeros(ocp.n_p), np.zeros(n_w), np.zeros(n_w)]
         self._buf, self._eval = blocks_fn.buffer()
         for i, a in enumerate(self._in):
@@ -640,14 +703,6 @@ class HpipmOcpSolver:
             self._pbuf.set_arg(i, memoryview(a))
         for i, a in enumerate((self.w_next, self.lam_x, self.lam_g, self._checks)):
             self._pbuf.set_res(i, memoryview(a))
-
-        self._mask_key = None
-        self.status = -1
-        self.iterations = 0
-        self.qp_viol = np.nan
-        self._status_c, self._iter_c = C.c_int(0), C.c_int(0)
-        self._status_ref, self._iter_ref = C.byref(self._status_c), C.byref(self._iter_c)
-        self._x_state = np.concatenate(X)
 
     # ------------------------------------------------------------------ helpers
     def _post_function(self, S: _Layout) -> ca.Function:

@@ -41,7 +41,7 @@ class RTISolver(_SolverBase):
     ----------
     ocp : TrackingOCP
     qp_solver : {"qrqp", "osqp", "hpipm", "hpipm-direct"}
-        ``"hpipm-direct"``: HPIPM called directly (:mod:`controllers.hpipm_direct`: its
+        ``"hpipm-direct"``: HPIPM called directly (:mod:`controllers.ocp.hpipm_direct`: its
         structures allocated once, the stage blocks written by one Function, boxes only on
         the controls and the initial state) instead of through ``conic("hpipm")``.
     qp_max_iter : int
