@@ -16,7 +16,7 @@ Three layers, each usable alone:
     iteration cap). Each can be compiled to C once into an on-disk cache keyed by a hash of
     the generated code (:func:`compile_cached`).
 :class:`MPCController`
-    A controller (``Cls(model, dt, **params)``, the usvopt contract) around an OCP and a
+    A controller (``Cls(model, dt, **params)``; usvopt/README.md, 'Controller contract') around an OCP and a
     solver: parameter packing, nearest-K obstacle selection, primal-dual warm start by shifting
     the last converged solution in time, bounded solve time, fallback to that plan on failure
     (never raising out of ``step``), and telemetry. ``nmpc``, ``nmpc-rti`` and ``gpmpc`` are

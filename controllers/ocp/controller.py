@@ -35,7 +35,7 @@ from .solvers import SOLVERS
 __all__ = ["MPCParams", "MPCController", "default_clearance", "ACTIVE_LAMBDA"]
 
 #: A clearance multiplier above this counts as an active constraint (telemetry
-#: ``apf_active``); an interior-point solution leaves inactive ones at ~1e-8.
+#: ``apf_active``); an interior-point solution leaves inactive ones far below it.
 ACTIVE_LAMBDA = 1e-3
 _NAN = float("nan")
 
@@ -60,15 +60,12 @@ class MPCParams:
         N, the number of stages.
     stage_periods : int or tuple of N int
         Length of each stage in control periods (one int: all alike). Default 3: 20 stages of
-        0.3 s, a 6 s horizon. Why: at the course's 0.3 m/s the required clearances (1.25-1.9
-        m between centres) must be seen early enough to side-step, and CyberShip II, with
-        1.5 N of sway force, needs some 5-6 s to move 0.5-1 m sideways; with the 2 s horizon
-        of 20 x 0.1 s the vessel braked in front of obstacles, was caught by crossing boats
-        and lost the course (e_rms 1.7 m on TUNE_SEED trial 0). Over 4 TUNE_SEED trials: 4 s
-        e_rms 0.40 / e_max 1.18 m, 6 s 0.33 / 0.95, 8 s 0.32 / 0.91, a non-uniform grid
-        (4 x 0.1, 4 x 0.2, 12 x 0.4 s) 0.34 / 0.98. RK4 over 0.3 s is within 1e-4 of the
-        exact flow; the first stage's force is applied for one control period, then the
-        problem is solved again.
+        0.3 s, a 6 s horizon (why: :mod:`controllers.nmpc`; with 20 x 0.1 s the vessel braked
+        in front of obstacles, was caught by crossing boats and lost the course on TUNE_SEED
+        trials, and longer horizons or a non-uniform grid tracked no better). One RK4 step
+        per 0.3 s stage is accurate enough for the prediction (:func:`nominal_dynamics`); the
+        first stage's force is applied for one control period, then the problem is solved
+        again.
     period_steps : int
         Control period in scenario base steps (10 x 0.01 s = 10 Hz).
     n_sub : int
@@ -106,8 +103,8 @@ class MPCParams:
         Wall-time cap per solve [s] (safety net only; see :class:`IpoptSolver`).
     nlp_tol : float
         Convergence tolerance of IPOPT (``tol``, the scaled NLP error) and fatrop
-        (``tolerance``). 1e-4 moves the optimal cost by < 1e-2 on objectives of 10-100 and
-        saves a quarter of IPOPT's time (see :class:`IpoptSolver`).
+        (``tolerance``). 1e-4: the optimal cost barely moves and IPOPT is faster than at 1e-6
+        (see :class:`IpoptSolver`, results/peers/README.md, "Where IPOPT's time went").
     qp_solver : {"qrqp", "osqp", "hpipm", "hpipm-direct"}
         QP solver of the RTI variant (``"hpipm-direct"``: HPIPM without CasADi's interface,
         see :class:`RTISolver`).

@@ -1,6 +1,6 @@
 """A direct binding to HPIPM's OCP-QP solver, for RTI: the HPIPM inside CasADi's wheel, or
-another build of it (:func:`hpipm_library`; acados's, with AVX2/FMA BLASFEO kernels, about
-1.5x faster per QP here: ``python -m benchmarks.get_hpipm``).
+another build of it (:func:`hpipm_library`; acados's, with AVX2/FMA BLASFEO kernels, faster
+per QP here: ``python -m benchmarks.get_hpipm``; results/peers/README.md).
 
 CasADi's ``conic("hpipm")`` rebuilds HPIPM's block matrices from the sparse QP and allocates
 HPIPM's structures and workspace on every call, and boxes every variable (infinite bounds
@@ -23,29 +23,27 @@ Stage structure (HPIPM's x_{k+1} = A_k x_k + B_k u_k + b_k): stage k's "states" 
 A_k = dF/dx, B_k = dF/du, b_k = -gap(w). HPIPM's cost is 1/2 [u; x]' [R S; S' Q] [u; x] +
 r'u + q'x: the Gauss-Newton QP's blocks times ``cost_scale`` = 1/2, what CasADi's interface
 passes, so that ``qp_tol`` (HPIPM's res_m_max) and mu0 = 100 mean what they mean for
-``qp_solver="hpipm"`` and HPIPM takes the same iterations (4.7 on average at qp_tol 1e-4;
-with the unscaled cost about twice as many); the multipliers are scaled back.
+``qp_solver="hpipm"`` and HPIPM takes the same iterations (with the unscaled cost it takes
+more); the multipliers are scaled back.
 
 Accuracy: SPEED_ABS stops on complementarity alone, so two formulations of one QP stop at
-different points (at qp_tol 1e-4 the steps differ by ~2e-3 in median, up to ~0.1 in the
-slack / far-horizon directions). At qp_tol 1e-10 this binding is within 1e-5 of CasADi's
-HPIPM on QPs without active clearances, and within 3e-4 of the QP's optimum (qpOASES) with
-them; CasADi's interface, whose 1e8 stand-in boxes on every variable keep its
-complementarity from going below ~1e-10, stops there at its iteration cap 0.3-0.5 from the
-optimum (with its option ``inf`` = 1e4 it converges).
+different points (at qp_tol 1e-4 most visibly in the slack / far-horizon directions). At a
+tight qp_tol this binding agrees with CasADi's HPIPM on QPs without active clearances, and
+with the QP's optimum (qpOASES) with them (``tests/controllers/test_hpipm_direct.py``);
+CasADi's interface, whose 1e8 stand-in boxes on every variable keep its complementarity from
+going very low, stops there at its iteration cap short of the optimum (results/peers/
+README.md, "What did not work"; with its option ``inf`` = 1e4 it converges).
 
 Multipliers in CasADi's convention (L = f + lam_g' g + lam_x' w: positive when the upper
 bound is active): lam_x = lam_ub - lam_lb on the boxes, lam_g = lam_ug - lam_lg on path rows,
 lam_g = -pi_k on the gap rows of stage k (0 unless ``dual_eq``), and the initial-state rows
 get the stage-0 state box multipliers (their Jacobian is the identity).
 
-Time (``python -m benchmarks.rti_qp_timing``: the 1,200 solve() calls of a 120 s
-sports-boundary-v1 trial replayed through both, compiled, alternating): 0.43-0.46 ms median
-against 0.48-0.52 ms for ``qp_solver="hpipm"``, p95 0.63-0.88 against 0.67-0.93 ms (three
-runs); in the closed loop itself the two are within noise of each other (0.44-0.47 against
-0.42-0.50 ms median). HPIPM's iterations are ~75% of a step: ~50-55 us each (the BLASFEO in
-CasADi's wheel is built with its generic C kernels), 6 in median, 19 at most. The rest: the
-block Function ~23 us, d_ocp_qp_set_all ~7 us, the post-processing ~5 us, Python ~10 us.
+Time (``python -m benchmarks.rti_qp_timing`` replays a trial's solve() calls through both,
+compiled, alternating; results/peers/README.md): somewhat faster per QP than
+``qp_solver="hpipm"`` on the same HPIPM, within noise of it in the closed loop. Most of a
+step is HPIPM's own iterations, whose speed is the BLASFEO build's (CasADi's wheel has its
+generic C kernels): hence :func:`hpipm_library`, which loads a faster build.
 """
 
 from __future__ import annotations
@@ -260,8 +258,7 @@ class HpipmOcpSolver:
         Have HPIPM compute the dynamics multipliers pi (``comp_dual_sol_eq``; forced on by
         ``eliminate_x0``). Off by default: SPEED_ABS skips them, lam_g of the gap rows is
         then returned as 0, as CasADi's interface returns it in that mode (RTI uses no gap
-        multipliers: HPIPM starts cold), and a step takes ~8% less (0.53 against 0.57 ms
-        median over 1,200 replayed steps).
+        multipliers: HPIPM starts cold), and a step takes less time.
     update_fact_exit : bool
         HPIPM's refactorisation of the final iterate (SPEED_ABS default on; unused here).
     ipm : dict, optional
@@ -274,9 +271,9 @@ class HpipmOcpSolver:
         Give HPIPM no stage-0 states: [x_0, ul_0] are fixed by the measurement, so their step
         is known (dx_0 = -g_init) and folded into b_0, r_0 and lg_0/ug_0; the initial rows'
         multipliers come from the stationarity of x_0. False (default): a box lbx = ubx on
-        them, as acados does. Same iteration counts here (4.6 against 4.7 on average at
-        qp_tol 1e-4) and no measurable time saved, but at qp_tol 1e-10 its results were up to
-        3e-3 from the QP optimum (qpOASES) where the box variant's were within 3e-4.
+        them, as acados does. About the same iteration counts here and no measurable time
+        saved, but at a tight qp_tol its results were further from the QP optimum (qpOASES)
+        than the box variant's.
     library : str, optional
         Folder of the HPIPM build to use (:func:`hpipm_library`); None: CasADi's.
     soft_slacks : bool
@@ -284,11 +281,9 @@ class HpipmOcpSolver:
         C x + D u + s >= lg with s >= lbw_s, cost 1/2 Zl s^2 + zl s) instead of as controls:
         3 controls per stage instead of 6, a cheaper Riccati recursion, the same QP (the
         upper slacks of the masked upper sides are masked too). Experimental, off by
-        default: on this OCP HPIPM then needs about twice the iterations (10.6 instead of 4.7
-        on average over the 200 steps of 20 s of sports-boundary-v1 at qp_tol 1e-4), a step
-        takes longer, and at qp_tol 1e-10 some QPs with active clearances stall at the
-        iteration cap about 1e-2 away from the optimum (the objective agrees to ~1e-8 when
-        it converges).
+        default: on this OCP HPIPM then needs more iterations, a step takes longer, and at a
+        tight qp_tol some QPs with active clearances stall at the iteration cap away from the
+        optimum.
     """
 
     def __init__(self, ocp, H, grad, A, *, qp_max_iter: int = 50, qp_tol: float = 1e-4,

@@ -51,22 +51,21 @@ class IpoptSolver(_SolverBase):
             # Warm start: keep the shifted primal-dual guess where it is (tiny bound pushes)
             # and start the barrier small; a cold mu_init=0.1 throws the guess away. The
             # slacks of the clearance constraints get a little room (1e-3): a constraint that
-            # becomes active blocked the first steps at the boundary (mean 6.2 -> 5.7
-            # iterations, p95 15 -> 13 on a TUNE_SEED trial's 1,200 problems).
+            # becomes active blocked the first steps at the boundary (fewer iterations with
+            # the room, on TUNE_SEED problems).
             "warm_start_init_point": "yes", "warm_start_bound_push": 1e-6,
             "warm_start_bound_frac": 1e-6, "warm_start_slack_bound_push": 1e-3,
             "warm_start_slack_bound_frac": 1e-3, "warm_start_mult_bound_push": 1e-6,
             "mu_init": 1e-3, "mu_strategy": "adaptive", "nlp_scaling_method": "none",
-            # tol 1e-4 (the scaled NLP error; the optimal cost moves by < 1e-2 on objectives
-            # of 10-100) and no forced iterative-refinement step (one is still taken when the
-            # residual asks for it). On the 3,600 recorded problems of 3 TUNE_SEED trials
-            # (python -m benchmarks.solver_replay ipopt): median 3.98 -> 3.20 ms, p95 9.53 ->
-            # 8.01 ms against the previous settings; LOQO's barrier rule instead of the default
-            # quality-function oracle: p95 7.25 ms but up to 44 iterations instead of 27 (it
-            # hit the cap of 50 in 54 of Table 5's 120,000 steps).
+            # tol 1e-4 (the scaled NLP error; the optimal cost barely moves) and no forced
+            # iterative-refinement step (one is still taken when the residual asks for it):
+            # faster than the previous settings on the recorded TUNE_SEED problems. The
+            # default quality-function oracle stays: LOQO's barrier rule is cheaper per
+            # iteration but has a long tail that hits the iteration cap (results/peers/
+            # README.md, "Where IPOPT's time went"; results/solver_replay/ipopt/).
             "min_refinement_steps": 0,
-            # MUMPS's own matrix scaling costs about a quarter of a solve here and changes no
-            # iteration count (the KKT matrices of this OCP are well scaled).
+            # MUMPS's own matrix scaling costs time here and changes no iteration count (the
+            # KKT matrices of this OCP are well scaled).
             "linear_solver": "mumps", "mumps_scaling": 0, "mumps_permuting_scaling": 0,
         }
         ipopt.update(options or {})

@@ -139,7 +139,8 @@ def input_rate_cost(r_rate: Sequence[float]) -> CostTerm:
 #: Smoothing width of |.| in the prediction model's damping [m/s, rad/s] (see
 #: :meth:`usvopt.model.VesselModel.D_expr`): the exact |r| v, |v| r cross terms have
 #: derivative jumps at r = 0, v = 0 on which IPOPT cycles until its iteration cap. The smoothed
-#: model differs from the exact one by < 1e-5 m/s, rad/s in velocity per 0.1 s step.
+#: model stays close to the exact one at this width (``tests/controllers/test_ocp_nmpc.py``,
+#: ``test_ocp_dynamics_is_the_shared_rk4``, bounds the difference over one step).
 ABS_SMOOTHING = 0.01
 
 
@@ -149,7 +150,8 @@ def nominal_dynamics(model, h: float, n_sub: int = 1, *, smooth: float = ABS_SMO
     Returns ``f(x, u, h=h) -> x_next`` on SX (no disturbance, no current: the controller's
     nominal model, its damping's |.| smoothed by ``smooth``, 0 for the exact model); the
     optional ``h`` [s] integrates over another stage length (one RK4 step of ``n_sub``
-    sub-steps over it: RK4's error over 0.5 s of CyberShip II is below 1e-3 in every state).
+    sub-steps over it: CyberShip II's dynamics are slow enough for one RK4 step over stages of
+    a few tenths of a second).
     """
     h0 = h
 
@@ -546,9 +548,9 @@ class _ReferenceTable:
 
     Node times are multiples of the control period, so successive horizons share all but a
     few of them: the reference is sampled once per grid point, in blocks as time advances,
-    and each step gathers its N + 1 columns (a 24-harmonic course costs some 800 SX
-    instructions per point; 21 points per step were most of the Python glue). Off the grid
-    (t not a multiple of the period) it is evaluated directly.
+    and each step gathers its N + 1 columns (a many-harmonic course is expensive per point,
+    and evaluating every node at every step was most of the Python glue). Off the grid (t not
+    a multiple of the period) it is evaluated directly.
     """
 
     BLOCK = 256

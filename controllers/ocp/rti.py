@@ -107,12 +107,11 @@ class RTISolver(_SolverBase):
                           "warm_start_primal": True, "warm_start_dual": True})
         else:
             # Riccati-based interior point over the stages (the QP solver of acados's RTI);
-            # mu0 = 100 took 8 iterations instead of 11 on this problem's QPs. An RTI step
-            # is one inexact Newton step of the NLP: its QP needs no 1e-8 complementarity
-            # (speed_abs's exit test). Over the 2,400 QPs of 2 TUNE_SEED trials (python -m
-            # benchmarks.solver_replay rti), at 1e-4 the first force moves by 0.020 N at p95,
-            # against RTI's own distance from the converged NLP of 0.33 N at p95, and the
-            # solve takes 0.45 instead of 0.58 ms (median).
+            # mu0 = 100 takes fewer iterations than the default on this problem's QPs
+            # (results/peers/README.md, "What did not work"). An RTI step is one inexact
+            # Newton step of the NLP: its QP needs no 1e-8 complementarity (speed_abs's exit
+            # test); at qp_tol 1e-4 the first force moves far less than RTI's own distance
+            # from the converged NLP, and the solve is faster (results/solver_replay/rti/).
             qopts.update({**ocp.structure(), "hpipm": {"iter_max": int(qp_max_iter),
                                                        "mode": "speed_abs", "mu0": 100.0,
                                                        "res_m_max": float(qp_tol)}})

@@ -216,6 +216,28 @@ def test_params_validated_and_clearance_from_scenario():
         O.FatropSolver(O.TrackingOCP(MODEL, horizon=3, step=0.1))
 
 
+@pytest.mark.parametrize("solver, qp_solver, lifted", [
+    ("ipopt", "hpipm", False), ("fatrop", "hpipm", True), ("rti", "hpipm", True),
+    ("rti", "hpipm-direct", True), ("rti", "osqp", False), ("rti", "qrqp", False)])
+def test_each_solver_declares_whether_it_needs_the_lifted_ocp(solver, qp_solver, lifted):
+    cls = O.SOLVERS[solver]
+    assert cls.needs_lifted_inputs(qp_solver=qp_solver) is lifted
+    ctrl = NMPC(MODEL, 0.01, horizon=3, solver=solver, qp_solver=qp_solver)
+    # The controller's OCP is built as its solver class asks, and the solver is that class.
+    assert ctrl.ocp.lifted is lifted and type(ctrl.solver) is cls
+    if lifted:
+        with pytest.raises(ValueError, match="needs a TrackingOCP built with lift_inputs=True"):
+            cls(O.TrackingOCP(MODEL, horizon=3, step=0.1), qp_solver=qp_solver) if solver == "rti" \
+                else cls(O.TrackingOCP(MODEL, horizon=3, step=0.1))
+
+
+def test_default_clearance_is_the_table5_scenarios():
+    sc = scenarios.make("sports-boundary-v1")
+    assert O.default_clearance() == (sc.d_safe, sc.usv_radius)
+    pr = O.MPCParams()
+    assert (pr.d_safe, pr.usv_radius) == (sc.d_safe, sc.usv_radius)
+
+
 # ---------------------------------------------------------------------------- closed loop
 @pytest.mark.parametrize("cls", [NMPC, NMPCRTI])
 def test_straight_line_converges(cls):
