@@ -236,6 +236,19 @@ class _Layout:
         return off
 
 
+class _BlockWriter:
+    """Collects SX blocks into one data vector, recording each block's place in a layout."""
+
+    def __init__(self):
+        self.layout = _Layout()
+        self.parts: list = []
+
+    def put(self, key, expr) -> None:
+        expr = ca.densify(ca.SX(expr))
+        self.layout.add(key, expr.numel())
+        self.parts.append(ca.vec(expr))
+
+
 class HpipmOcpSolver:
     """One Gauss-Newton QP of the lifted tracking OCP per call, solved by HPIPM directly.
 
@@ -436,97 +449,110 @@ class HpipmOcpSolver:
     def _block_function(self, H, grad, A, cs: float) -> ca.Function:
         """The block Function ``hpipm_blocks(w, p, lbw, ubw) -> data``: all stage data in
         HPIPM's layout in one vector (``layout``), then the cost at w and the infeasibility
-        of the linearisation point; ``cs`` is ``cost_scale``."""
-        ocp, N, e0 = self.ocp, self.N, self.e0
-        w, P, n_w = ocp.w, ocp.P, ocp.n_w
-        X, U, Sl, HX = self._X, self._U, self._Sl, self._HX
-        ng, ns, nbx, nbu = self.ng, self.ns, self.nbx, self.nbu
-        gap_rows, init_rows, path_rows = self._gap_rows, self._init_rows, self._path_rows
-        soft_pos = self._soft_pos
+        of the linearisation point; ``cs`` is ``cost_scale``. The blocks are written in a
+        fixed order (the layout's): the stage-0 blocks of an eliminated x_0, the dynamics of
+        each stage, each stage's cost and constraints, the checks."""
+        ocp = self.ocp
+        w, n_w = ocp.w, ocp.n_w
         lbw_s, ubw_s = ca.SX.sym("lbw", n_w), ca.SX.sym("ubw", n_w)
-        g = ocp.g
-        lbg, ubg = ocp.lbg, ocp.ubg
-        L = _Layout()
-        parts = []
+        out = _BlockWriter()
         self._lam_scale = 1.0 / cs
+        # The step of [x_0, ul_0] (initial rows: Jacobian I).
+        dx0 = -ocp.g[self._init_rows.tolist()]
+        x0f = self._put_eliminated_x0(out, H, grad, A, cs, dx0) if self.e0 else None
+        self._put_dynamics(out, A, dx0, x0f)
+        for k in range(self.N + 1):
+            self._put_stage(out, k, H, grad, A, cs, dx0, x0f, lbw_s, ubw_s)
+        self._put_checks(out)
+        blocks_fn = ca.Function("hpipm_blocks", [w, ocp.P, lbw_s, ubw_s],
+                                [ca.vertcat(*out.parts)], ["w", "p", "lbw", "ubw"], ["data"])
+        L = self.layout = out.layout
+        self.data = np.zeros(L.n)
+        self._i_f = L.blocks["f"][0]
+        self._i_infeas = L.blocks["infeas"][0]
+        return blocks_fn
 
-        def put(key, expr):
-            expr = ca.densify(ca.SX(expr))
-            L.add(key, expr.numel())
-            parts.append(ca.vec(expr))
+    def _put_eliminated_x0(self, out: "_BlockWriter", H, grad, A, cs: float, dx0) -> tuple:
+        """Stage-0 blocks on x_0 (``eliminate_x0``), kept for the post-processing only;
+        returns (A0f, S0f, C0f), which fold dx0 into b_0, r_0 and the stage-0 rows."""
+        X, U = self._X, self._U
+        A0f = -_sub(A, self._gap_rows[0], X[0])
+        S0f = cs * _sub(H, U[0], X[0])
+        C0f = _sub(A, self._path_rows[0], X[0])
+        out.put(("dx0", 0), dx0)
+        out.put(("A0f", 0), A0f)
+        out.put(("Q0f", 0), cs * _sub(H, X[0], X[0]))
+        out.put(("S0f", 0), S0f)
+        out.put(("q0f", 0), cs * grad[X[0].tolist()])
+        out.put(("C0f", 0), C0f)
+        return A0f, S0f, C0f
 
-        sub = _sub
-        dx0 = -g[init_rows.tolist()]  # the step of [x_0, ul_0] (initial rows: Jacobian I)
-        if e0:
-            # Stage-0 blocks on x_0, kept for the post-processing only.
-            A0f = -sub(A, gap_rows[0], X[0])
-            S0f = cs * sub(H, U[0], X[0])
-            C0f = sub(A, path_rows[0], X[0])
-            put(("dx0", 0), dx0)
-            put(("A0f", 0), A0f)
-            put(("Q0f", 0), cs * sub(H, X[0], X[0]))
-            put(("S0f", 0), S0f)
-            put(("q0f", 0), cs * grad[X[0].tolist()])
-            put(("C0f", 0), C0f)
-        for k in range(N):
-            put(("A", k), -sub(A, gap_rows[k], HX[k]))
-            put(("B", k), -sub(A, gap_rows[k], U[k]))
+    def _put_dynamics(self, out: "_BlockWriter", A, dx0, x0f) -> None:
+        """A_k = dF/dx, B_k = dF/du, b_k = -gap(w) of each stage (b_0 + A0 dx0 with x_0
+        eliminated)."""
+        g, HX, U, gap_rows = self.ocp.g, self._HX, self._U, self._gap_rows
+        for k in range(self.N):
+            out.put(("A", k), -_sub(A, gap_rows[k], HX[k]))
+            out.put(("B", k), -_sub(A, gap_rows[k], U[k]))
             bk = -g[gap_rows[k].tolist()]
-            put(("b", k), bk + ca.mtimes(A0f, dx0) if (k == 0 and e0) else bk)
-        for k in range(N + 1):
-            put(("Q", k), cs * sub(H, HX[k], HX[k]))
-            put(("S", k), cs * sub(H, U[k], HX[k]))
-            put(("R", k), cs * sub(H, U[k], U[k]))
-            put(("q", k), cs * grad[HX[k].tolist()])
-            rk = cs * grad[U[k].tolist()]
-            put(("r", k), rk + ca.mtimes(S0f, dx0) if (k == 0 and e0) else rk)
-            if nbx[k]:
-                put(("lbx", k), -g[init_rows.tolist()])
-                put(("ubx", k), -g[init_rows.tolist()])
-            if nbu[k]:
-                iu = U[k].tolist()
-                put(("lbu", k), ca.fmax(lbw_s[iu] - w[iu], -BIG))
-                put(("ubu", k), ca.fmin(ubw_s[iu] - w[iu], BIG))
-            if ng[k]:
-                rows = path_rows[k]
-                put(("C", k), sub(A, rows, HX[k]))
-                put(("D", k), sub(A, rows, U[k]))
-                gk = g[rows.tolist()]
-                if k == 0 and e0:
-                    gk = gk + ca.mtimes(C0f, dx0)  # lg - g - C0 dx0 <= D du <= ug - g - ...
-                lo = _bound(lbg[rows], gk, -BIG)
-                # A soft row in the new slack value s = w_s + ds: C dx + D du + s >= lg + w_s.
-                for pos, c in zip(soft_pos[k], Sl[k]):
-                    lo[int(pos)] = lo[int(pos)] + w[int(c)]
-                put(("lg", k), lo)
-                put(("ug", k), _bound(ubg[rows], gk, BIG))
-            if ns[k]:
-                cl = Sl[k].tolist()
-                hss = ca.vertcat(*[H[c, c] for c in cl])
-                # 1/2 h (s - w_s)^2 + g_s (s - w_s) = 1/2 h s^2 + (g_s - h w_s) s + const.
-                put(("Zl", k), cs * hss)
-                put(("Zu", k), cs * hss)
-                put(("zl", k), cs * (grad[cl] - hss * w[cl]))
-                put(("zu", k), ca.SX.zeros(ns[k]))
-                put(("lls", k), ca.fmax(lbw_s[cl], -BIG))
-                put(("lus", k), ca.SX.zeros(ns[k]))
-        # Cost at w and the infeasibility of the linearisation point.
+            out.put(("b", k), bk + ca.mtimes(x0f[0], dx0) if (k == 0 and self.e0) else bk)
+
+    def _put_stage(self, out: "_BlockWriter", k: int, H, grad, A, cs: float, dx0, x0f,
+                   lbw_s, ubw_s) -> None:
+        """Stage k's cost blocks (Q, S, R, q, r), its boxes, its general rows (C, D, lg, ug)
+        and its soft-constraint data."""
+        ocp, e0 = self.ocp, self.e0
+        w, g, lbg, ubg = ocp.w, ocp.g, ocp.lbg, ocp.ubg
+        HX, U, Sl = self._HX, self._U, self._Sl
+        out.put(("Q", k), cs * _sub(H, HX[k], HX[k]))
+        out.put(("S", k), cs * _sub(H, U[k], HX[k]))
+        out.put(("R", k), cs * _sub(H, U[k], U[k]))
+        out.put(("q", k), cs * grad[HX[k].tolist()])
+        rk = cs * grad[U[k].tolist()]
+        out.put(("r", k), rk + ca.mtimes(x0f[1], dx0) if (k == 0 and e0) else rk)
+        if self.nbx[k]:
+            out.put(("lbx", k), -g[self._init_rows.tolist()])
+            out.put(("ubx", k), -g[self._init_rows.tolist()])
+        if self.nbu[k]:
+            iu = U[k].tolist()
+            out.put(("lbu", k), ca.fmax(lbw_s[iu] - w[iu], -BIG))
+            out.put(("ubu", k), ca.fmin(ubw_s[iu] - w[iu], BIG))
+        if self.ng[k]:
+            rows = self._path_rows[k]
+            out.put(("C", k), _sub(A, rows, HX[k]))
+            out.put(("D", k), _sub(A, rows, U[k]))
+            gk = g[rows.tolist()]
+            if k == 0 and e0:
+                gk = gk + ca.mtimes(x0f[2], dx0)  # lg - g - C0 dx0 <= D du <= ug - g - ...
+            lo = _bound(lbg[rows], gk, -BIG)
+            # A soft row in the new slack value s = w_s + ds: C dx + D du + s >= lg + w_s.
+            for pos, c in zip(self._soft_pos[k], Sl[k]):
+                lo[int(pos)] = lo[int(pos)] + w[int(c)]
+            out.put(("lg", k), lo)
+            out.put(("ug", k), _bound(ubg[rows], gk, BIG))
+        if self.ns[k]:
+            cl = Sl[k].tolist()
+            hss = ca.vertcat(*[H[c, c] for c in cl])
+            # 1/2 h (s - w_s)^2 + g_s (s - w_s) = 1/2 h s^2 + (g_s - h w_s) s + const.
+            out.put(("Zl", k), cs * hss)
+            out.put(("Zu", k), cs * hss)
+            out.put(("zl", k), cs * (grad[cl] - hss * w[cl]))
+            out.put(("zu", k), ca.SX.zeros(self.ns[k]))
+            out.put(("lls", k), ca.fmax(lbw_s[cl], -BIG))
+            out.put(("lus", k), ca.SX.zeros(self.ns[k]))
+
+    def _put_checks(self, out: "_BlockWriter") -> None:
+        """The cost at w and the infeasibility of the linearisation point."""
+        ocp = self.ocp
+        g, lbg, ubg = ocp.g, ocp.lbg, ocp.ubg
         fin_lo, fin_hi = np.isfinite(lbg), np.isfinite(ubg)
         viol = []
         if np.any(fin_lo):
             viol.append(ca.fmax(ca.DM(lbg[fin_lo]) - g[np.flatnonzero(fin_lo).tolist()], 0))
         if np.any(fin_hi):
             viol.append(ca.fmax(g[np.flatnonzero(fin_hi).tolist()] - ca.DM(ubg[fin_hi]), 0))
-        put("f", ocp.f)
-        put("infeas", ca.mmax(ca.vertcat(*viol)) if viol else ca.SX(0))
-        data = ca.vertcat(*parts)
-        blocks_fn = ca.Function("hpipm_blocks", [w, P, lbw_s, ubw_s], [data],
-                                ["w", "p", "lbw", "ubw"], ["data"])
-        self.layout = L
-        self.data = np.zeros(L.n)
-        self._i_f = L.blocks["f"][0]
-        self._i_infeas = L.blocks["infeas"][0]
-        return blocks_fn
+        out.put("f", ocp.f)
+        out.put("infeas", ca.mmax(ca.vertcat(*viol)) if viol else ca.SX(0))
 
     def _raw(self, n) -> int:
         """Address of a new zeroed buffer of n bytes (kept alive by this solver)."""
