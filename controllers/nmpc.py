@@ -19,9 +19,9 @@ plant's limits. They differ only in the solver:
 
 Why a 6 s horizon: at the course's 0.3 m/s the clearance discs (1.25-1.9 m between centres)
 must be seen early enough to side-step, and CyberShip II, with 1.5 N of sway force, needs
-about 5-6 s to move 0.5-1 m sideways. On TUNE_SEED trials of sports-boundary-v1 a 2 s horizon
-lost the course behind obstacles (e_rms 1.7 m on trial 0), 4 s gave e_rms 0.40 m, 6 s 0.33 m,
-8 s 0.32 m (4 trials each); the stages are 0.3 s so that N stays 20.
+several seconds to move sideways by a disc's size. On TUNE_SEED trials of sports-boundary-v1 a
+2 s horizon lost the course behind obstacles, 4 s tracked worse than 6 s, and 8 s no better
+than 6 s; the stages are 0.3 s so that N stays 20.
 
 Neither uses the APF layer: obstacles enter as constraints.
 
@@ -65,7 +65,7 @@ class NMPCRTIParams(MPCParams):
 
     hpipm_lib : str, optional
         With ``qp_solver="hpipm-direct"``: folder of the HPIPM build to call (``libhpipm.so``
-        and its ``libblasfeo.so``; :func:`controllers.hpipm_direct.hpipm_library`), such as
+        and its ``libblasfeo.so``; :func:`controllers.ocp.hpipm_direct.hpipm_library`), such as
         acados's x86-64 AVX2/FMA build that ``python -m benchmarks.get_hpipm`` fetches. None:
         the one in CasADi's wheel, whose BLASFEO has generic C kernels.
     """
@@ -94,3 +94,11 @@ class NMPCRTI(MPCController):
 
     Params = NMPCRTIParams
     name = "nmpc-rti"
+
+    def solver_options(self) -> dict:
+        """:meth:`MPCController.solver_options`, and with ``qp_solver="hpipm-direct"`` the
+        HPIPM build of ``hpipm_lib`` (:func:`controllers.ocp.hpipm_direct.hpipm_library`)."""
+        opts = super().solver_options()
+        if self.params.qp_solver == "hpipm-direct":
+            opts["qp_options"] = {"library": self.params.hpipm_lib}
+        return opts

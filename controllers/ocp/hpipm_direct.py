@@ -1,6 +1,6 @@
 """A direct binding to HPIPM's OCP-QP solver, for RTI: the HPIPM inside CasADi's wheel, or
-another build of it (:func:`hpipm_library`; acados's, with AVX2/FMA BLASFEO kernels, about
-1.5x faster per QP here: ``python -m benchmarks.get_hpipm``).
+another build of it (:func:`hpipm_library`; acados's, with AVX2/FMA BLASFEO kernels, faster
+per QP here: ``python -m benchmarks.get_hpipm``; results/peers/README.md).
 
 CasADi's ``conic("hpipm")`` rebuilds HPIPM's block matrices from the sparse QP and allocates
 HPIPM's structures and workspace on every call, and boxes every variable (infinite bounds
@@ -23,39 +23,40 @@ Stage structure (HPIPM's x_{k+1} = A_k x_k + B_k u_k + b_k): stage k's "states" 
 A_k = dF/dx, B_k = dF/du, b_k = -gap(w). HPIPM's cost is 1/2 [u; x]' [R S; S' Q] [u; x] +
 r'u + q'x: the Gauss-Newton QP's blocks times ``cost_scale`` = 1/2, what CasADi's interface
 passes, so that ``qp_tol`` (HPIPM's res_m_max) and mu0 = 100 mean what they mean for
-``qp_solver="hpipm"`` and HPIPM takes the same iterations (4.7 on average at qp_tol 1e-4;
-with the unscaled cost about twice as many); the multipliers are scaled back.
+``qp_solver="hpipm"`` and HPIPM takes the same iterations (with the unscaled cost it takes
+more); the multipliers are scaled back.
 
 Accuracy: SPEED_ABS stops on complementarity alone, so two formulations of one QP stop at
-different points (at qp_tol 1e-4 the steps differ by ~2e-3 in median, up to ~0.1 in the
-slack / far-horizon directions). At qp_tol 1e-10 this binding is within 1e-5 of CasADi's
-HPIPM on QPs without active clearances, and within 3e-4 of the QP's optimum (qpOASES) with
-them; CasADi's interface, whose 1e8 stand-in boxes on every variable keep its
-complementarity from going below ~1e-10, stops there at its iteration cap 0.3-0.5 from the
-optimum (with its option ``inf`` = 1e4 it converges).
+different points (at qp_tol 1e-4 most visibly in the slack / far-horizon directions). At a
+tight qp_tol this binding agrees with CasADi's HPIPM on QPs without active clearances, and
+with the QP's optimum (qpOASES) with them (``tests/controllers/test_hpipm_direct.py``);
+CasADi's interface, whose 1e8 stand-in boxes on every variable keep its complementarity from
+going very low, stops there at its iteration cap short of the optimum (results/peers/
+README.md, "What did not work"; with its option ``inf`` = 1e4 it converges).
 
 Multipliers in CasADi's convention (L = f + lam_g' g + lam_x' w: positive when the upper
 bound is active): lam_x = lam_ub - lam_lb on the boxes, lam_g = lam_ug - lam_lg on path rows,
 lam_g = -pi_k on the gap rows of stage k (0 unless ``dual_eq``), and the initial-state rows
 get the stage-0 state box multipliers (their Jacobian is the identity).
 
-Time (``python -m benchmarks.rti_qp_timing``: the 1,200 solve() calls of a 120 s
-sports-boundary-v1 trial replayed through both, compiled, alternating): 0.43-0.46 ms median
-against 0.48-0.52 ms for ``qp_solver="hpipm"``, p95 0.63-0.88 against 0.67-0.93 ms (three
-runs); in the closed loop itself the two are within noise of each other (0.44-0.47 against
-0.42-0.50 ms median). HPIPM's iterations are ~75% of a step: ~50-55 us each (the BLASFEO in
-CasADi's wheel is built with its generic C kernels), 6 in median, 19 at most. The rest: the
-block Function ~23 us, d_ocp_qp_set_all ~7 us, the post-processing ~5 us, Python ~10 us.
+Time (``python -m benchmarks.rti_qp_timing`` replays a trial's solve() calls through both,
+compiled, alternating; results/peers/README.md): somewhat faster per QP than
+``qp_solver="hpipm"`` on the same HPIPM, within noise of it in the closed loop. Most of a
+step is HPIPM's own iterations, whose speed is the BLASFEO build's (CasADi's wheel has its
+generic C kernels): hence :func:`hpipm_library`, which loads a faster build.
 """
 
 from __future__ import annotations
 
 import ctypes as C
 import math
+import struct
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
+
+from .codegen import compile_cached
 
 __all__ = ["HpipmOcpSolver", "hpipm_library", "HPIPM_STATUS"]
 
@@ -77,8 +78,6 @@ CASADI_SONAMES = (b"libhpipm.so", b"libblasfeo.so.0")
 def elf_dynamic_names(data: bytes) -> list:
     """(tag, offset in the file, name) of each DT_NEEDED (tag 1) and DT_SONAME (14) entry of
     a 64-bit little-endian ELF shared library's dynamic section."""
-    import struct
-
     if data[:4] != b"\x7fELF" or data[4] != 2 or data[5] != 1:
         raise ValueError("not a 64-bit little-endian ELF library")
     shoff, = struct.unpack_from("<Q", data, 0x28)
@@ -214,6 +213,11 @@ def _bound(b: np.ndarray, gk, big: float):
                         for i in range(len(b))])
 
 
+def _sub(M, r, c):
+    """The block M[r, c] (index arrays)."""
+    return M[np.asarray(r).tolist(), np.asarray(c).tolist()]
+
+
 def _ptr(a: np.ndarray) -> int:
     return a.ctypes.data
 
@@ -230,6 +234,19 @@ class _Layout:
         self.blocks[key] = (off, int(size))
         self.n += int(size)
         return off
+
+
+class _BlockWriter:
+    """Collects SX blocks into one data vector, recording each block's place in a layout."""
+
+    def __init__(self):
+        self.layout = _Layout()
+        self.parts: list = []
+
+    def put(self, key, expr) -> None:
+        expr = ca.densify(ca.SX(expr))
+        self.layout.add(key, expr.numel())
+        self.parts.append(ca.vec(expr))
 
 
 class HpipmOcpSolver:
@@ -254,8 +271,7 @@ class HpipmOcpSolver:
         Have HPIPM compute the dynamics multipliers pi (``comp_dual_sol_eq``; forced on by
         ``eliminate_x0``). Off by default: SPEED_ABS skips them, lam_g of the gap rows is
         then returned as 0, as CasADi's interface returns it in that mode (RTI uses no gap
-        multipliers: HPIPM starts cold), and a step takes ~8% less (0.53 against 0.57 ms
-        median over 1,200 replayed steps).
+        multipliers: HPIPM starts cold), and a step takes less time.
     update_fact_exit : bool
         HPIPM's refactorisation of the final iterate (SPEED_ABS default on; unused here).
     ipm : dict, optional
@@ -268,9 +284,9 @@ class HpipmOcpSolver:
         Give HPIPM no stage-0 states: [x_0, ul_0] are fixed by the measurement, so their step
         is known (dx_0 = -g_init) and folded into b_0, r_0 and lg_0/ug_0; the initial rows'
         multipliers come from the stationarity of x_0. False (default): a box lbx = ubx on
-        them, as acados does. Same iteration counts here (4.6 against 4.7 on average at
-        qp_tol 1e-4) and no measurable time saved, but at qp_tol 1e-10 its results were up to
-        3e-3 from the QP optimum (qpOASES) where the box variant's were within 3e-4.
+        them, as acados does. About the same iteration counts here and no measurable time
+        saved, but at a tight qp_tol its results were further from the QP optimum (qpOASES)
+        than the box variant's.
     library : str, optional
         Folder of the HPIPM build to use (:func:`hpipm_library`); None: CasADi's.
     soft_slacks : bool
@@ -278,11 +294,9 @@ class HpipmOcpSolver:
         C x + D u + s >= lg with s >= lbw_s, cost 1/2 Zl s^2 + zl s) instead of as controls:
         3 controls per stage instead of 6, a cheaper Riccati recursion, the same QP (the
         upper slacks of the masked upper sides are masked too). Experimental, off by
-        default: on this OCP HPIPM then needs about twice the iterations (10.6 instead of 4.7
-        on average over the 200 steps of 20 s of sports-boundary-v1 at qp_tol 1e-4), a step
-        takes longer, and at qp_tol 1e-10 some QPs with active clearances stall at the
-        iteration cap about 1e-2 away from the optimum (the objective agrees to ~1e-8 when
-        it converges).
+        default: on this OCP HPIPM then needs more iterations, a step takes longer, and at a
+        tight qp_tol some QPs with active clearances stall at the iteration cap away from the
+        optimum.
     """
 
     def __init__(self, ocp, H, grad, A, *, qp_max_iter: int = 50, qp_tol: float = 1e-4,
@@ -294,10 +308,43 @@ class HpipmOcpSolver:
         if not ocp.lifted:
             raise ValueError("HpipmOcpSolver needs a TrackingOCP built with lift_inputs=True")
         self.ocp = ocp
-        N = self.N = ocp.N
-        w, P = ocp.w, ocp.P
-        n_w, n_g = ocp.n_w, ocp.n_g
-        # ---- stage partition of w and g
+        self.N = ocp.N
+        self._partition_variables(soft_slacks)
+        self._partition_rows()
+        # HPIPM's states per stage (none at stage 0 when x_0 is eliminated).
+        e0 = self.e0 = bool(eliminate_x0)
+        none = np.zeros(0, dtype=int)
+        self._HX = [none if (k == 0 and e0) else self._X[k] for k in range(self.N + 1)]
+        self.nxh = [len(v) for v in self._HX]
+        self._check_structure(H, A)
+        # Boxes: every control (infinite sides masked), the stage-0 states (lbx = ubx).
+        self.nbu = list(self.nu)
+        self.nbx = [0 if e0 else self.nx[0]] + [0] * self.N
+        blocks_fn = self._block_function(H, grad, A, float(cost_scale))
+        self._create_hpipm(library, mode=mode, mu0=mu0, qp_max_iter=qp_max_iter,
+                           qp_tol=qp_tol, dual_eq=dual_eq, update_fact_exit=update_fact_exit,
+                           ric_alg=ric_alg, ipm=ipm)
+        self._set_all_args = self._data_pointers()
+        S = self._solution_layout()
+        post_fn = self._post_function(S)
+        self.compiled = bool(compile)
+        if compile:
+            blocks_fn, post_fn = self._compiled(blocks_fn, post_fn)
+        self._bind_buffers(blocks_fn, post_fn)
+        self._mask_key = None
+        self.status = -1
+        self.iterations = 0
+        self.qp_viol = np.nan
+        self._status_c, self._iter_c = C.c_int(0), C.c_int(0)
+        self._status_ref, self._iter_ref = C.byref(self._status_c), C.byref(self._iter_c)
+        self._x_state = np.concatenate(self._X)
+
+    # ------------------------------------------------------------------ construction steps
+    def _partition_variables(self, soft_slacks: bool) -> None:
+        """Stage partition of w: HPIPM's states [x_k, ul_k] (``_X``), controls [u_k, s_k] or
+        [u_k] with the slacks as HPIPM's soft-constraint slacks (``_U``, ``_Sl``), and their
+        sizes ``nx``, ``nu``, ``ns``."""
+        ocp, N = self.ocp, self.N
         X = [np.concatenate([ocp.idx_x[k], ocp.idx_l[k]]).astype(int) for k in range(N + 1)]
         none = np.zeros(0, dtype=int)
         soft = bool(soft_slacks) and ocp.K > 0
@@ -309,12 +356,17 @@ class HpipmOcpSolver:
             U = [np.concatenate([ocp.idx_u[k], ocp.idx_s[k].ravel()]).astype(int)
                  for k in range(N)] + [none]
             Sl = [none] * (N + 1)
-        nx = [len(x) for x in X]
-        nu = [len(u) for u in U]
-        ns = [len(v) for v in Sl]
-        self._Sl, self.ns = Sl, ns
-        if sorted(np.concatenate(X + U + Sl).tolist()) != list(range(n_w)):
+        self.nx = [len(x) for x in X]
+        self.nu = [len(u) for u in U]
+        self.ns = [len(v) for v in Sl]
+        self._X, self._U, self._Sl = X, U, Sl
+        if sorted(np.concatenate(X + U + Sl).tolist()) != list(range(ocp.n_w)):
             raise ValueError("HpipmOcpSolver: stage partition does not cover w")
+
+    def _partition_rows(self) -> None:
+        """Stage partition of g: the gap-closing rows of each stage, the initial-value rows
+        and the path rows (``_gap_rows``, ``_init_rows``, ``_path_rows``; sizes ``ng``)."""
+        ocp, N, nx = self.ocp, self.N, self.nx
         stage_g = ocp.stage_g
         tags_g = ocp._tags["g"][1]
         gap_rows, init_rows, path_rows = [], None, []
@@ -330,16 +382,19 @@ class HpipmOcpSolver:
             path_rows.append(rest)
         if len(init_rows) != nx[0]:
             raise ValueError("HpipmOcpSolver: expected one initial-value row per stage-0 state")
-        ng = [len(r) for r in path_rows]
-        self.nx, self.nu, self.ng = nx, nu, ng
-        self._X, self._U = X, U
-        # HPIPM's states per stage (none at stage 0 when x_0 is eliminated).
-        e0 = self.e0 = bool(eliminate_x0)
-        HX = [none if (k == 0 and e0) else X[k] for k in range(N + 1)]
-        nxh = [len(v) for v in HX]
-        self._HX, self.nxh = HX, nxh
+        self.ng = [len(r) for r in path_rows]
+        self._gap_rows, self._init_rows, self._path_rows = gap_rows, init_rows, path_rows
 
-        # ---- structure checks (the QP must be what HPIPM's OCP form can hold)
+    def _check_structure(self, H, A) -> None:
+        """The QP must be what HPIPM's OCP form can hold (ValueError otherwise): H block
+        diagonal by stage, each row coupling its stage (gap rows: and the next), the gap and
+        initial rows x_{k+1} - F_k and x_0 - x_meas; with soft slacks, each slack alone on
+        H's diagonal and in one path row of its stage with coefficient 1 (``_soft_pos``: its
+        position among the stage's path rows)."""
+        ocp, N = self.ocp, self.N
+        w, n_w, n_g = ocp.w, ocp.n_w, ocp.n_g
+        X, U, Sl, nx = self._X, self._U, self._Sl, self.nx
+        gap_rows, init_rows, path_rows = self._gap_rows, self._init_rows, self._path_rows
         Hs, As = H.sparsity(), A.sparsity()
         st_w = np.empty(n_w, dtype=int)
         for k in range(N + 1):
@@ -350,7 +405,7 @@ class HpipmOcpSolver:
         if np.any(st_w[np.asarray(hr, int)] != st_w[np.asarray(hc, int)]):
             raise ValueError("HpipmOcpSolver: the Hessian is not block diagonal by stage")
         ar, ac = (np.asarray(v, int) for v in As.get_triplet())
-        row_st = np.asarray(stage_g, int)
+        row_st = np.asarray(ocp.stage_g, int)
         col_st = st_w[ac]
         is_gap = np.zeros(n_g, dtype=bool)
         is_gap[np.concatenate(gap_rows)] = True
@@ -368,11 +423,11 @@ class HpipmOcpSolver:
         if not np.allclose(vals, eye):
             raise ValueError("HpipmOcpSolver: gap / initial rows are not x_{k+1} - F_k and "
                              "x_0 - x_meas")
-        self._gap_rows, self._init_rows, self._path_rows = gap_rows, init_rows, path_rows
         # Soft slacks: each slack sits on the diagonal of H only, and in exactly one path
         # row of its stage, with coefficient 1 (the row g + s >= lbg).
+        none = np.zeros(0, dtype=int)
         soft_pos = [none] * (N + 1)
-        if soft:
+        if self.soft:
             hr, hc = (np.asarray(v, int) for v in (hr, hc))
             coef = []
             for k in range(N):
@@ -391,117 +446,137 @@ class HpipmOcpSolver:
                 raise ValueError("HpipmOcpSolver: slacks enter their rows with coefficient != 1")
         self._soft_pos = soft_pos
 
-        # ---- boxes: every control (infinite sides masked), the stage-0 states (lbx = ubx)
-        nbu = list(nu)
-        nbx = [0 if e0 else nx[0]] + [0] * N
-        self.nbu, self.nbx = nbu, nbx
-
-        # ---- the block Function: all stage data in HPIPM's layout in one vector
+    def _block_function(self, H, grad, A, cs: float) -> ca.Function:
+        """The block Function ``hpipm_blocks(w, p, lbw, ubw) -> data``: all stage data in
+        HPIPM's layout in one vector (``layout``), then the cost at w and the infeasibility
+        of the linearisation point; ``cs`` is ``cost_scale``. The blocks are written in a
+        fixed order (the layout's): the stage-0 blocks of an eliminated x_0, the dynamics of
+        each stage, each stage's cost and constraints, the checks."""
+        ocp = self.ocp
+        w, n_w = ocp.w, ocp.n_w
         lbw_s, ubw_s = ca.SX.sym("lbw", n_w), ca.SX.sym("ubw", n_w)
-        g = ocp.g
-        lbg, ubg = ocp.lbg, ocp.ubg
-        L = _Layout()
-        parts = []
-        cs = float(cost_scale)
+        out = _BlockWriter()
         self._lam_scale = 1.0 / cs
+        # The step of [x_0, ul_0] (initial rows: Jacobian I).
+        dx0 = -ocp.g[self._init_rows.tolist()]
+        x0f = self._put_eliminated_x0(out, H, grad, A, cs, dx0) if self.e0 else None
+        self._put_dynamics(out, A, dx0, x0f)
+        for k in range(self.N + 1):
+            self._put_stage(out, k, H, grad, A, cs, dx0, x0f, lbw_s, ubw_s)
+        self._put_checks(out)
+        blocks_fn = ca.Function("hpipm_blocks", [w, ocp.P, lbw_s, ubw_s],
+                                [ca.vertcat(*out.parts)], ["w", "p", "lbw", "ubw"], ["data"])
+        L = self.layout = out.layout
+        self.data = np.zeros(L.n)
+        self._i_f = L.blocks["f"][0]
+        self._i_infeas = L.blocks["infeas"][0]
+        return blocks_fn
 
-        def put(key, expr):
-            expr = ca.densify(ca.SX(expr))
-            L.add(key, expr.numel())
-            parts.append(ca.vec(expr))
+    def _put_eliminated_x0(self, out: "_BlockWriter", H, grad, A, cs: float, dx0) -> tuple:
+        """Stage-0 blocks on x_0 (``eliminate_x0``), kept for the post-processing only;
+        returns (A0f, S0f, C0f), which fold dx0 into b_0, r_0 and the stage-0 rows."""
+        X, U = self._X, self._U
+        A0f = -_sub(A, self._gap_rows[0], X[0])
+        S0f = cs * _sub(H, U[0], X[0])
+        C0f = _sub(A, self._path_rows[0], X[0])
+        out.put(("dx0", 0), dx0)
+        out.put(("A0f", 0), A0f)
+        out.put(("Q0f", 0), cs * _sub(H, X[0], X[0]))
+        out.put(("S0f", 0), S0f)
+        out.put(("q0f", 0), cs * grad[X[0].tolist()])
+        out.put(("C0f", 0), C0f)
+        return A0f, S0f, C0f
 
-        def sub(M, r, c):
-            return M[np.asarray(r).tolist(), np.asarray(c).tolist()]
-
-        dx0 = -g[init_rows.tolist()]  # the step of [x_0, ul_0] (initial rows: Jacobian I)
-        if e0:
-            # Stage-0 blocks on x_0, kept for the post-processing only.
-            A0f = -sub(A, gap_rows[0], X[0])
-            S0f = cs * sub(H, U[0], X[0])
-            C0f = sub(A, path_rows[0], X[0])
-            put(("dx0", 0), dx0)
-            put(("A0f", 0), A0f)
-            put(("Q0f", 0), cs * sub(H, X[0], X[0]))
-            put(("S0f", 0), S0f)
-            put(("q0f", 0), cs * grad[X[0].tolist()])
-            put(("C0f", 0), C0f)
-        for k in range(N):
-            put(("A", k), -sub(A, gap_rows[k], HX[k]))
-            put(("B", k), -sub(A, gap_rows[k], U[k]))
+    def _put_dynamics(self, out: "_BlockWriter", A, dx0, x0f) -> None:
+        """A_k = dF/dx, B_k = dF/du, b_k = -gap(w) of each stage (b_0 + A0 dx0 with x_0
+        eliminated)."""
+        g, HX, U, gap_rows = self.ocp.g, self._HX, self._U, self._gap_rows
+        for k in range(self.N):
+            out.put(("A", k), -_sub(A, gap_rows[k], HX[k]))
+            out.put(("B", k), -_sub(A, gap_rows[k], U[k]))
             bk = -g[gap_rows[k].tolist()]
-            put(("b", k), bk + ca.mtimes(A0f, dx0) if (k == 0 and e0) else bk)
-        for k in range(N + 1):
-            put(("Q", k), cs * sub(H, HX[k], HX[k]))
-            put(("S", k), cs * sub(H, U[k], HX[k]))
-            put(("R", k), cs * sub(H, U[k], U[k]))
-            put(("q", k), cs * grad[HX[k].tolist()])
-            rk = cs * grad[U[k].tolist()]
-            put(("r", k), rk + ca.mtimes(S0f, dx0) if (k == 0 and e0) else rk)
-            if nbx[k]:
-                put(("lbx", k), -g[init_rows.tolist()])
-                put(("ubx", k), -g[init_rows.tolist()])
-            if nbu[k]:
-                iu = U[k].tolist()
-                put(("lbu", k), ca.fmax(lbw_s[iu] - w[iu], -BIG))
-                put(("ubu", k), ca.fmin(ubw_s[iu] - w[iu], BIG))
-            if ng[k]:
-                rows = path_rows[k]
-                put(("C", k), sub(A, rows, HX[k]))
-                put(("D", k), sub(A, rows, U[k]))
-                gk = g[rows.tolist()]
-                if k == 0 and e0:
-                    gk = gk + ca.mtimes(C0f, dx0)  # lg - g - C0 dx0 <= D du <= ug - g - ...
-                lo = _bound(lbg[rows], gk, -BIG)
-                # A soft row in the new slack value s = w_s + ds: C dx + D du + s >= lg + w_s.
-                for pos, c in zip(soft_pos[k], Sl[k]):
-                    lo[int(pos)] = lo[int(pos)] + w[int(c)]
-                put(("lg", k), lo)
-                put(("ug", k), _bound(ubg[rows], gk, BIG))
-            if ns[k]:
-                cl = Sl[k].tolist()
-                hss = ca.vertcat(*[H[c, c] for c in cl])
-                # 1/2 h (s - w_s)^2 + g_s (s - w_s) = 1/2 h s^2 + (g_s - h w_s) s + const.
-                put(("Zl", k), cs * hss)
-                put(("Zu", k), cs * hss)
-                put(("zl", k), cs * (grad[cl] - hss * w[cl]))
-                put(("zu", k), ca.SX.zeros(ns[k]))
-                put(("lls", k), ca.fmax(lbw_s[cl], -BIG))
-                put(("lus", k), ca.SX.zeros(ns[k]))
-        # Cost at w and the infeasibility of the linearisation point.
+            out.put(("b", k), bk + ca.mtimes(x0f[0], dx0) if (k == 0 and self.e0) else bk)
+
+    def _put_stage(self, out: "_BlockWriter", k: int, H, grad, A, cs: float, dx0, x0f,
+                   lbw_s, ubw_s) -> None:
+        """Stage k's cost blocks (Q, S, R, q, r), its boxes, its general rows (C, D, lg, ug)
+        and its soft-constraint data."""
+        ocp, e0 = self.ocp, self.e0
+        w, g, lbg, ubg = ocp.w, ocp.g, ocp.lbg, ocp.ubg
+        HX, U, Sl = self._HX, self._U, self._Sl
+        out.put(("Q", k), cs * _sub(H, HX[k], HX[k]))
+        out.put(("S", k), cs * _sub(H, U[k], HX[k]))
+        out.put(("R", k), cs * _sub(H, U[k], U[k]))
+        out.put(("q", k), cs * grad[HX[k].tolist()])
+        rk = cs * grad[U[k].tolist()]
+        out.put(("r", k), rk + ca.mtimes(x0f[1], dx0) if (k == 0 and e0) else rk)
+        if self.nbx[k]:
+            out.put(("lbx", k), -g[self._init_rows.tolist()])
+            out.put(("ubx", k), -g[self._init_rows.tolist()])
+        if self.nbu[k]:
+            iu = U[k].tolist()
+            out.put(("lbu", k), ca.fmax(lbw_s[iu] - w[iu], -BIG))
+            out.put(("ubu", k), ca.fmin(ubw_s[iu] - w[iu], BIG))
+        if self.ng[k]:
+            rows = self._path_rows[k]
+            out.put(("C", k), _sub(A, rows, HX[k]))
+            out.put(("D", k), _sub(A, rows, U[k]))
+            gk = g[rows.tolist()]
+            if k == 0 and e0:
+                gk = gk + ca.mtimes(x0f[2], dx0)  # lg - g - C0 dx0 <= D du <= ug - g - ...
+            lo = _bound(lbg[rows], gk, -BIG)
+            # A soft row in the new slack value s = w_s + ds: C dx + D du + s >= lg + w_s.
+            for pos, c in zip(self._soft_pos[k], Sl[k]):
+                lo[int(pos)] = lo[int(pos)] + w[int(c)]
+            out.put(("lg", k), lo)
+            out.put(("ug", k), _bound(ubg[rows], gk, BIG))
+        if self.ns[k]:
+            cl = Sl[k].tolist()
+            hss = ca.vertcat(*[H[c, c] for c in cl])
+            # 1/2 h (s - w_s)^2 + g_s (s - w_s) = 1/2 h s^2 + (g_s - h w_s) s + const.
+            out.put(("Zl", k), cs * hss)
+            out.put(("Zu", k), cs * hss)
+            out.put(("zl", k), cs * (grad[cl] - hss * w[cl]))
+            out.put(("zu", k), ca.SX.zeros(self.ns[k]))
+            out.put(("lls", k), ca.fmax(lbw_s[cl], -BIG))
+            out.put(("lus", k), ca.SX.zeros(self.ns[k]))
+
+    def _put_checks(self, out: "_BlockWriter") -> None:
+        """The cost at w and the infeasibility of the linearisation point."""
+        ocp = self.ocp
+        g, lbg, ubg = ocp.g, ocp.lbg, ocp.ubg
         fin_lo, fin_hi = np.isfinite(lbg), np.isfinite(ubg)
         viol = []
         if np.any(fin_lo):
             viol.append(ca.fmax(ca.DM(lbg[fin_lo]) - g[np.flatnonzero(fin_lo).tolist()], 0))
         if np.any(fin_hi):
             viol.append(ca.fmax(g[np.flatnonzero(fin_hi).tolist()] - ca.DM(ubg[fin_hi]), 0))
-        put("f", ocp.f)
-        put("infeas", ca.mmax(ca.vertcat(*viol)) if viol else ca.SX(0))
-        data = ca.vertcat(*parts)
-        blocks_fn = ca.Function("hpipm_blocks", [w, P, lbw_s, ubw_s], [data],
-                                ["w", "p", "lbw", "ubw"], ["data"])
-        self.layout = L
-        self.data = np.zeros(L.n)
-        self._i_f = L.blocks["f"][0]
-        self._i_infeas = L.blocks["infeas"][0]
+        out.put("f", ocp.f)
+        out.put("infeas", ca.mmax(ca.vertcat(*viol)) if viol else ca.SX(0))
 
-        # ---- HPIPM structures, allocated once
+    def _raw(self, n) -> int:
+        """Address of a new zeroed buffer of n bytes (kept alive by this solver)."""
+        b = C.create_string_buffer(max(int(n), 1) + 64)
+        self._keep.append(b)
+        return C.addressof(b)
+
+    def _create_hpipm(self, library, *, mode, mu0, qp_max_iter, qp_tol, dual_eq,
+                      update_fact_exit, ric_alg, ipm) -> None:
+        """HPIPM's dimension, QP, solution, option and workspace structures, allocated once,
+        and the options set."""
+        N, e0 = self.N, self.e0
         lib = self._lib = hpipm_library(library)
         self.library = library
         self._keep = []
         I = lambda v: (C.c_int * len(v))(*[int(x) for x in v])  # noqa: E731
-        self._nx_c, self._nu_c = I(nxh), I(nu)
-        self._nbx_c, self._nbu_c, self._ng_c = I(nbx), I(nbu), I(ng)
+        self._nx_c, self._nu_c = I(self.nxh), I(self.nu)
+        self._nbx_c, self._nbu_c, self._ng_c = I(self.nbx), I(self.nbu), I(self.ng)
         zeros = I([0] * (N + 1))
         self._zeros_c = zeros
-
-        def raw(n):
-            b = C.create_string_buffer(max(int(n), 1) + 64)
-            self._keep.append(b)
-            return C.addressof(b)
-
+        raw = self._raw
         self._dim = raw(lib.d_ocp_qp_dim_strsize())
         lib.d_ocp_qp_dim_create(N, self._dim, raw(lib.d_ocp_qp_dim_memsize(N)))
-        self._ns_c = I(ns)
+        self._ns_c = I(self.ns)
         if lib.acados_abi:
             lib.d_ocp_qp_dim_set_all(self._nx_c, self._nu_c, self._nbx_c, self._nbu_c, self._ng_c,
                                      self._zeros_c, self._zeros_c, self._ns_c, self._dim)
@@ -541,7 +616,11 @@ class HpipmOcpSolver:
         lib.d_ocp_qp_ipm_ws_create(self._dim, self._arg, self._ws,
                                    raw(lib.d_ocp_qp_ipm_ws_memsize(self._dim, self._arg)))
 
-        # ---- fixed pointer arrays into the data buffer
+    def _data_pointers(self) -> tuple:
+        """The arguments of ``d_ocp_qp_set_all``: fixed pointer arrays into the data buffer
+        (and the box / soft-constraint index arrays)."""
+        N, L, lib = self.N, self.layout, self._lib
+        nbx, nbu, soft_pos = self.nbx, self.nbu, self._soft_pos
         base = _ptr(self.data)
 
         def parr(field, n_stages):
@@ -565,8 +644,7 @@ class HpipmOcpSolver:
 
         null = (C.c_void_p * (N + 1))()
         self._keep.append(null)
-        pnull = C.addressof(null)
-        self._set_all_args = (
+        return (
             parr("A", N), parr("B", N), parr("b", N), parr("Q", N + 1), parr("S", N + 1),
             parr("R", N + 1), parr("q", N + 1), parr("r", N + 1),
             iarr(idxbx), parr("lbx", N + 1), parr("ubx", N + 1),
@@ -575,8 +653,12 @@ class HpipmOcpSolver:
             parr("Zl", N + 1), parr("Zu", N + 1), parr("zl", N + 1), parr("zu", N + 1),
             iarr(idxs), *(() if lib.acados_abi else (None,)), parr("lls", N + 1), parr("lus", N + 1), self._qp)
 
-        # ---- solution buffer: [u_0, x_0, u_1, x_1, ..., x_N], pi, lam_lb, lam_ub, lam_lg,
-        # lam_ug (stage by stage)
+    def _solution_layout(self) -> _Layout:
+        """The solution buffer ``sol`` ([u_0, x_0, u_1, x_1, ..., x_N], pi, lam_lb, lam_ub,
+        lam_lg, lam_ug stage by stage, then the soft slacks and their multipliers) and the
+        arguments of ``d_ocp_qp_sol_get_all`` pointing into it; returns its layout."""
+        N, nx, nu, nxh, ng, ns = self.N, self.nx, self.nu, self.nxh, self.ng, self.ns
+        nbu, nbx = self.nbu, self.nbx
         S = _Layout()
         for k in range(N + 1):
             S.add(("u", k), nu[k])
@@ -609,25 +691,27 @@ class HpipmOcpSolver:
             self._sol, sarr("u", N + 1), sarr("x", N + 1), sarr("ls", N + 1), sarr("us", N + 1),
             sarr("pi", N), sarr("lam_lb", N + 1), sarr("lam_ub", N + 1), sarr("lam_lg", N + 1),
             sarr("lam_ug", N + 1), sarr("lam_ls", N + 1), sarr("lam_us", N + 1))
+        return S
 
-        # ---- the post-processing Function: w + dw, multipliers, the QP's own violation
-        post_fn = self._post_function(S)
-        self.compiled = bool(compile)
-        if compile:
-            from .ocp import compile_cached
+    @staticmethod
+    def _compiled(blocks_fn: ca.Function, post_fn: ca.Function) -> tuple:
+        """Both Functions generated as one C file, compiled once into the cache, loaded."""
+        def generate(name):
+            cg = ca.CodeGenerator(name, {"with_header": False})
+            cg.add(blocks_fn)
+            cg.add(post_fn)
+            cg.generate()
 
-            def generate(name):
-                cg = ca.CodeGenerator(name, {"with_header": False})
-                cg.add(blocks_fn)
-                cg.add(post_fn)
-                cg.generate()
+        so = compile_cached(generate, "usvopt_hpipm_direct")
+        return ca.external("hpipm_blocks", str(so)), ca.external("hpipm_post", str(so))
 
-            so = compile_cached(generate, "usvopt_hpipm_direct")
-            blocks_fn = ca.external("hpipm_blocks", str(so))
-            post_fn = ca.external("hpipm_post", str(so))
+    def _bind_buffers(self, blocks_fn: ca.Function, post_fn: ca.Function) -> None:
+        """Bind both Functions to fixed numpy buffers: inputs w, p, lbw, ubw; the blocks write
+        into ``data``, the post step reads w, data and sol and writes w_next, lam_x, lam_g,
+        [viol, probe]."""
+        ocp = self.ocp
+        n_w, n_g = ocp.n_w, ocp.n_g
         self.blocks_fn, self.post_fn = blocks_fn, post_fn
-        # Inputs w, p, lbw, ubw; the blocks write into self.data, the post step reads w,
-        # data and sol and writes w_next, lam_x, lam_g, [viol, probe].
         self._in = [np.zeros(n_w), np.zeros(ocp.n_p), np.zeros(n_w), np.zeros(n_w)]
         self._buf, self._eval = blocks_fn.buffer()
         for i, a in enumerate(self._in):
@@ -640,14 +724,6 @@ class HpipmOcpSolver:
             self._pbuf.set_arg(i, memoryview(a))
         for i, a in enumerate((self.w_next, self.lam_x, self.lam_g, self._checks)):
             self._pbuf.set_res(i, memoryview(a))
-
-        self._mask_key = None
-        self.status = -1
-        self.iterations = 0
-        self.qp_viol = np.nan
-        self._status_c, self._iter_c = C.c_int(0), C.c_int(0)
-        self._status_ref, self._iter_ref = C.byref(self._status_c), C.byref(self._iter_c)
-        self._x_state = np.concatenate(X)
 
     # ------------------------------------------------------------------ helpers
     def _post_function(self, S: _Layout) -> ca.Function:
