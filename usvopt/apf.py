@@ -103,6 +103,7 @@ from ._validation import check_choice, check_int, check_range
 from .angles import wrap
 from .fastcall import FastFunction
 from .obstacles import ObstacleSnapshot
+from .scenarios import USV_RADIUS
 
 __all__ = [
     "APFParams", "APFLayer", "APFOutput", "potential_expr", "assessment_expr", "MODE_OFF",
@@ -163,7 +164,7 @@ class APFParams:
     v_dynamic : float
         Measured speed from which an obstacle is treated as moving (U_rep,dynamic) [m/s].
     usv_radius : float
-        Radius of the disc bounding the USV [m].
+        Radius of the disc bounding the USV [m]; default :data:`usvopt.scenarios.USV_RADIUS`.
     inflation : float
         Every obstacle is grown by this much [m] before the clearance rho is measured
         (obstacle inflation): rho = 0 is the boundary the layer keeps out of, e.g. the
@@ -215,7 +216,7 @@ class APFParams:
     horizon: float = 15.0
     threat_distance: float = 2.0
     v_dynamic: float = 0.02
-    usv_radius: float = 0.65
+    usv_radius: float = USV_RADIUS
     inflation: float = 0.5
     starboard_bias: float = 0.0
     look_ahead: float = 6.0

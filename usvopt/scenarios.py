@@ -49,8 +49,20 @@ from .reference import (
 __all__ = [
     "Scenario", "FleetScenario", "Escort", "Trial", "InitialError", "PlantUncertainty",
     "ObstacleLayout", "make", "ids", "trial_seed", "course_point", "crossing", "barrier",
-    "USV_RADIUS", "D_SAFE",
+    "USV_RADIUS", "V1_USV_RADIUS", "D_SAFE",
 ]
+
+
+#: Radius of the disc bounding CyberShip II's hull [m], the one owner of this constant (the
+#: sports-boundary scenes and :class:`usvopt.apf.APFParams` use it). The hull is 1.255 m x
+#: 0.29 m; the disc about the body origin CO that bounds it has radius
+#: hypot(1.255 / 2, 0.29 / 2) = 0.644 m, rounded up (usvopt/README.md, "Scenarios").
+USV_RADIUS = 0.65
+#: The :class:`Scenario` default radius [m], with which the obstacle-free ``wave-v1`` and
+#: ``complex-v1`` are defined: a first estimate that does not cover the hull (use
+#: :data:`USV_RADIUS` for any scene with obstacles). Kept because it enters those scenarios'
+#: fingerprints and so the keys of their committed records; without obstacles it enters no metric.
+V1_USV_RADIUS = 0.35
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -276,7 +288,8 @@ class Scenario:
     d_safe : float
         Safety distance on the clearance (centre distance minus both radii) [m].
     usv_radius : float
-        Radius of the disc that bounds the USV [m].
+        Radius of the disc that bounds the USV [m]; the default is :data:`V1_USV_RADIUS`,
+        scenes with obstacles use :data:`USV_RADIUS`.
     settling_band : float
         Position-error band of the practical settling time T_s [m].
     divergence_limit : float
@@ -299,7 +312,7 @@ class Scenario:
     uncertainty: PlantUncertainty | None = None
     obstacles: ObstacleLayout | None = None
     d_safe: float = 0.5
-    usv_radius: float = 0.35
+    usv_radius: float = V1_USV_RADIUS
     settling_band: float = 0.1
     divergence_limit: float = 20.0
     n_sub: int = 1
@@ -516,11 +529,8 @@ def _transit(course: Reference, t_meet: float, *, offset: float, speed: float, l
                           t_start=max(0.0, t_meet - length / speed), kind=kind)
 
 
-#: Physical sizes of the sports-boundary scenes (CyberShip II scale, see README).
-#: CyberShip II is 1.255 m x 0.29 m; the disc bounding its hull about the origin CO has radius
-#: hypot(1.255 / 2, 0.29 / 2) = 0.644 m, rounded up.
-USV_RADIUS = 0.65
-#: Safety distance on the clearance between the bounding discs [m] (0.4 hull lengths).
+#: Safety distance of the sports-boundary scenes on the clearance between the bounding discs
+#: [m] (0.4 hull lengths; usvopt/README.md, "Scenarios").
 D_SAFE = 0.5
 
 
@@ -528,7 +538,7 @@ def _sports_boundary_v1() -> Scenario:
     course = BoundaryCourse(a=6.5, b=4.0, n=4, speed=0.3)
     # Encounters, in the order the USV meets them (reference time [s]); see README, "The
     # sports-boundary scene". Nominal clearances are those of the unperturbed reference path
-    # (bounding discs, USV radius 0.65 m), before the sampler's jitter.
+    # (bounding discs, radius USV_RADIUS), before the sampler's jitter.
     static = [
         # Course buoy on the north side, 1.0 m outside the line (the first encounter, late
         # enough that the settling time is measured before the layer first activates).
@@ -669,7 +679,7 @@ def _sports_boundary_2usv_v1() -> Scenario:
     outer = base.reference
     # USV2 patrols an inner lane 1.5 m inside the course, clockwise (against USV1), so the two
     # pass each other port to port about every 52 s; nominal centre distance when abeam is the
-    # lane spacing, i.e. clearance 1.5 - 2 x 0.65 = 0.2 m < d_safe: each must give way a little.
+    # lane spacing, i.e. clearance 1.5 m - 2 USV_RADIUS < d_safe: each must give way a little.
     lane = 1.5
     inner = BoundaryCourse(a=outer.a - lane, b=outer.b - lane, n=outer.n, speed=outer.speed)
     # First meeting at t = 40 s (the article's Fig. 10): USV2 is then at the inner-lane point
