@@ -3,7 +3,7 @@
 ``controllers.make(name, model, dt, **params)`` builds a registered controller by its stable
 name, or a user's plug-in given as ``"module:Class"``. The registry maps names to
 ``"module:Class"`` strings and imports lazily, so a sliding-mode run never imports the NLP
-stack. ``controllers.check_controller`` is the conformance check.
+stack. ``controllers.check_controller`` runs the conformance checks of :mod:`controllers.checks`.
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ def make(name: str, model, dt: float, **params):
 
 
 def check_controller(controller, **kwargs):
-    """Conformance check; see :func:`controllers.base.check_controller`."""
-    from .base import check_controller as _check
+    """Conformance check; see :func:`controllers.checks.check_controller`."""
+    from .checks import check_controller as _check
 
     return _check(controller, **kwargs)

@@ -1,4 +1,4 @@
-"""Controller base class, parameter helpers and the conformance check.
+"""Controller base class and parameter helpers; re-exports the conformance check.
 
 The contract itself (:class:`~usvopt.interface.Observation`, :class:`~usvopt.interface.Command`,
 the :class:`~usvopt.interface.Controller` protocol) lives in :mod:`usvopt.interface`, because the
@@ -6,9 +6,9 @@ simulator needs it and the library does not import this package. Here:
 
 * :class:`BaseController` - optional convenience: validated frozen ``Params``, ``dt``,
   ``period_steps``, ``get_params``.
-* :func:`check_controller` - the conformance check (as gymnasium's ``check_env`` and
-  scikit-learn's ``check_estimator``) that the tests run over every registered controller and
-  that third parties can run on their own class.
+* :func:`check_controller` and :class:`ConformanceError`, re-exported from
+  :mod:`controllers.checks`, where the conformance check lives as named ``check_*`` functions
+  (as Gymnasium's ``check_env`` and scikit-learn's ``check_estimator``).
 """
 
 from __future__ import annotations
@@ -17,11 +17,11 @@ import dataclasses
 import json
 from typing import Any
 
-import numpy as np
-
 from usvopt._validation import check_int, check_range
 from usvopt.interface import Command, Controller, Observation
 from usvopt.model import VesselModel
+
+from .checks import ConformanceError, check_controller
 
 __all__ = [
     "BaseController", "ConformanceError", "check_controller", "build_params", "Command",
@@ -94,100 +94,3 @@ class BaseController:
 
     def step(self, obs: Observation) -> Command:  # pragma: no cover - abstract
         raise NotImplementedError
-
-
-class ConformanceError(AssertionError):
-    """A controller breaks the contract; the message says which rule and how."""
-
-
-def _fail(name: str, msg: str):
-    raise ConformanceError(f"{name}: {msg}")
-
-
-def check_controller(controller, *, params: dict | None = None, model: VesselModel | None = None,
-                     scenario=None, duration: float = 3.0, atol: float = 0.0) -> dict:
-    """Check a controller class (or registered name / ``module:Class``) against the contract.
-
-    Checks: construction from ``(model, dt, **params)``; ``period_steps`` a positive int;
-    ``reset``/``step`` present; a closed-loop run completes with finite (3,) tau and scalar
-    telemetry; a second run with the same seed is identical (``reset`` clears all state);
-    ``get_params()`` (if provided) is JSON-able and unchanged by a run; a fresh instance rebuilt
-    from the reported parameters reproduces the run.
-
-    Parameters
-    ----------
-    controller : str or type
-    params : dict, optional
-    model : VesselModel, optional
-        Nominal Set B model when None.
-    scenario : Scenario, optional
-        ``sports-boundary-v1`` shortened to ``duration`` seconds when None.
-    duration : float
-        [s].
-    atol : float
-        Tolerance of the reproducibility checks on tau [N]; 0 demands bit-identical runs.
-
-    Returns
-    -------
-    dict
-        Summary: name, period_steps, steps run, mean per-call time [ms].
-
-    Raises
-    ------
-    ConformanceError
-    """
-    from usvopt import scenarios
-    from usvopt.simulate import simulate
-
-    from . import resolve
-
-    cls = resolve(controller) if isinstance(controller, str) else controller
-    name = getattr(cls, "__qualname__", str(controller))
-    params = dict(params or {})
-    model = model or VesselModel()
-    if scenario is None:
-        scenario = scenarios.make("sports-boundary-v1", duration=duration)
-    try:
-        ctrl = cls(model, scenario.dt, **params)
-    except Exception as exc:  # noqa: BLE001
-        _fail(name, f"cannot be built as Cls(model, dt, **params): {type(exc).__name__}: {exc}")
-    ps = getattr(ctrl, "period_steps", None)
-    if isinstance(ps, bool) or not isinstance(ps, (int, np.integer)) or ps < 1:
-        _fail(name, f"period_steps must be a positive int; got {ps!r}")
-    for meth in ("reset", "step"):
-        if not callable(getattr(ctrl, meth, None)):
-            _fail(name, f"has no {meth}() method")
-    if not isinstance(ctrl, Controller):
-        _fail(name, "does not satisfy usvopt.interface.Controller")
-
-    p_before = None
-    if callable(getattr(ctrl, "get_params", None)):
-        p_before = ctrl.get_params()
-        try:
-            json.dumps(p_before)
-        except TypeError as exc:
-            _fail(name, f"get_params() is not JSON-able: {exc}")
-
-    r1 = simulate(scenario, ctrl, seed=123, index=0)
-    if not r1.ok:
-        _fail(name, f"closed-loop run failed: {r1.status}")
-    for key, val in r1.telemetry.items():
-        if not isinstance(key, str) or val.shape != r1.t_ctrl.shape:
-            _fail(name, f"telemetry {key!r} is not a scalar per step")
-    r2 = simulate(scenario, ctrl, seed=123, index=0)
-    if not np.allclose(r1.tau_cmd, r2.tau_cmd, rtol=0.0, atol=atol):
-        diff = float(np.max(np.abs(r1.tau_cmd - r2.tau_cmd)))
-        _fail(name, f"two runs with the same seed differ (max |d tau| = {diff:.3g}); "
-                    "reset() must clear every internal state")
-    if p_before is not None:
-        p_after = ctrl.get_params()
-        if p_after != p_before:
-            _fail(name, f"a run changed get_params(): {p_before} -> {p_after}")
-        rebuilt = cls(model, scenario.dt, **p_before)
-        r3 = simulate(scenario, rebuilt, seed=123, index=0)
-        if not np.allclose(r1.tau_cmd, r3.tau_cmd, rtol=0.0, atol=atol):
-            _fail(name, "an instance rebuilt from get_params() behaves differently")
-    return {
-        "name": name, "period_steps": int(ps), "steps": int(len(r1.t_ctrl)),
-        "compute_ms_mean": float(np.mean(r1.compute_time) * 1e3),
-    }

@@ -7,7 +7,8 @@ import pytest
 
 import controllers
 from controllers.apf_wrap import APFWrapper
-from controllers.base import BaseController, check_controller
+from controllers.base import BaseController
+from controllers.checks import check_controller
 from usvopt import metrics, scenarios
 from usvopt.apf import APFParams
 from usvopt.interface import Command

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from controllers import ocp as O
-from controllers.base import check_controller
+from controllers.checks import check_controller
 from controllers.nmpc import NMPC, NMPCRTI
 from usvopt import metrics, scenarios
 from usvopt.model import VesselModel
