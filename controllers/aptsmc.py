@@ -1,4 +1,4 @@
-"""Adaptive predefined-time sliding-mode control, APTSMC (article Section 3.1; DESIGN.md sec. 4).
+"""Adaptive predefined-time sliding-mode control, APTSMC (article Sec. 3.1; usvopt/README.md §4).
 
 Elementwise on the three error channels [x, y, psi]:
 

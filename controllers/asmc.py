@@ -1,4 +1,4 @@
-"""Adaptive sliding-mode control, ASMC: the article's primary baseline (DESIGN.md sec. 4).
+"""Adaptive sliding-mode control, ASMC: the article's primary baseline (usvopt/README.md §4).
 
 The article gives no equations for its ASMC; this is the standard linear-surface form with an
 adaptive switching gain, in the same error coordinates as APTSMC, elementwise:

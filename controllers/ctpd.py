@@ -1,7 +1,7 @@
 """Computed-torque PD on the error dynamics: the first registered controller.
 
 a = -K_p x1 - K_d x2 with K_p = diag(omega_n^2), K_d = diag(2 zeta omega_n), realised by the
-shared map tau = G_e^-1 (a - f_e) (DESIGN.md section 3). With a perfect model and no
+shared map tau = G_e^-1 (a - f_e) (usvopt/README.md §2). With a perfect model and no
 disturbance each error channel obeys e_ddot + 2 zeta omega_n e_dot + omega_n^2 e = 0.
 
 References

@@ -1,7 +1,7 @@
 """Fractional-order sliding-mode control, FSMC, with a Grunwald-Letnikov short memory.
 
 The article names FSMC as a baseline without equations; this is the standard fractional
-PI^lambda-type surface (DESIGN.md sec. 4), elementwise on the error channels, 0 < alpha < 1:
+PI^lambda-type surface (usvopt/README.md §4), elementwise on the error channels, 0 < alpha < 1:
 
     s   = x2 + l1 x1 + l2 D^(alpha-1) x1
     a   = -l1 x2 - l2 D^alpha x1 - k s - K_hat sgn(s)

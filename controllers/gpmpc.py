@@ -128,8 +128,8 @@ class GPMPCParams(MPCParams):
         nominal base step + GP m times (the transition the GP learned, exact for it); ``True``
         evaluates the GP once at the stage's start and holds it over the stage as an extra
         force (:func:`controllers.ocp.with_residual`), one RK4 step per stage as in ``nmpc``
-        (default: half the time per step of ``False`` at the same closed-loop tracking on
-        GP_VALID_SEED trials; the stage's residual changes little over 0.3 s).
+        (default: the same closed-loop tracking at a fraction of ``False``'s time per step, the
+        stage's residual changing little over 0.3 s; results/gpmpc/README.md).
     relevance_tol : float
         Features whose ARD length scale makes the kernel vary by less than this fraction
         over the training data are frozen in the OCP's copy of the GP mean

@@ -1,4 +1,4 @@
-"""Nonsingular fast terminal sliding-mode control, NFTSMC (Yang & Yang 2011; DESIGN.md sec. 4).
+"""Nonsingular fast terminal sliding-mode control, NFTSMC (Yang & Yang 2011; usvopt/README.md §4).
 
 The article names NFTSMC as a baseline without equations; this is Yang & Yang's nonsingular
 fast terminal surface with a fast reaching law, in the shared error coordinates, elementwise,

@@ -19,9 +19,9 @@ plant's limits. They differ only in the solver:
 
 Why a 6 s horizon: at the course's 0.3 m/s the clearance discs (1.25-1.9 m between centres)
 must be seen early enough to side-step, and CyberShip II, with 1.5 N of sway force, needs
-about 5-6 s to move 0.5-1 m sideways. On TUNE_SEED trials of sports-boundary-v1 a 2 s horizon
-lost the course behind obstacles (e_rms 1.7 m on trial 0), 4 s gave e_rms 0.40 m, 6 s 0.33 m,
-8 s 0.32 m (4 trials each); the stages are 0.3 s so that N stays 20.
+several seconds to move a metre sideways. On TUNE_SEED trials of sports-boundary-v1 a 2 s
+horizon lost the course behind obstacles and 6 s was the shortest that kept it (the horizon
+study: results/nmpc_horizon/README.md); the stages are 0.3 s so that N stays 20.
 
 Neither uses the APF layer: obstacles enter as constraints.
 

@@ -1,7 +1,7 @@
 """What the sliding-mode family (APTSMC, ASMC, NFTSMC, FSMC) shares.
 
 Every law here is written as a virtual acceleration ``a(x1, x2, K_hat, ...)`` on the error
-dynamics x1_dot = x2, x2_dot = f_e + G_e tau + d (DESIGN.md sections 3-4), elementwise over the
+dynamics x1_dot = x2, x2_dot = f_e + G_e tau + d (usvopt/README.md §2, §4), elementwise over the
 three channels [x, y, psi], and realised by the one shared map
 ``tau = G_e^-1 (a - f_e)`` of :class:`usvopt.errordyn.ErrorDynamics`. :class:`SMCController`
 builds, once per instance:
@@ -47,8 +47,8 @@ Practical options, shared by the four controllers (all fields of :class:`SMCOpti
     delta), below which s decays at least exponentially. 0 disables it (the bare form). No
     effect on ASMC and FSMC, whose reaching laws are linear.
 
-The bare form of the article (or of DESIGN.md's baselines) is ``boundary="none",
-adapt_deadzone=0, adapt_leakage=0, adapt_freeze=False, K_max=None, delta=0``; :data:`BARE`
+The bare form of the article (or of the baselines' standard forms, usvopt/README.md §4) is
+``boundary="none", adapt_deadzone=0, adapt_leakage=0, adapt_freeze=False, K_max=None, delta=0``; :data:`BARE`
 holds it.
 
 References

@@ -16,7 +16,7 @@ def wrap(a):
     Works on floats and NumPy arrays (exact, -pi maps to pi) and on CasADi SX/MX/DM
     (as ``atan2(sin a, cos a)``, which is smooth, so AD through it is exact away from the cut).
     """
-    if isinstance(a, float):  # the per-step scalar path, ~20x cheaper than NumPy's
+    if isinstance(a, float):  # the per-step scalar path: math on a float, no NumPy call overhead
         r = math.remainder(a, 2.0 * math.pi)
         return math.pi if r == -math.pi else r
     if isinstance(a, (ca.SX, ca.MX, ca.DM)):

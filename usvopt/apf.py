@@ -4,7 +4,7 @@ A reactive layer in front of any tracking controller: it corrects the reference 
 tracks, eta_d,corr = eta_d + [delta; psi_off], and returns the corrected reference with
 continuous first and second derivatives (the sliding-mode laws need eta_d_ddot).
 
-Potentials (DESIGN.md section 5; CasADi SX expressions, forces by AD)
+Potentials (usvopt/README.md §5; CasADi SX expressions, forces by AD)
 ---------------------------------------------------------------------
 With q the evaluation point and v its velocity (by default the corrected reference point
 p_d + delta and its velocity; ``evaluate_at = "usv"``: the USV's measured position and
@@ -29,8 +29,8 @@ counts as moving when its measured speed is at least ``v_dynamic``. Units: U [m^
 k_a [-], k_r and k_rd [m^4]; the velocity command is P F / tau_APF [m/s]. Additions of ours,
 each a parameter that switches off: the look-ahead T_la (``look_ahead``, 0 = off: the relative
 position T_la seconds ahead, at constant relative velocity, enters the repulsion; it is what
-lets this sluggish vessel start in time, see README); the anisotropic mobility P = I -
-(1 - g) t t^T (``along_track_gain`` g, 1 = off; t the nominal path direction: braking along a
+lets this sluggish vessel start in time, results/figures/README_apf.md); the anisotropic
+mobility P = I - (1 - g) t t^T (``along_track_gain`` g, 1 = off; t the nominal path direction: braking along a
 time-parametrised patrol is a lag to be made up later, so the layer prefers stepping aside;
 P is positive definite, so the correction still descends U); and the ``starboard_bias`` (0 =
 off: a virtual disc grown to the port side, COLREG-style passing; off by default, it did not

@@ -1,4 +1,4 @@
-"""Tracking-error dynamics of the vessel (DESIGN.md section 3; article eq. 5-7).
+"""Tracking-error dynamics of the vessel (usvopt/README.md §2; article eq. 5-7).
 
 With e = eta - eta_d (heading component wrapped to (-pi, pi]), x1 = e and x2 = e_dot:
 
@@ -79,7 +79,7 @@ class ErrorDynamics:
         return x1, x2
 
     def fe_expr(self, x, eta_d_ddot):
-        """f_e = R_dot nu - R M^-1 (C nu + D nu) - eta_d_ddot (DESIGN.md eq. 3)."""
+        """f_e = R_dot nu - R M^-1 (C nu + D nu) - eta_d_ddot (usvopt/README.md §2)."""
         m = self.model
         psi, nu = x[2], x[3:6]
         R = m.R_expr(psi)

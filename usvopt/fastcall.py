@@ -1,8 +1,9 @@
 """Low-overhead evaluation of CasADi Functions from NumPy.
 
-An ordinary ``Function.__call__`` from Python costs about 20 us (argument conversion, DM
-allocation); a :class:`FastFunction` evaluates through CasADi's ``FunctionBuffer`` into
-preallocated NumPy arrays in well under 1 us of glue. Control laws called at 100 Hz and the
+An ordinary ``Function.__call__`` from Python spends most of a small Function's time on
+argument conversion and DM allocation; a :class:`FastFunction` evaluates through CasADi's
+``FunctionBuffer`` into preallocated NumPy arrays, with almost no glue (the per-step costs are
+measured in results/smc_timing/README.md and results/sim_overhead/README.md). Control laws called at 100 Hz and the
 plant step use it.
 """
 

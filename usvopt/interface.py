@@ -1,4 +1,4 @@
-"""The controller contract (DESIGN.md section 6): what a controller sees and returns.
+"""The controller contract (usvopt/README.md §3): what a controller sees and returns.
 
 A controller is any object with
 

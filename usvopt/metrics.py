@@ -1,4 +1,4 @@
-"""Table 5 metrics, each defined once (DESIGN.md section 7).
+"""Table 5 metrics, each defined once (usvopt/README.md §6).
 
 Per trial, with e(t) the Euclidean position error to the nominal (uncorrected) reference:
 

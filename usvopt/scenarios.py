@@ -1,4 +1,4 @@
-"""Versioned scenarios and their Monte Carlo sampler (DESIGN.md section 8).
+"""Versioned scenarios and their Monte Carlo sampler (usvopt/README.md §7, §8).
 
 A :class:`Scenario` is a frozen definition: reference, disturbance, sensor noise, actuator
 saturation, initial-error distribution, plant uncertainty, obstacle layout, safety distance and
@@ -17,7 +17,7 @@ Registered ids
     The Table 5 boundary patrol: a buoy-marked closed course 13 x 8 m at 0.3 m/s, JONSWAP
     waves, Gauss-Markov bias, ocean current, sensor noise, perturbed plant; course buoys, a
     floating barrier and a temporary marker near and on the course, two instructor boats
-    crossing it and a support vessel coming up it (README, "The sports-boundary scene").
+    crossing it and a support vessel coming up it (usvopt/README.md §7).
 ``sports-boundary-2usv-v1``
     The same scene with a second USV patrolling an inner lane the other way round
     (:class:`FleetScenario`; run with :func:`usvopt.fleet.simulate_fleet`).
@@ -536,8 +536,8 @@ D_SAFE = 0.5
 
 def _sports_boundary_v1() -> Scenario:
     course = BoundaryCourse(a=6.5, b=4.0, n=4, speed=0.3)
-    # Encounters, in the order the USV meets them (reference time [s]); see README, "The
-    # sports-boundary scene". Nominal clearances are those of the unperturbed reference path
+    # Encounters, in the order the USV meets them (reference time [s]); see usvopt/README.md §7,
+    # "The sports-boundary scene". Nominal clearances are those of the unperturbed reference path
     # (bounding discs, radius USV_RADIUS), before the sampler's jitter.
     static = [
         # Course buoy on the north side, 1.0 m outside the line (the first encounter, late

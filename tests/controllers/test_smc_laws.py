@@ -1,4 +1,4 @@
-"""The sliding-mode family's laws against independent NumPy transcriptions of DESIGN.md sec. 4,
+"""The sliding-mode family's laws against independent NumPy transcriptions of usvopt/README.md §4,
 zeta_dot by AD against finite differences, the GL memory, the adaptation options, parameters."""
 
 import math
@@ -38,7 +38,7 @@ def sigp_c1(x, p, delta):
     return np.where(np.abs(x) > delta, sigp(x, p), r1 * x + r2 * x * np.abs(x))
 
 
-# ---------------------------------------------------------------- NumPy transcriptions (DESIGN.md)
+# ---------------------------------------------------------------- NumPy transcriptions (usvopt/README.md §4)
 def np_aptsmc(x1, x2, K, p):
     T1, T2, k1, k2, a1, a2, b1, b2, sg = (p[n] for n in ("T1", "T2", "k1", "k2", "a1", "a2", "b1", "b2", "sigma"))
     c1 = math.pi / (2 * k1 * T1 * math.sqrt(a1 * b1))
@@ -306,7 +306,7 @@ def test_F_and_its_slope_continuous_at_sigma():
 def test_default_sigma_below_the_sampling_chatter_limit():
     p = APTSMC(MODEL, DT).params
     assert inner_slope(T1=p.T1, k1=p.k1, a1=p.a1, b1=p.b1, sigma=p.sigma) * DT < 2.0
-    assert inner_slope(sigma=1e-3) == pytest.approx(95.3, abs=0.1)   # DESIGN.md's "about 100"
+    assert inner_slope(sigma=1e-3) == pytest.approx(95.3, abs=0.1)   # usvopt/README.md §4: the inner slope bounds sigma
 
 
 # ---------------------------------------------------------------- Grunwald-Letnikov memory
