@@ -21,7 +21,7 @@ Why a 6 s horizon: at the course's 0.3 m/s the clearance discs (1.25-1.9 m betwe
 must be seen early enough to side-step, and CyberShip II, with 1.5 N of sway force, needs
 several seconds to move a metre sideways. On TUNE_SEED trials of sports-boundary-v1 a 2 s
 horizon lost the course behind obstacles and 6 s was the shortest that kept it (the horizon
-study: results/nmpc_horizon/README.md); the stages are 0.3 s so that N stays 20.
+study: results/nmpc_design/README.md); the stages are 0.3 s so that N stays 20.
 
 Neither uses the APF layer: obstacles enter as constraints.
 
