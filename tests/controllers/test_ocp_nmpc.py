@@ -19,7 +19,7 @@ from usvopt.scenarios import ObstacleLayout
 from usvopt.simulate import simulate
 
 MODEL = VesselModel()
-README = Path(__file__).resolve().parents[2] / "README.md"
+README = Path(__file__).resolve().parents[2] / "controllers" / "README.md"  # the optimal plug-in
 
 
 def straight(duration, obstacles=None):
@@ -344,7 +344,7 @@ def test_sports_boundary_marker_encounter_keeps_clearance_and_course():
 def _readme_example() -> str:
     text = README.read_text()
     m = re.search(r"<!-- plug-in-optimal-example -->\s*```python\n(.*?)```", text, re.S)
-    assert m, "README lost its plug-in optimal-controller example"
+    assert m, "controllers/README.md lost its plug-in optimal-controller example"
     return m.group(1)
 
 
