@@ -14,8 +14,8 @@ one pytest case per (controller, check)::
         check(spec)
 
 The checks of one :class:`ControllerSpec` share its instance and its closed-loop runs (built
-lazily, once), so running all of them costs what the single check of before did: one
-construction and three short runs (two with one instance, one with a rebuilt instance).
+lazily, once), so running all of them costs one construction and three short runs (two with
+one instance, one with an instance rebuilt from ``get_params()``).
 """
 
 from __future__ import annotations
