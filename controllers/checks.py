@@ -128,8 +128,9 @@ class ControllerSpec:
         """The instance built from ``(model, dt, **params)`` (checks its construction)."""
         def build():
             self._setup()
+            cls = self.cls   # an unknown name raises ValueError here, not a ConformanceError
             try:
-                ctrl = self.cls(self.model, self.scenario.dt, **self.params)
+                ctrl = cls(self.model, self.scenario.dt, **self.params)
             except Exception as exc:  # noqa: BLE001 - any failure is a contract failure here
                 self.fail(f"cannot be built as Cls(model, dt, **params): {type(exc).__name__}: {exc}")
             # the parameters as reported before any run, for check_params_unchanged_by_run
