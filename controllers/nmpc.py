@@ -19,9 +19,9 @@ plant's limits. They differ only in the solver:
 
 Why a 6 s horizon: at the course's 0.3 m/s the clearance discs (1.25-1.9 m between centres)
 must be seen early enough to side-step, and CyberShip II, with 1.5 N of sway force, needs
-several seconds to move sideways by a disc's size. On TUNE_SEED trials of sports-boundary-v1 a
-2 s horizon lost the course behind obstacles, 4 s tracked worse than 6 s, and 8 s no better
-than 6 s; the stages are 0.3 s so that N stays 20.
+several seconds to move a metre sideways. On TUNE_SEED trials of sports-boundary-v1 a 2 s
+horizon lost the course behind obstacles and 6 s was the shortest that kept it (the horizon
+study: results/nmpc_design/README.md); the stages are 0.3 s so that N stays 20.
 
 Neither uses the APF layer: obstacles enter as constraints.
 

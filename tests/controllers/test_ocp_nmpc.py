@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from controllers import ocp as O
-from controllers.base import check_controller
+from controllers.checks import check_controller
 from controllers.nmpc import NMPC, NMPCRTI
 from usvopt import metrics, scenarios
 from usvopt.model import VesselModel
@@ -19,7 +19,7 @@ from usvopt.scenarios import ObstacleLayout
 from usvopt.simulate import simulate
 
 MODEL = VesselModel()
-README = Path(__file__).resolve().parents[2] / "README.md"
+README = Path(__file__).resolve().parents[2] / "controllers" / "README.md"  # the optimal plug-in
 
 
 def straight(duration, obstacles=None):
@@ -366,7 +366,7 @@ def test_sports_boundary_marker_encounter_keeps_clearance_and_course():
 def _readme_example() -> str:
     text = README.read_text()
     m = re.search(r"<!-- plug-in-optimal-example -->\s*```python\n(.*?)```", text, re.S)
-    assert m, "README lost its plug-in optimal-controller example"
+    assert m, "controllers/README.md lost its plug-in optimal-controller example"
     return m.group(1)
 
 
