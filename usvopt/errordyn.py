@@ -47,22 +47,25 @@ class ErrorDynamics:
 
     def __init__(self, model: VesselModel):
         self.model = model
-        self.x = ca.SX.sym("x", 6)
-        self.eta_d = ca.SX.sym("eta_d", 3)
-        self.eta_d_dot = ca.SX.sym("eta_d_dot", 3)
-        self.eta_d_ddot = ca.SX.sym("eta_d_ddot", 3)
-        self.a = ca.SX.sym("a", 3)
+        # A named-parameter model (usvopt.model, symbolic="SX"/"MX") adds its p as a last input.
+        S = ca.MX if isinstance(model.p, ca.MX) else ca.SX
+        self.x = S.sym("x", 6)
+        self.eta_d = S.sym("eta_d", 3)
+        self.eta_d_dot = S.sym("eta_d_dot", 3)
+        self.eta_d_ddot = S.sym("eta_d_ddot", 3)
+        self.a = S.sym("a", 3)
         self.x1, self.x2 = self.error_exprs(self.x, self.eta_d, self.eta_d_dot)
         self.f_e = self.fe_expr(self.x, self.eta_d_ddot)
         self.G_e = self.Ge_expr(self.x)
         self.tau_of_a = self.tau_expr(self.x, self.eta_d_ddot, self.a)
 
-        ins = [self.x, self.eta_d, self.eta_d_dot, self.eta_d_ddot]
-        self.errors = ca.Function("errors", ins, [self.x1, self.x2], self.IN_NAMES, ["x1", "x2"])
-        self.fe = ca.Function("f_e", ins, [self.f_e], self.IN_NAMES, ["f_e"])
-        self.Ge = ca.Function("G_e", ins, [self.G_e], self.IN_NAMES, ["G_e"])
+        ins = [self.x, self.eta_d, self.eta_d_dot, self.eta_d_ddot, *model.param_inputs]
+        names = self.IN_NAMES + list(model.param_input_names)
+        self.errors = ca.Function("errors", ins, [self.x1, self.x2], names, ["x1", "x2"])
+        self.fe = ca.Function("f_e", ins, [self.f_e], names, ["f_e"])
+        self.Ge = ca.Function("G_e", ins, [self.G_e], names, ["G_e"])
         self.tau_from_accel = ca.Function(
-            "tau_from_accel", ins + [self.a], [self.tau_of_a], self.IN_NAMES + ["a"], ["tau"]
+            "tau_from_accel", ins + [self.a], [self.tau_of_a], names + ["a"], ["tau"]
         )
 
     @property
@@ -85,11 +88,11 @@ class ErrorDynamics:
         R = m.R_expr(psi)
         R_dot = x[5] * ca.mtimes(R, S_MATRIX)
         drag = ca.mtimes(m.C_expr(nu), nu) + ca.mtimes(m.D_expr(nu), nu)
-        return ca.mtimes(R_dot, nu) - ca.mtimes(R, ca.mtimes(ca.DM(m.Minv_num), drag)) - eta_d_ddot
+        return ca.mtimes(R_dot, nu) - ca.mtimes(R, ca.mtimes(m.Minv_mat, drag)) - eta_d_ddot
 
     def Ge_expr(self, x):
         """G_e = R(psi) M^-1."""
-        return ca.mtimes(self.model.R_expr(x[2]), ca.DM(self.model.Minv_num))
+        return ca.mtimes(self.model.R_expr(x[2]), self.model.Minv_mat)
 
     def tau_expr(self, x, eta_d_ddot, a):
         """tau = C nu + D nu + M R^T (eta_d_ddot - R_dot nu + a), so that x2_dot = a + d."""
@@ -98,4 +101,4 @@ class ErrorDynamics:
         R = m.R_expr(psi)
         R_dot = x[5] * ca.mtimes(R, S_MATRIX)
         drag = ca.mtimes(m.C_expr(nu), nu) + ca.mtimes(m.D_expr(nu), nu)
-        return drag + ca.mtimes(ca.DM(m.M_num), ca.mtimes(R.T, eta_d_ddot - ca.mtimes(R_dot, nu) + a))
+        return drag + ca.mtimes(m.M_mat, ca.mtimes(R.T, eta_d_ddot - ca.mtimes(R_dot, nu) + a))

@@ -9,6 +9,21 @@ State ``x = [x, y, psi, u, v, r]`` (NED position [m], heading [rad], body veloci
 (Fossen 2021, eq. 6.3 and 10.1). With no current ``nu_r = nu`` and this is the model of the
 article's eq. (3).
 
+Named parameters
+----------------
+Every expression is written once, as a function of the named coefficients of
+:data:`usvopt.params.PARAM_NAMES` (m, Iz, xg, X_udot, ..., N_rr): the builders below read them
+from a view of the parameter vector p. ``VesselModel(params)`` hands the builders the values of a
+:class:`~usvopt.params.VesselParams` (the numeric model that the simulator, the controllers and
+the OCPs use: the constants are folded when the graph is built, by the same IEEE operations in
+the same order as evaluating the symbolic graph at those values);
+``VesselModel(params, symbolic="SX")`` hands them the symbols of :func:`parameter_symbols`, and
+every Function takes p as a last input ``"p"`` (``model.p_values`` the nominal values). The one
+place where the two differ is M^-1: the numeric model inverts the evaluated M (LAPACK, as it
+always has: the committed closed loops depend on its last bits), the symbolic one uses the
+closed-form inverse of M's block structure; they agree to rounding
+(``tests/usvopt/test_inspect.py`` bounds the difference).
+
 References
 ----------
 Fossen, *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed., 2021,
@@ -23,9 +38,9 @@ import casadi as ca
 import numpy as np
 
 from ._validation import check_int, check_range
-from .params import VesselParams
+from .params import PARAM_NAMES, VesselParams, mass_matrix_entries
 
-__all__ = ["VesselModel", "W_SIZE", "plant_step_function"]
+__all__ = ["VesselModel", "W_SIZE", "plant_step_function", "parameter_symbols", "SYMBOLIC_KINDS"]
 
 #: Layout of the plant's exogenous input w per base step:
 #: ``[f_body (3) [N, N, N m], f_ned (3) [N, N, N m], v_c (2) NED current [m/s]]``.
@@ -33,20 +48,69 @@ __all__ = ["VesselModel", "W_SIZE", "plant_step_function"]
 #: plant (their yaw moment passes through); the current enters the kinetics through nu_r.
 W_SIZE = 8
 
+#: Symbol types of the named-parameter model.
+SYMBOLIC_KINDS = ("SX", "MX")
+
+
+def parameter_symbols(kind: str = "SX"):
+    """The parameter vector p as CasADi symbols, in :data:`~usvopt.params.PARAM_NAMES` order.
+
+    ``"SX"``: a column of scalar symbols named ``m, Iz, xg, X_udot, ...`` (printed by name);
+    ``"MX"``: one MX symbol ``p`` of that size (entry i is ``PARAM_NAMES[i]``).
+    """
+    if kind == "SX":
+        return ca.vertcat(*[ca.SX.sym(n) for n in PARAM_NAMES])
+    if kind == "MX":
+        return ca.MX.sym("p", len(PARAM_NAMES))
+    raise ValueError(f"parameter_symbols: kind must be one of {SYMBOLIC_KINDS}; got {kind!r}")
+
+
+class _Coefficients:
+    """The named entries of p (floats or symbols) as attributes, for the expression builders."""
+
+    def __init__(self, values: dict):
+        self.__dict__.update(values)
+
+
+def _block_inverse(M):
+    """Closed-form inverse of M's structure [[m11, 0, 0], [0, m22, m23], [0, m32, m33]]."""
+    det = M[1, 1] * M[2, 2] - M[1, 2] * M[2, 1]
+    return ca.vertcat(
+        ca.horzcat(1 / M[0, 0], 0, 0),
+        ca.horzcat(0, M[2, 2] / det, -M[1, 2] / det),
+        ca.horzcat(0, -M[2, 1] / det, M[1, 1] / det),
+    )
+
+
 
 class VesselModel:
-    """Symbolic CyberShip II model with named CasADi Functions, built once.
+    """CyberShip II model with named CasADi Functions, built once (numeric or named-parameter).
 
     Parameters
     ----------
     params : VesselParams, optional
-        Vessel parameters; Set B (:data:`usvopt.params.SET_B`) when None.
+        Vessel parameters; Set B (:data:`usvopt.params.SET_B`) when None. For a symbolic model,
+        the nominal values of p (:attr:`p_values`) and the actuator limits.
+    symbolic : {None, "SX", "MX"}
+        None: the numeric model. ``"SX"`` / ``"MX"``: the coefficients are the symbols
+        :attr:`p` (:func:`parameter_symbols`), and every Function below takes p as an extra
+        last input named ``"p"`` (e.g. ``f(x, tau, delta, p)``), so an optimiser or an
+        estimator can treat them as unknowns.
 
     Attributes
     ----------
     params : VesselParams
-    M_num, Minv_num : ndarray (3, 3)
-        Inertia matrix and its inverse (constant).
+    p : casadi.SX or MX or None
+        Parameter symbols (None for the numeric model).
+    p_values : ndarray (23,)
+        ``params.vector()``: the values of p that give the numeric model.
+    param_inputs, param_input_names : tuple
+        ``(p,)`` and ``("p",)`` for a symbolic model, empty for the numeric one: the extra
+        Function inputs (used by :class:`usvopt.errordyn.ErrorDynamics` too).
+    M_mat, Minv_mat : casadi.DM or SX or MX (3, 3)
+        Inertia matrix and its inverse as the expressions use them.
+    M_num, Minv_num : ndarray (3, 3) or None
+        Numeric inertia matrix and inverse (None for a symbolic model).
     M : casadi.Function ``() -> M``
     R : casadi.Function ``psi -> R(psi)``
     C : casadi.Function ``nu -> C(nu)`` (Coriolis-centripetal, rigid body + added mass)
@@ -55,34 +119,57 @@ class VesselModel:
     f_current : casadi.Function ``(x, tau, delta, v_c) -> x_dot`` (current through nu_r)
     """
 
-    def __init__(self, params: VesselParams | None = None):
+    def __init__(self, params: VesselParams | None = None, *, symbolic: str | None = None):
         if params is None:
             params = VesselParams()
         if not isinstance(params, VesselParams):
             raise ValueError(f"VesselModel.params must be a VesselParams; got {type(params).__name__}")
+        if symbolic is not None and symbolic not in SYMBOLIC_KINDS:
+            raise ValueError(
+                f"VesselModel.symbolic must be None or one of {SYMBOLIC_KINDS}; got {symbolic!r}"
+            )
         self.params = params
-        p = params
-        self.M_num = p.mass_matrix()
-        self.Minv_num = np.linalg.inv(self.M_num)
-        self.tau_max = p.tau_max_array
+        self.p_values = params.vector()
+        self.tau_max = params.tau_max_array
+        if symbolic is None:
+            # The values themselves: each constant sub-expression is folded as it is built.
+            self.p = None
+            self._c = params
+            self.M_num = params.mass_matrix()
+            self.Minv_num = np.linalg.inv(self.M_num)
+            self._M = self.M_num
+            self.M_mat = ca.DM(self.M_num)
+            self.Minv_mat = ca.DM(self.Minv_num)
+            self.param_inputs, self.param_input_names = (), ()
+        else:
+            self.p = parameter_symbols(symbolic)
+            self._c = _Coefficients({n: self.p[i] for i, n in enumerate(PARAM_NAMES)})
+            self.M_num = self.Minv_num = None
+            rows = mass_matrix_entries(self._c)
+            self.M_mat = self._M = ca.vertcat(*[ca.horzcat(*r) for r in rows])
+            self.Minv_mat = _block_inverse(self.M_mat)
+            self.param_inputs, self.param_input_names = (self.p,), ("p",)
+        pin, pnames = list(self.param_inputs), list(self.param_input_names)
+        S = ca.SX if symbolic is None else getattr(ca, symbolic)
 
-        psi = ca.SX.sym("psi")
-        nu = ca.SX.sym("nu", 3)
+        psi = S.sym("psi")
+        nu = S.sym("nu", 3)
         self.R = ca.Function("R", [psi], [self.R_expr(psi)], ["psi"], ["R"])
-        self.M = ca.Function("M", [], [ca.DM(self.M_num)], [], ["M"])
-        self.C = ca.Function("C", [nu], [self.C_expr(nu)], ["nu"], ["C"])
-        self.D = ca.Function("D", [nu], [self.D_expr(nu)], ["nu"], ["D"])
+        self.M = ca.Function("M", pin, [self.M_mat], pnames, ["M"])
+        self.C = ca.Function("C", [nu, *pin], [self.C_expr(nu)], ["nu", *pnames], ["C"])
+        self.D = ca.Function("D", [nu, *pin], [self.D_expr(nu)], ["nu", *pnames], ["D"])
 
-        x = ca.SX.sym("x", 6)
-        tau = ca.SX.sym("tau", 3)
-        delta = ca.SX.sym("delta", 3)
-        v_c = ca.SX.sym("v_c", 2)
+        x = S.sym("x", 6)
+        tau = S.sym("tau", 3)
+        delta = S.sym("delta", 3)
+        v_c = S.sym("v_c", 2)
         self.f_current = ca.Function(
-            "f_current", [x, tau, delta, v_c], [self.f_expr(x, tau, delta, v_c)],
-            ["x", "tau", "delta", "v_c"], ["x_dot"],
+            "f_current", [x, tau, delta, v_c, *pin], [self.f_expr(x, tau, delta, v_c)],
+            ["x", "tau", "delta", "v_c", *pnames], ["x_dot"],
         )
         self.f = ca.Function(
-            "f", [x, tau, delta], [self.f_expr(x, tau, delta)], ["x", "tau", "delta"], ["x_dot"]
+            "f", [x, tau, delta, *pin], [self.f_expr(x, tau, delta)], ["x", "tau", "delta", *pnames],
+            ["x_dot"],
         )
 
     # ------------------------------------------------------------------ expressions
@@ -94,7 +181,7 @@ class VesselModel:
 
     def C_expr(self, nu):
         """C(nu) = C_RB(nu) + C_A(nu), skew-symmetric (cybership2.md)."""
-        M = self.M_num
+        M = self._M
         u, v, r = nu[0], nu[1], nu[2]
         c13 = -M[1, 1] * v - 0.5 * (M[1, 2] + M[2, 1]) * r
         c23 = M[0, 0] * u
@@ -110,7 +197,7 @@ class VesselModel:
         model's derivatives jump at r = 0 and v = 0, which stalls Newton-type optimisers
         (IPOPT cycles there). The plant keeps the exact model (0, the default).
         """
-        p = self.params
+        p = self._c
         u, v, r = nu[0], nu[1], nu[2]
         if smooth > 0.0:
             au, av, ar = (a * ca.tanh(a / smooth) for a in (u, v, r))
@@ -132,7 +219,7 @@ class VesselModel:
             nu_r = nu
         rhs = (tau + delta - ca.mtimes(self.C_expr(nu_r), nu_r)
                - ca.mtimes(self.D_expr(nu_r, smooth), nu_r))
-        return ca.mtimes(ca.DM(self.Minv_num), rhs)
+        return ca.mtimes(self.Minv_mat, rhs)
 
     def f_expr(self, x, tau, delta=None, v_c=None, *, smooth: float = 0.0):
         """State derivative x_dot for state x, force tau, disturbance delta, NED current v_c
@@ -157,7 +244,7 @@ class VesselModel:
     def rk4_step(self, dt: float, n_sub: int = 1) -> ca.Function:
         """Fixed-step RK4 over one period ``dt`` with ``n_sub`` sub-steps, inputs held.
 
-        Returns a Function ``(x, tau, delta, v_c) -> x_next``.
+        Returns a Function ``(x, tau, delta, v_c) -> x_next`` (``p`` last for a symbolic model).
         """
         return _rk4(self, float(check_range("VesselModel.rk4_step", "dt", dt, low=0.0, low_open=True)),
                     check_int("VesselModel.rk4_step", "n_sub", n_sub, low=1))
@@ -180,13 +267,15 @@ class VesselModel:
 
 
 def _rk4(model: VesselModel, dt: float, n_sub: int) -> ca.Function:
-    x = ca.SX.sym("x", 6)
-    tau = ca.SX.sym("tau", 3)
-    delta = ca.SX.sym("delta", 3)
-    v_c = ca.SX.sym("v_c", 2)
+    S = ca.MX if isinstance(model.p, ca.MX) else ca.SX
+    x = S.sym("x", 6)
+    tau = S.sym("tau", 3)
+    delta = S.sym("delta", 3)
+    v_c = S.sym("v_c", 2)
     return ca.Function(
-        "rk4", [x, tau, delta, v_c], [model.rk4_expr(x, tau, dt, n_sub=n_sub, delta=delta, v_c=v_c)],
-        ["x", "tau", "delta", "v_c"], ["x_next"],
+        "rk4", [x, tau, delta, v_c, *model.param_inputs],
+        [model.rk4_expr(x, tau, dt, n_sub=n_sub, delta=delta, v_c=v_c)],
+        ["x", "tau", "delta", "v_c", *model.param_input_names], ["x_next"],
     )
 
 

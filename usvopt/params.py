@@ -18,7 +18,10 @@ import numpy as np
 
 from ._validation import check_range, check_vector
 
-__all__ = ["VesselParams", "SET_A", "SET_B", "DAMPING_FIELDS", "ADDED_MASS_FIELDS"]
+__all__ = [
+    "VesselParams", "SET_A", "SET_B", "DAMPING_FIELDS", "ADDED_MASS_FIELDS", "PARAM_NAMES",
+    "mass_matrix_entries",
+]
 
 #: Hydrodynamic damping derivatives (the fields a plant-uncertainty draw perturbs).
 DAMPING_FIELDS = (
@@ -28,6 +31,25 @@ DAMPING_FIELDS = (
 )
 #: Added-mass derivatives.
 ADDED_MASS_FIELDS = ("X_udot", "Y_vdot", "Y_rdot", "N_vdot", "N_rdot")
+#: The model's coefficients in the order of the parameter vector p (every field but the
+#: actuator limits, which the dynamics do not contain): ``m, Iz, xg``, the added masses, the
+#: damping derivatives. :meth:`VesselParams.vector` and ``usvopt.model.parameter_symbols`` use it.
+PARAM_NAMES = ("m", "Iz", "xg") + ADDED_MASS_FIELDS + DAMPING_FIELDS
+
+
+def mass_matrix_entries(p) -> list[list]:
+    """M = M_RB + M_A as nested rows, for any ``p`` with the named coefficients as attributes.
+
+    The one formula of the inertia matrix (Fossen 2021, eq. 6.3-6.4; Skjetne et al. 2004):
+    ``p`` may hold floats (a :class:`VesselParams`) or CasADi symbols (the named-parameter model
+    of :mod:`usvopt.model`). Its zeros are structural (3-DOF, port-starboard symmetric hull).
+    """
+    m11 = p.m - p.X_udot
+    m22 = p.m - p.Y_vdot
+    m23 = p.m * p.xg - p.Y_rdot
+    m32 = p.m * p.xg - p.N_vdot
+    m33 = p.Iz - p.N_rdot
+    return [[m11, 0.0, 0.0], [0.0, m22, m23], [0.0, m32, m33]]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -99,12 +121,24 @@ class VesselParams:
     # Derived quantities (Fossen 2021, eq. 6.3-6.4; reference/cybership2.md).
     def mass_matrix(self) -> np.ndarray:
         """System inertia matrix M = M_RB + M_A [(3, 3)], symmetric since Y_rdot = N_vdot."""
-        m11 = self.m - self.X_udot
-        m22 = self.m - self.Y_vdot
-        m23 = self.m * self.xg - self.Y_rdot
-        m32 = self.m * self.xg - self.N_vdot
-        m33 = self.Iz - self.N_rdot
-        return np.array([[m11, 0.0, 0.0], [0.0, m22, m23], [0.0, m32, m33]])
+        return np.array(mass_matrix_entries(self))
+
+    def vector(self) -> np.ndarray:
+        """The coefficients as the parameter vector p [(23,)], in :data:`PARAM_NAMES` order."""
+        return np.array([float(getattr(self, n)) for n in PARAM_NAMES])
+
+    @classmethod
+    def from_vector(cls, values, *, tau_max=None) -> "VesselParams":
+        """The parameter set whose :meth:`vector` is ``values`` (validated as any other);
+        ``tau_max`` [N, N, N m] the class default when None."""
+        v = np.asarray(values, dtype=float).ravel()
+        if v.shape != (len(PARAM_NAMES),):
+            raise ValueError(
+                f"VesselParams.from_vector: values must have {len(PARAM_NAMES)} entries "
+                f"({', '.join(PARAM_NAMES)}); got shape {np.shape(values)}"
+            )
+        extra = {} if tau_max is None else {"tau_max": tuple(tau_max)}
+        return cls(**dict(zip(PARAM_NAMES, (float(x) for x in v))), **extra)
 
     @property
     def tau_max_array(self) -> np.ndarray:
