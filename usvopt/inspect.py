@@ -569,7 +569,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _fail(msg: str) -> int:
-    print(f"python -m usvopt.inspect: error: {msg}", file=sys.stderr)
+    print(f"error: {msg}", file=sys.stderr)
     return 2
 
 
