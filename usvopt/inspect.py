@@ -499,7 +499,8 @@ def format_eigs(eigs) -> str:
     out, i = [], 0
     while i < len(ev):
         z = ev[i]
-        if abs(z.imag) > 1e-9 * max(1.0, abs(z)):
+        # A double root (critical damping) splits by ~sqrt(eps) in floating point: not a pair.
+        if abs(z.imag) > 1e-6 * max(1.0, abs(z)):
             out.append(f"{z.real:.4g} +- {abs(z.imag):.4g}j")
             i += 2
         else:
