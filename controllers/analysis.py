@@ -13,7 +13,13 @@ s = 0 for every sliding surface). Two ways, named per row:
 ``AD``
     CasADi AD through the controller's own law Function (the sliding-mode family's ``law`` at
     its reset state: K_hat = K_init, FSMC's memory empty, i.e. a settled zero-error history;
-    CTPD's law).
+    CTPD's law). ``AD (limit)``: where AD meets inf * 0 at the exact point (APTSMC's
+    sig^(1+k1)(x1) has an infinite second derivative at 0, multiplied by x2 = 0 in zeta_dot),
+    the limit of the AD Jacobian from x0 + eps. ``secant``: where that limit does not exist
+    (NFTSMC's sig^(2-g2)(x2) has an infinite slope at x2 = 0, 1 < g2 < 2), the law's secant
+    gains over +- one noise std, the gain the noise actually meets. Every CasADi-law row also
+    reports the secant force (``noise_secant``): for the laws that are nonlinear within the
+    noise (APTSMC's fractional terms) it, not the small-signal K, predicts the measured RMS.
 ``FD``
     Central finite differences of ``step()`` on constructed observations, for controllers
     whose law is an optimisation or that keep state (NMPC, NMPC-RTI, GP-MPC, RL): for each
@@ -178,9 +184,10 @@ def _observation(t, x, ref, sample, tau_applied, tau_max) -> Observation:
 
 
 def _fd_gain(ctrl, x0, tau_max, *, warmup: int, steps) -> tuple[np.ndarray, np.ndarray]:
-    ref = SteadyMotion(x0=tuple(x0))
     period = ctrl.period_steps * getattr(ctrl, "dt", 0.01)
     n = warmup + 1
+    # The steady motion reaches x0 at the last (perturbed) step: the warm-up runs before it.
+    ref = SteadyMotion(x0=tuple(x0), time_offset=-(n - 1) * period)
     smp = ref.sample(np.arange(n) * period)
     nu0 = np.asarray(x0, float)[3:6]
 
