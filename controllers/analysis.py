@@ -56,7 +56,6 @@ usvopt <- controllers <- benchmarks; ``python -m usvopt.inspect --controller`` r
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from dataclasses import dataclass, field
 
@@ -65,7 +64,8 @@ import numpy as np
 from scipy.linalg import expm
 
 from usvopt.inspect import (
-    STATE_NAMES, SteadyMotion, closed_loop_error_jacobian, format_eigs, parse_point, trim_force,
+    STATE_NAMES, SteadyMotion, closed_loop_error_jacobian, format_eigs, parse_point,
+    reference_at, trim_force,
 )
 from usvopt.interface import Observation
 from usvopt.model import VesselModel
@@ -212,14 +212,10 @@ def _fd_gain(ctrl, x0, tau_max, *, warmup: int, steps) -> tuple[np.ndarray, np.n
     return tau0, K
 
 
-def _law_at(law, x0):
-    """(tau Function of x, the reference values) for the steady motion through x0."""
-    R = np.array([[math.cos(x0[2]), -math.sin(x0[2]), 0.0], [math.sin(x0[2]), math.cos(x0[2]), 0.0],
-                  [0.0, 0.0, 1.0]])
-    nu = x0[3:6]
-    S = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+def _law_at(law, model: VesselModel, x0):
+    """Function x -> (tau, dtau/dx) of the law on the steady-motion reference through x0."""
     x = ca.SX.sym("x", 6)
-    tau = law(x, ca.DM(x0[0:3]), ca.DM(R @ nu), ca.DM(x0[5] * R @ S @ nu))
+    tau = law(x, *(ca.DM(v) for v in reference_at(model, x0)))
     return ca.Function("gain", [x], [tau, ca.jacobian(tau, x)])
 
 
@@ -255,7 +251,7 @@ def feedback_gain(ctrl, x0, tau_max, *, warmup: int = FD_WARMUP, fd: bool = Fals
     if law is None:
         tau0, K = _fd_gain(ctrl, x0, tau_max, warmup=warmup, steps=steps)
         return tau0, K, "FD", None
-    F = _law_at(law, x0)
+    F = _law_at(law, ctrl.model, x0)
     t0, K = (np.asarray(v) for v in F(x0))
     K_sec = _secant(F, x0, secant_steps if secant_steps is not None else steps)
     method = "AD"

@@ -55,7 +55,7 @@ from .reference import Reference
 __all__ = [
     "main", "build_parser", "codegen", "CODEGEN_FUNCTIONS", "CLOSED_LOOP_HOOK", "STATE_NAMES",
     "named_expressions", "to_sympy", "latex_document", "parse_point", "SteadyMotion",
-    "trim_force", "state_of_error", "linearise_open_loop", "linearise_error_dynamics",
+    "trim_force", "reference_at", "state_of_error", "linearise_open_loop", "linearise_error_dynamics",
     "closed_loop_error_jacobian", "describe", "describe_symbols", "describe_linearisation",
     "format_matrix", "format_eigs",
 ]
@@ -413,9 +413,9 @@ def trim_force(model: VesselModel, x0) -> np.ndarray:
     return np.asarray(model.C(nu) @ nu + model.D(nu) @ nu).ravel()
 
 
-def _reference_at(model: VesselModel, x0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(eta_d, eta_d_dot, eta_d_ddot) of the steady motion through x0 at x0 (no model needed
-    beyond R): eta_d_dot = R nu, eta_d_ddot = R_dot nu = r R S nu."""
+def reference_at(model: VesselModel, x0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(eta_d, eta_d_dot, eta_d_ddot) of the steady motion through x0, at x0:
+    eta_d = eta0, eta_d_dot = R(psi0) nu, eta_d_ddot = R_dot nu = r R S nu (Fossen eq. 2.55)."""
     x0 = np.asarray(x0, float)
     R = np.asarray(model.R(x0[2]))
     nu = x0[3:6]
@@ -460,7 +460,7 @@ def closed_loop_error_jacobian(model: VesselModel, x0, K, tau0=None) -> dict:
     """
     x0 = np.asarray(x0, float)
     tau0 = trim_force(model, x0) if tau0 is None else np.asarray(tau0, float)
-    eta_d, eta_d_dot, eta_d_ddot = _reference_at(model, x0)
+    eta_d, eta_d_dot, eta_d_ddot = reference_at(model, x0)
     ed = ErrorDynamics(model)
     z = ca.SX.sym("z", 6)
     tau = ca.SX.sym("tau", 3)

@@ -170,7 +170,7 @@ def test_jacobians_match_finite_differences(point, atol):
 
     er = ins.linearise_error_dynamics(model, x0)
     ed = ErrorDynamics(model)
-    eta_d, eta_d_dot, eta_d_ddot = ins._reference_at(model, x0)
+    eta_d, eta_d_dot, eta_d_ddot = ins.reference_at(model, x0)
 
     def err_rhs(z):
         x = np.asarray(ins.state_of_error(model, ca.DM(z), ca.DM(eta_d), ca.DM(eta_d_dot))).ravel()
