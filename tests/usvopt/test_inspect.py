@@ -91,10 +91,13 @@ def test_parameter_jacobian_is_available():
 
 
 # ---------------------------------------------------------------------- SymPy and LaTeX
-sympy = pytest.importorskip("sympy")
+# SymPy is the optional extra ``inspect``: only these tests need it.
+@pytest.fixture
+def sympy():
+    return pytest.importorskip("sympy")
 
 
-def test_to_sympy_evaluates_like_casadi():
+def test_to_sympy_evaluates_like_casadi(sympy):
     exprs, symbols = ins.named_expressions(SET_A)
     flat = [s[i] for s in symbols for i in range(s.numel())]
     names = [str(s) for s in flat]
@@ -110,13 +113,13 @@ def test_to_sympy_evaluates_like_casadi():
                                        rtol=1e-11, atol=1e-12, err_msg=key)
 
 
-def test_to_sympy_rejects_unknown_operations():
+def test_to_sympy_rejects_unknown_operations(sympy):
     x = ca.SX.sym("x")
     with pytest.raises(ValueError, match="no SymPy counterpart"):
         ins.to_sympy(ca.erf(x), [x])
 
 
-def test_latex_document_round_trips():
+def test_latex_document_round_trips(sympy):
     """No TeX engine and no antlr4 (sympy.parsing.latex) here: the check is that each printed
     expression is SymPy's LaTeX of an expression that survives the srepr round trip unchanged
     and that the document is well formed."""
@@ -135,7 +138,7 @@ def test_latex_document_round_trips():
         assert sympy.latex(back, symbol_names=names, mat_delim="(") in doc
 
 
-def test_named_expressions_show_the_physics():
+def test_named_expressions_show_the_physics(sympy):
     exprs, symbols = ins.named_expressions()
     m = ins.to_sympy(exprs["M"], symbols)
     S = sympy.Symbol
@@ -205,15 +208,11 @@ def test_open_loop_eigenvalues_of_a_decoupled_surge():
 
 
 # ---------------------------------------------------------------------- CLI
-def test_cli_symbols_latex_and_at(tmp_path, capsys):
+def test_cli_symbols_and_at(capsys):
     assert ins.main(["--symbols"]) == 0
     out = capsys.readouterr().out
     for needle in ("X_udot", "Y_vv", "(m-Y_vdot)", "f_e =", "tau(a) ="):
         assert needle in out
-    target = tmp_path / "m.tex"
-    assert ins.main(["--latex", str(target)]) == 0
-    assert target.read_text().startswith(r"\documentclass")
-    capsys.readouterr()
     assert ins.main(["--at", "u=0.3,v=0,r=0"]) == 0
     out = capsys.readouterr().out
     assert "Trim force" in out and "eigenvalues of A_e" in out and "-0.1203" in out
@@ -236,12 +235,22 @@ def test_cli_bad_flags_exit_2_with_one_line(argv, needle, capsys):
     assert needle in err and err.count("\n") == 1
 
 
-def test_cli_unwritable_latex_and_missing_sympy_exit_2(tmp_path, capsys, monkeypatch):
+def test_cli_latex(tmp_path, capsys, sympy):
+    target = tmp_path / "m.tex"
+    assert ins.main(["--latex", str(target)]) == 0
+    assert target.read_text().startswith(r"\documentclass")
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_cli_unwritable_latex_exits_2(tmp_path, capsys, sympy):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     assert ins.main(["--latex", str(blocker / "sub" / "m.tex")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: cannot write") and err.count("\n") == 1
+
+
+def test_cli_latex_without_sympy_exits_2(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(ins, "_sympy", lambda: None)
     assert ins.main(["--latex", str(tmp_path / "m.tex")]) == 2
     err = capsys.readouterr().err

@@ -170,3 +170,11 @@ def test_fastfunction_matches_casadi_call():
         assert b.shape == (1,) and b[0] == pytest.approx(xv.sum())
     a, _ = ff(xv.reshape(3, 1), Wv)  # a column is accepted for a vector input
     np.testing.assert_allclose(a, Wv @ xv)
+
+
+def test_symbolic_model_takes_p_as_last_input_and_numeric_does_not():
+    num, sym = VesselModel(), VesselModel(symbolic="SX")
+    assert num.f.name_in() == ["x", "tau", "delta"] and num.p is None
+    assert sym.f.name_in() == ["x", "tau", "delta", "p"] and sym.f.size_in(3) == (23, 1)
+    assert sym.rk4_step(0.1).name_in()[-1] == "p"
+    np.testing.assert_array_equal(sym.p_values, SET_B.vector())
