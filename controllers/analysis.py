@@ -413,7 +413,11 @@ def inspect_cli(args, model: VesselModel, x0) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     x0 = np.asarray(DEFAULT_POINT if x0 is None else x0, float)
-    rows = analyse_all(names, model, x0)
+    try:
+        rows = analyse_all(names, model, x0)
+    except ValueError as exc:  # a plug-in that cannot be imported or built with its defaults
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     sys.stdout.write(describe(rows, markdown=getattr(args, "markdown", False)) + "\n")
     return 0
 
