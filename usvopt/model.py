@@ -82,7 +82,6 @@ def _block_inverse(M):
     )
 
 
-
 class VesselModel:
     """CyberShip II model with named CasADi Functions, built once (numeric or named-parameter).
 
