@@ -38,8 +38,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import provenance, runner
-from .runner import ControllerSpec, UsageError
+from .harness import provenance, runner
+from .harness.runner import ControllerSpec, UsageError
 from .table5 import (
     CSV_COLUMNS, DATA, OneLineParser, _pm, _num, add_common_arguments, failures_md, footer_md,
     make_config, out_dir, paired_tests, plan_records, report_incomplete, resolve_plan, summarize,

@@ -5,7 +5,7 @@
                                 [--executor tcp://host:port]
 
 Every controller runs the same trials (trial i is ``scenario.draw(seed, i)``) through
-:mod:`benchmarks.runner`; the outputs in DIR are ``trials.jsonl`` (one record per trial,
+:mod:`benchmarks.harness.runner`; the outputs in DIR are ``trials.jsonl`` (one record per trial,
 appended as it finishes: a rerun resumes), ``table5.csv``, ``table5.md`` (our table beside the
 article's, paired differences with Wilcoxon signed-rank tests), ``table5.png`` (per-trial
 distributions) and ``config.json`` (command line, code revision, versions, machine, every
@@ -40,9 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import provenance, runner
-from .runner import ControllerSpec, RunPlan, UsageError
-from .seeds import EVAL_SEED
+from .harness import provenance, runner
+from .harness.runner import ControllerSpec, RunPlan, UsageError
+from .harness.seeds import EVAL_SEED
 
 __all__ = [
     "main", "build_parser", "CSV_COLUMNS", "TIMING_COLUMNS", "summarize", "write_csv",

@@ -47,7 +47,7 @@ leaves open (b, sigma, phi, the dead-zone, the regularisation ``delta`` of xi's 
 term) changes lambda mu. The gain falls as 1 / (T1 T2), so it is T that decides; the switching
 term K_hat sat(s / phi) (K_hat driven up to K_max by the noise in s) and the fractional term
 then take over as the main sources at large T. ``results/smc_noise/`` measures each term's share
-(``python -m benchmarks.smc_noise``), ``results/tuning/`` what T it takes.
+(``python -m benchmarks.studies.smc_noise``), ``results/tuning/`` what T it takes.
 
 References
 ----------
@@ -70,7 +70,7 @@ __all__ = ["APTSMC", "APTSMCParams", "zeta_expr", "xi_expr", "inner_slope", "TUN
 
 
 #: Gains chosen by the committed tuning run (``controllers/data/aptsmc.json``, written by
-#: ``python -m benchmarks.tune``; its config is in ``results/tuning/``).
+#: ``python -m benchmarks.training.tune``; its config is in ``results/tuning/``).
 TUNED = load_tuned("aptsmc")
 
 

@@ -12,7 +12,7 @@ start, fallback and telemetry, unchanged) whose dynamics hook is
 Which GP
 --------
 ``gp_model`` names a committed model in ``controllers/data`` (written by
-``python -m benchmarks.train_gp``) or gives the path of any saved ``GPResidual``:
+``python -m benchmarks.training.train_gp``) or gives the path of any saved ``GPResidual``:
 
 ``"table5"`` (default)
     Trained on the Table 5 scenario ``sports-boundary-v1`` as it is (training seeds
@@ -83,7 +83,7 @@ def model_path(name: str) -> Path:
         raise ValueError(
             f"GPMPCParams.gp_model must be one of {', '.join(map(repr, MODELS))} or the path of "
             f"a saved GPResidual (.npz + .json); got {name!r} (no such model; "
-            "`python -m benchmarks.train_gp` writes them)")
+            "`python -m benchmarks.training.train_gp` writes them)")
     return stem
 
 

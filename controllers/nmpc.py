@@ -66,7 +66,7 @@ class NMPCRTIParams(MPCParams):
     hpipm_lib : str, optional
         With ``qp_solver="hpipm-direct"``: folder of the HPIPM build to call (``libhpipm.so``
         and its ``libblasfeo.so``; :func:`controllers.hpipm_direct.hpipm_library`), such as
-        acados's x86-64 AVX2/FMA build that ``python -m benchmarks.get_hpipm`` fetches. None:
+        acados's x86-64 AVX2/FMA build that ``python -m benchmarks.tools.get_hpipm`` fetches. None:
         the one in CasADi's wheel, whose BLASFEO has generic C kernels.
     """
 

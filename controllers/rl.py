@@ -6,7 +6,7 @@ The policy maps documented features phi(obs) to a bounded force
 
 with W (3 x n), w0 (3,) trained by Augmented Random Search (Mania, Guy & Recht, NeurIPS 2018,
 variant V2-t: online state normalisation, top-b directions) in
-``python -m benchmarks.train_rl``; mu and std are the normalisation statistics of the states
+``python -m benchmarks.training.train_rl``; mu and std are the normalisation statistics of the states
 visited during training, frozen in the shipped policy. The whole policy (features, normalisation,
 linear map, squashing) is one CasADi SX Function called through a FunctionBuffer.
 
@@ -58,7 +58,7 @@ N_FEATURES = 21
 FEATURE_CLIP = 5.0
 #: Anti-windup bound of the error integral [m s, m s, rad s].
 I_MAX = np.array([1.0, 1.0, 0.5])
-#: The policy shipped with the package (trained by ``python -m benchmarks.train_rl``).
+#: The policy shipped with the package (trained by ``python -m benchmarks.training.train_rl``).
 DEFAULT_POLICY = Path(__file__).with_name("data") / "rl_policy.npz"
 
 
@@ -154,7 +154,7 @@ class LinearPolicy:
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"RL policy file {str(path)!r} does not exist; train one with "
-                             "python -m benchmarks.train_rl")
+                             "python -m benchmarks.training.train_rl")
         with np.load(path, allow_pickle=False) as z:
             return cls(z["W"], z["w0"], z["mu"], z["std"], json.loads(str(z["meta"])))
 

@@ -41,7 +41,7 @@ Practical options, shared by the four controllers (all fields of :class:`SMCOpti
     give (3x at n = 0.03, p = 0.7), on every sample, whatever the other gains. Inside
     delta >> n the term is linear with the finite slope (2 - p) delta^(p-1), which cuts that
     factor to about (2 - p) (n / delta)^(1-p): a real but modest gain, since it falls only with
-    the power 1 - p of delta (``benchmarks.smc_noise`` measures it against the other sources
+    the power 1 - p of delta (``benchmarks.studies.smc_noise`` measures it against the other sources
     of chattering). Outside delta the law is unchanged, so the reaching phase keeps its
     predefined-time property down to |s| = delta (the time to reach 0 bounds the time to reach
     delta), below which s decays at least exponentially. 0 disables it (the bare form). No
@@ -97,7 +97,7 @@ BARE: MappingProxyType[str, Any] = MappingProxyType({
 def load_tuned(name: str) -> dict:
     """Tuned default gains of controller ``name`` from ``controllers/data/<name>.json``.
 
-    The files are written by ``python -m benchmarks.tune`` (the run's config, candidates and
+    The files are written by ``python -m benchmarks.training.tune`` (the run's config, candidates and
     scores are in ``results/tuning/``); an untuned controller gets an empty dict and keeps its
     hand-set defaults.
     """
@@ -277,7 +277,7 @@ class SMCController(BaseController):
     error_terms : casadi.Function
         ``(x1, x2, K_hat, *extra) -> (*terms, s)``: the additive terms of a, named as in
         :attr:`term_names` (e.g. APTSMC's ``zeta_dot, xi_frac, xi_lin, xi_sup, switch``), for
-        analyses such as ``benchmarks.smc_noise``; a is their sum.
+        analyses such as ``benchmarks.studies.smc_noise``; a is their sum.
     law : casadi.Function
         ``(x, eta_d, eta_d_dot, eta_d_ddot, tau_max, K_hat, *extra) -> (tau, K_next, s, x1,
         saturated)``.

@@ -888,7 +888,7 @@ class GPResidual(RegressorMixin, BaseEstimator):
                 raise ValueError(
                     f"GPResidual.load: the posterior of output {c} rebuilt here differs from the "
                     f"saved one (saved with scikit-learn {meta['versions'].get('scikit-learn')}); "
-                    "retrain with `python -m benchmarks.train_gp`")
+                    "retrain with `python -m benchmarks.training.train_gp`")
             # The fitted value, not the one recomputed at fixed theta (equal to rounding).
             gp.log_marginal_likelihood_value_ = float(meta["log_marginal_likelihood"][c])
             self.estimators_.append(gp)

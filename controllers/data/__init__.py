@@ -1,1 +1,1 @@
-"""Tuned default gains (JSON), written by ``python -m benchmarks.tune``."""
+"""Tuned default gains (JSON), written by ``python -m benchmarks.training.tune``."""

@@ -1,10 +1,10 @@
-"""benchmarks.collisions: which records it picks, and its argument error."""
+"""benchmarks.studies.collisions: which records it picks, and its argument error."""
 
 import json
 
 import pytest
 
-from benchmarks import collisions
+from benchmarks.studies import collisions
 
 
 def test_collided_trials_picks_ok_records_with_a_collision(tmp_path):

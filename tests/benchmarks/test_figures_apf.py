@@ -1,11 +1,11 @@
-"""benchmarks.figures_apf: the layout figure and the CLI's argument errors (the figures from
+"""benchmarks.figures.apf: the layout figure and the CLI's argument errors (the figures from
 runs take a minute and are made by the command itself)."""
 
 import json
 
 import pytest
 
-from benchmarks import figures_apf
+from benchmarks.figures import apf as figures_apf
 
 
 def test_layout_figure(tmp_path):
@@ -14,7 +14,7 @@ def test_layout_figure(tmp_path):
     numbers = json.loads((tmp_path / "apf_numbers.json").read_text())
     assert "sports_layout" in numbers
     cfg = json.loads((tmp_path / "config_apf.json").read_text())
-    assert "benchmarks.figures_apf" in cfg["command"]
+    assert "benchmarks.figures.apf" in cfg["command"]
     assert "sports_layout" in (tmp_path / "README_apf.md").read_text()
 
 

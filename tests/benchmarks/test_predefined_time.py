@@ -7,7 +7,7 @@ import pytest
 
 import controllers
 from controllers.smc import BARE
-from benchmarks import predefined_time as pt
+from benchmarks.studies import predefined_time as pt
 from usvopt.model import VesselModel
 
 DT = 0.01

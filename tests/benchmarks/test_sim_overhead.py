@@ -1,10 +1,10 @@
-"""benchmarks.sim_overhead: argument errors and the written record (no timing asserted)."""
+"""benchmarks.studies.sim_overhead: argument errors and the written record (no timing asserted)."""
 
 import json
 
 import pytest
 
-from benchmarks import sim_overhead
+from benchmarks.studies import sim_overhead
 
 
 @pytest.mark.parametrize("argv, word", [(["--rates", "7"], "7 Hz"), (["--rates", "x"], "numbers"),
@@ -23,5 +23,5 @@ def test_writes_table_and_config(tmp_path):
     (row,) = cfg["measured"]
     assert row["period_steps"] == 5 and row["calls"] == 2400
     assert row["overhead_s_median"] == pytest.approx(row["wall_s"][0] - row["inside_step_s"][0])
-    assert cfg["command"].startswith("python -m benchmarks.sim_overhead")
+    assert cfg["command"].startswith("python -m benchmarks.studies.sim_overhead")
     assert "| 20 | 2400 |" in (tmp_path / "README.md").read_text()

@@ -1,4 +1,4 @@
-"""benchmarks.solver_replay: recorded problems replayed through each solver variant."""
+"""benchmarks.studies.solver_replay: recorded problems replayed through each solver variant."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from benchmarks import solver_replay
+from benchmarks.studies import solver_replay
 
 
 @pytest.mark.parametrize("kind", ["ipopt", "rti"])
@@ -29,7 +29,7 @@ def test_replay_writes_its_tables_and_reproduces_the_recorded_solves(tmp_path, k
         assert summary["qp_tol=1e-4"]["du0_vs_qp_tol=1e-8_p95_N"] < 0.1
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["problems"] == 15 and cfg["seed"] == solver_replay.TUNE_SEED
-    assert cfg["provenance"]["command"].startswith("python -m benchmarks.solver_replay " + kind)
+    assert cfg["provenance"]["command"].startswith("python -m benchmarks.studies.solver_replay " + kind)
     md = (out / "summary.md").read_text()
     assert "15 recorded problems" in md and md.count("\n|") == len(names) + 2
 

@@ -18,7 +18,7 @@ import pytest
 
 import controllers
 from benchmarks import provenance, runner, table5
-from benchmarks.runner import TRIALS_FILE
+from benchmarks.harness.runner import TRIALS_FILE
 from controllers.base import BaseController
 from usvopt.errordyn import ErrorDynamics
 from usvopt.fastcall import FastFunction

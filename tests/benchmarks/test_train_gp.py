@@ -1,12 +1,13 @@
-"""benchmarks.train_gp (deterministic training, outputs, arguments) and gpmpc_compare."""
+"""benchmarks.training.train_gp (deterministic training, outputs, arguments) and gpmpc_compare."""
 
 import json
 
 import numpy as np
 import pytest
 
-from benchmarks import gpmpc_compare, train_gp
-from benchmarks.train_gp import Collector, TrainConfig
+from benchmarks.studies import gpmpc_compare
+from benchmarks.training import train_gp
+from benchmarks.training.train_gp import Collector, TrainConfig
 
 
 def tiny(variant="set-a"):

@@ -5,8 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from benchmarks.seeds import EVAL_SEED
-from benchmarks.train_rl import ARSConfig, evaluate_policy, main, train
+from benchmarks.harness.seeds import EVAL_SEED
+from benchmarks.training.train_rl import ARSConfig, evaluate_policy, main, train
 from controllers.rl import DEFAULT_POLICY, LinearPolicy
 
 # 40 s episodes: long enough that the untrained policy (tau = 0) drifts off and pays for it.

@@ -1,11 +1,12 @@
-"""Smoke and contract tests of ``benchmarks.tune`` and ``benchmarks.figures``."""
+"""Smoke and contract tests of ``benchmarks.training.tune`` and ``benchmarks.figures``."""
 
 import json
 
 import numpy as np
 import pytest
 
-from benchmarks import figures, tune
+from benchmarks import figures
+from benchmarks.training import tune
 from benchmarks.figures import Drawn, FigureSpec, RunSpec
 
 SHORT = RunSpec(name="short_asmc", scenario="wave-v1", controller="asmc", overrides={"duration": 2.0})
@@ -34,7 +35,7 @@ def test_registry_holds_figures_3_to_11():
 
 
 def test_figures_plugin_module_and_run_cache(tmp_path, monkeypatch):
-    monkeypatch.setattr(figures, "FIGURE_MODULES", ("benchmarks.figures_smc", __name__))
+    monkeypatch.setattr(figures, "FIGURE_MODULES", ("benchmarks.figures.smc", __name__))
     assert "figtest" in figures.registry()
     logs = []
     r1 = figures.load_runs([SHORT], tmp_path, log=logs.append)
@@ -112,7 +113,7 @@ def test_tune_bad_controller_exits_2(capsys):
 
 
 def test_smc_timing_cli(capsys):
-    from benchmarks import smc_timing
+    from benchmarks.studies import smc_timing
 
     assert smc_timing.main(["--controllers", "asmc,fsmc", "--duration", "1"]) == 0
     out = capsys.readouterr().out
@@ -125,7 +126,7 @@ def test_smc_timing_cli(capsys):
 def test_smc_noise_open_loop_terms_scale_with_their_gains():
     """The open-loop decomposition is linear where the law is: ASMC's reaching term doubles
     with k (same noise draws), its surface term does not move, and no switching without K."""
-    from benchmarks import smc_noise
+    from benchmarks.studies import smc_noise
 
     kw = dict(points=2, samples=200, K_hat=[0.0, 0.0, 0.0])
     a1 = smc_noise.open_loop("asmc", {"lam": 0.5, "k": 1.0}, **kw)
@@ -139,7 +140,7 @@ def test_smc_noise_open_loop_terms_scale_with_their_gains():
 
 
 def test_smc_noise_quick_and_bad_arguments(tmp_path, capsys):
-    from benchmarks import smc_noise
+    from benchmarks.studies import smc_noise
 
     out = tmp_path / "noise"
     assert smc_noise.main(["--quick", "--workers", "1", "--out", str(out)]) == 0

@@ -121,7 +121,7 @@ def test_ctpd_apf_avoids_what_ctpd_hits():
 def test_ctpd_apf_does_not_collide_on_held_out_sports_boundary_trials():
     """Three held-out draws (APF_CHECK_SEED; the layer's defaults were chosen on TUNE_SEED):
     no collision (centre distance below the sum of radii); ctpd alone collides in each."""
-    from benchmarks.seeds import APF_CHECK_SEED
+    from benchmarks.harness.seeds import APF_CHECK_SEED
 
     sc = scenarios.make("sports-boundary-v1")
     m = VesselModel()

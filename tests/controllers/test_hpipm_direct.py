@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from benchmarks.rti_qp_timing import record_solves
+from benchmarks.studies.rti_qp_timing import record_solves
 from controllers import ocp as O
 from controllers.nmpc import NMPCRTI, NMPCRTIParams
 from usvopt import scenarios
@@ -169,9 +169,9 @@ def test_choice_is_validated_and_needs_the_lifted_ocp():
 # ------------------------------------------------------------------ other HPIPM builds
 @pytest.fixture(scope="module")
 def haswell():
-    """acados's HPIPM with its AVX2/FMA BLASFEO (``python -m benchmarks.get_hpipm``: fetched
+    """acados's HPIPM with its AVX2/FMA BLASFEO (``python -m benchmarks.tools.get_hpipm``: fetched
     into the cache once, then reused); skipped where it cannot be fetched or run."""
-    from benchmarks import get_hpipm
+    from benchmarks.tools import get_hpipm
 
     try:
         return str(get_hpipm.fetch(get_hpipm.default_dest()))
@@ -224,7 +224,7 @@ def test_hpipm_lib_is_validated(tmp_path):
 
 
 def test_get_hpipm_refuses_a_cpu_without_avx2(monkeypatch, tmp_path, capsys):
-    from benchmarks import get_hpipm
+    from benchmarks.tools import get_hpipm
 
     monkeypatch.setattr(get_hpipm.platform, "machine", lambda: "x86_64")
     monkeypatch.setattr(get_hpipm.Path, "read_text",
@@ -270,5 +270,5 @@ def test_a_build_under_casadis_sonames_is_refused(tmp_path):
     for lib in ("libhpipm.so", "libblasfeo.so"):
         shutil.copy(src / lib, tmp_path / lib)
     with pytest.raises(ValueError, match=r"soname libblasfeo.so.0, libhpipm.so is also "
-                                         r"CasADi's .* python -m benchmarks.get_hpipm"):
+                                         r"CasADi's .* python -m benchmarks.tools.get_hpipm"):
         hpipm_library(str(tmp_path))

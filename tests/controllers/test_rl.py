@@ -78,7 +78,7 @@ def test_policy_save_load_roundtrip(tmp_path):
 
 
 def test_bad_policy_inputs(tmp_path):
-    with pytest.raises(ValueError, match="does not exist; train one with python -m benchmarks.train_rl"):
+    with pytest.raises(ValueError, match="does not exist; train one with python -m benchmarks.training.train_rl"):
         controllers.make("rl", VesselModel(), 0.01, policy=str(tmp_path / "missing.npz"))
     with pytest.raises(ValueError, match=r"LinearPolicy.W must be a finite array of shape \(3, 21\)"):
         LinearPolicy(np.zeros((3, 4)), np.zeros(3), np.zeros(N_FEATURES), np.ones(N_FEATURES), {})

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmarks.figures import Drawn, FigureSpec, RunSpec
+from benchmarks.figures.spec import Drawn, FigureSpec, RunSpec
 
 __all__ = ["FIGURES", "TRANSIENT_END", "max_error_reduction"]
 

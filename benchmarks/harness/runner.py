@@ -90,7 +90,7 @@ class RunPlan:
     overrides : dict
         JSON-able overrides for ``usvopt.scenarios.make`` (``--quick`` sets ``duration``).
     seed : int
-        Root seed (``benchmarks.seeds.EVAL_SEED`` for the tables).
+        Root seed (``benchmarks.harness.seeds.EVAL_SEED`` for the tables).
     trials : int
     """
 

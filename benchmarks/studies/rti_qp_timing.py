@@ -1,5 +1,5 @@
 """RTI step time, CasADi's HPIPM interface against the direct binding:
-``python -m benchmarks.rti_qp_timing [--hpipm-lib DIR]``.
+``python -m benchmarks.studies.rti_qp_timing [--hpipm-lib DIR]``.
 
 Records the solve() arguments of one closed-loop run of ``nmpc-rti`` (sports-boundary-v1,
 the given trial), copies them, and replays the same tuples through ``RTISolver`` with
@@ -48,7 +48,7 @@ def record(duration: float, seed: int, trial: int, compile: bool):
 
 
 def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.studies.rti_qp_timing", description=__doc__.splitlines()[0])
     ap.add_argument("--duration", type=float, default=120.0)
     ap.add_argument("--seed", type=int, default=1001)
     ap.add_argument("--trial", type=int, default=0)
@@ -59,7 +59,7 @@ def main(argv=None) -> dict:
                          "ric_alg=0 or dual_eq=0")
     ap.add_argument("--hpipm-lib", default=None, metavar="DIR",
                     help="also time hpipm-direct on this HPIPM build (row hpipm-direct@lib; "
-                         "python -m benchmarks.get_hpipm fetches acados's AVX2/FMA build)")
+                         "python -m benchmarks.tools.get_hpipm fetches acados's AVX2/FMA build)")
     args = ap.parse_args(argv)
     from controllers.ocp import RTISolver
 

@@ -1,4 +1,4 @@
-"""Why Table 5 trials collided: ``python -m benchmarks.collisions``.
+"""Why Table 5 trials collided: ``python -m benchmarks.studies.collisions``.
 
 Reads ``DIR/trials.jsonl`` of a Table 5 run, takes every trial whose clearance went below
 zero (centre distance below the sum of radii; metric ``collision``), re-simulates it with the
@@ -18,13 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import provenance
+from benchmarks.harness import provenance
 
 __all__ = ["main", "build_parser", "collided_trials"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.collisions",
+    p = argparse.ArgumentParser(prog="python -m benchmarks.studies.collisions",
                                 description=__doc__.split("\n")[0])
     p.add_argument("--dir", default="results/table5", help="a Table 5 output folder")
     p.add_argument("--controllers", default=None,
@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = [analyse(rec) for rec in collided_trials(path, names)]
     cols = ["controller", "index", "obstacle", "obstacle_speed", "t", "clearance", "error_to_path",
             "correction_norm", "command_norm", "command_saturated_for_s", "active_obstacles"]
-    info = provenance.collect("benchmarks.collisions", argv)
+    info = provenance.collect("benchmarks.studies.collisions", argv)
     L = ["# Collided trials of the Table 5 run, re-simulated", "",
          f"Command: `{info['command']}` (git {provenance.git_label(info['git'])}) on "
          f"`{path}`. Clearance: centre distance minus both radii [m], at its minimum; error: to "

@@ -1,4 +1,4 @@
-"""Figures of the avoidance layer, drawn from saved runs: ``python -m benchmarks.figures_apf``.
+"""Figures of the avoidance layer, drawn from saved runs: ``python -m benchmarks.figures.apf``.
 
 * ``sports_layout``: the sports-boundary scene (course, lanes, obstacles, sampler ranges);
 * ``fig10``: two USVs on ``sports-boundary-2usv-v1``, snapshots at t = 40, 60, 90, 120 s
@@ -15,10 +15,10 @@ index; and its provenance); a figure function only loads them (``SimResult.load`
 re-simulated when missing, when its key changed, or with ``--rerun``. ``--tracker`` chooses the
 tracker behind the layer (``ctpd`` now; ``aptsmc`` for the article's APTSMC-APF)::
 
-    python -m benchmarks.figures_apf                       # everything, ctpd-apf
-    python -m benchmarks.figures_apf --tracker aptsmc      # the article's controller
-    python -m benchmarks.figures_apf --only fig10,fig11 --rerun
-    python -m benchmarks.figures_apf --cost                # the layer's per-step cost
+    python -m benchmarks.figures.apf                       # everything, ctpd-apf
+    python -m benchmarks.figures.apf --tracker aptsmc      # the article's controller
+    python -m benchmarks.figures.apf --only fig10,fig11 --rerun
+    python -m benchmarks.figures.apf --cost                # the layer's per-step cost
 
 Writes ``<out>/<id>.png``, ``<out>/README_apf.md`` (captions with the measured numbers),
 ``<out>/apf_numbers.json`` and ``<out>/config_apf.json``.
@@ -36,7 +36,7 @@ from typing import Any, Callable, NamedTuple
 
 import numpy as np
 
-from benchmarks import seeds
+from benchmarks.harness import seeds
 
 __all__ = [
     "FIGURES", "Made", "layout", "fig10", "fig11", "apf_gamma", "ensure_runs", "gamma_encounters",
@@ -59,7 +59,7 @@ GAMMA_TRIALS = 8
 # ---------------------------------------------------------------------- provenance, runs
 def _provenance(argv) -> dict:
     try:
-        from benchmarks.provenance import collect  # the harness's, once merged
+        from benchmarks.harness.provenance import collect  # the harness's, once merged
     except ImportError:
         import platform
         import subprocess
@@ -72,13 +72,13 @@ def _provenance(argv) -> dict:
         dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
                                     capture_output=True, text=True, check=False).stdout.strip())
         args = list(sys.argv[1:] if argv is None else argv)
-        return {"command": " ".join(["python", "-m", "benchmarks.figures_apf", *args]),
+        return {"command": " ".join(["python", "-m", "benchmarks.figures.apf", *args]),
                 "git": {"revision": rev, "dirty": dirty},
                 "packages": {"python": platform.python_version(), "numpy": np.__version__,
                              "casadi": casadi.__version__, "matplotlib": matplotlib.__version__},
                 "machine": {"os": platform.platform(),
                             "note": "shared 2-core machine; timings contaminated by load"}}
-    return collect("benchmarks.figures_apf", argv)
+    return collect("benchmarks.figures.apf", argv)
 
 
 def _write_json(path: Path, obj) -> None:
@@ -620,7 +620,7 @@ def _figure_specs():
     functions make/load their own runs (fleet runs do not fit a single-vessel RunSpec) in
     ``results/figures/runs`` with the article's tracker, aptsmc."""
     try:
-        from benchmarks.figures import Drawn, FigureSpec
+        from benchmarks.figures.spec import Drawn, FigureSpec
     except ImportError:
         return ()
     def adapt(fid):
@@ -642,7 +642,7 @@ FIGURES = _figure_specs()
 
 # ---------------------------------------------------------------------- CLI
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.figures_apf",
+    p = argparse.ArgumentParser(prog="python -m benchmarks.figures.apf",
                                 description=__doc__.split("\n")[0])
     p.add_argument("--tracker", default="ctpd",
                    help="registered tracker behind the layer (<tracker>-apf must be registered)")
@@ -716,7 +716,7 @@ def main(argv: list[str] | None = None) -> int:
 def _write_readme(path: Path, numbers: dict) -> None:
     L = ["# Avoidance-layer figures",
          "",
-         "Made by `python -m benchmarks.figures_apf` (see `config_apf.json` for the last command) "
+         "Made by `python -m benchmarks.figures.apf` (see `config_apf.json` for the last command) "
          "from the saved runs in `runs/` (each `apf_*.json` sidecar holds the run's scenario, "
          "fingerprint, controller parameters, seed and provenance). Numbers are measured on "
          "those runs by `usvopt.metrics`; all of them are in `apf_numbers.json`.",

@@ -1,12 +1,12 @@
 """``gpmpc`` beside ``nmpc`` on the same trials: tracking, clearance, per-step time.
 
-    python -m benchmarks.gpmpc_compare --variant table5            # the Table 5 scenario
-    python -m benchmarks.gpmpc_compare --variant set-a             # true plant = Set A
-    python -m benchmarks.gpmpc_compare --variant set-a --horizon 40 --obstacles off
+    python -m benchmarks.studies.gpmpc_compare --variant table5            # the Table 5 scenario
+    python -m benchmarks.studies.gpmpc_compare --variant set-a             # true plant = Set A
+    python -m benchmarks.studies.gpmpc_compare --variant set-a --horizon 40 --obstacles off
 
 Paired trials (trial i is ``scenario.draw(seed, i)`` for every controller) of
 ``sports-boundary-v1`` shortened to ``--duration`` seconds, on ``GP_VALID_SEED`` by default
-(never the evaluation seed of Table 5), through :mod:`benchmarks.runner` (resumable, parallel
+(never the evaluation seed of Table 5), through :mod:`benchmarks.harness.runner` (resumable, parallel
 with ``--jobs``). Controllers, all with the same OCP settings (``--horizon`` applies to all):
 
 ``nmpc``
@@ -39,14 +39,14 @@ import numpy as np
 from controllers.nmpc import NMPC
 from controllers.ocp import with_residual
 
-from . import provenance, runner
-from .runner import RunPlan, UsageError
-from .seeds import GP_VALID_SEED
-from .train_gp import VARIANTS, scenario_overrides
+from benchmarks.harness import provenance, runner
+from benchmarks.harness.runner import RunPlan, UsageError
+from benchmarks.harness.seeds import GP_VALID_SEED
+from benchmarks.training.train_gp import VARIANTS, scenario_overrides
 
 __all__ = ["OracleNMPC", "main", "build_parser", "summarize"]
 
-MODULE = "benchmarks.gpmpc_compare"
+MODULE = "benchmarks.studies.gpmpc_compare"
 
 
 class OracleNMPC(NMPC):
@@ -81,8 +81,8 @@ def _on_off(text: str) -> bool:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``python -m benchmarks.gpmpc_compare`` parser."""
-    p = _Parser(prog="python -m benchmarks.gpmpc_compare",
+    """The ``python -m benchmarks.studies.gpmpc_compare`` parser."""
+    p = _Parser(prog="python -m benchmarks.studies.gpmpc_compare",
                 description="gpmpc beside nmpc on paired trials.")
     p.add_argument("--variant", choices=VARIANTS, default="table5")
     p.add_argument("--trials", type=int, default=4)
@@ -171,7 +171,7 @@ def _md(summary: dict, head: str) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m benchmarks.gpmpc_compare``; returns the exit status."""
+    """``python -m benchmarks.studies.gpmpc_compare``; returns the exit status."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

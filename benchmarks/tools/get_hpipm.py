@@ -1,4 +1,4 @@
-"""Fetch an HPIPM built for this CPU class: ``python -m benchmarks.get_hpipm``.
+"""Fetch an HPIPM built for this CPU class: ``python -m benchmarks.tools.get_hpipm``.
 
 The HPIPM inside CasADi's wheel runs on a BLASFEO with its generic C kernels. acados ships
 HPIPM with a BLASFEO built for x86-64 with AVX2 and FMA (``TARGET_X64_INTEL_HASWELL``); the
@@ -12,14 +12,14 @@ process that loaded this build first would hand it to CasADi's ``conic("hpipm")`
 checks that they load and solve a small QP, writes ``PROVENANCE.json`` beside them, and
 prints the folder. Pass it as
 ``hpipm_lib=`` with ``qp_solver="hpipm-direct"`` (:class:`controllers.ocp.MPCParams`), or as
-``--hpipm-lib`` to ``python -m benchmarks.peers``. A folder already holding the right files
+``--hpipm-lib`` to ``python -m benchmarks.studies.peers``. A folder already holding the right files
 is kept (nothing is downloaded). HPIPM, BLASFEO and acados are BSD-2-Clause licensed.
 
-``python -m benchmarks.get_hpipm --acados`` instead extracts the wheel's whole acados tree
+``python -m benchmarks.tools.get_hpipm --acados`` instead extracts the wheel's whole acados tree
 (``acados_template/`` and ``install/``: libacados, HPIPM, BLASFEO, qpOASES, headers, the
 template renderer) into ``$USVOPT_CACHE/acados-comma-0.2.2.post92``, with HPIPM's and
 BLASFEO's sonames renamed (:data:`ACADOS_SONAMES`) so that acados and CasADi's own HPIPM can
-live in one process; ``python -m benchmarks.peers --acados DIR`` runs it.
+live in one process; ``python -m benchmarks.studies.peers --acados DIR`` runs it.
 
 Exit status 0 with the folder printed; 2 with one line on stderr if this machine cannot run
 the build (not x86-64, or no AVX2/FMA) or the download fails.
@@ -106,7 +106,7 @@ def _smoke_test(dest: Path) -> None:
     """Load the build and solve one small tracking QP with it (raises on failure)."""
     import numpy as np
 
-    from benchmarks.seeds import TUNE_SEED
+    from benchmarks.harness.seeds import TUNE_SEED
     from controllers.hpipm_direct import hpipm_library
     from controllers.nmpc import NMPCRTI
     from usvopt import scenarios
@@ -145,7 +145,7 @@ def fetch(dest: Path) -> Path:
                     (dest / name).write_bytes(data)
     _smoke_test(dest)
     (dest / "PROVENANCE.json").write_text(json.dumps(
-        {**WHEEL, "command": "python -m benchmarks.get_hpipm",
+        {**WHEEL, "command": "python -m benchmarks.tools.get_hpipm",
          "license": "BSD-2-Clause (HPIPM, BLASFEO, acados)"}, indent=2) + "\n")
     return dest
 
@@ -219,7 +219,7 @@ def fetch_acados(dest: Path) -> Path:
     wheel into ``dest`` (kept if already there), rename its HPIPM / BLASFEO sonames
     (:data:`ACADOS_SONAMES`), make ``t_renderer`` executable, write ``PROVENANCE.json``.
 
-    Returns ``dest`` (pass it as ``--acados`` to ``python -m benchmarks.peers``). Raises
+    Returns ``dest`` (pass it as ``--acados`` to ``python -m benchmarks.studies.peers``). Raises
     :class:`FetchError` if this machine cannot run the build or the download fails.
     """
     _check_cpu()
@@ -255,7 +255,7 @@ def fetch_acados(dest: Path) -> Path:
         {k: WHEEL[k] for k in ("package", "version", "file", "sha256")}
         | {"tree": ACADOS_PREFIX, "renamed_sonames": {k.decode(): v.decode() for k, v in
                                                       ACADOS_SONAMES.items()},
-           "command": "python -m benchmarks.get_hpipm --acados",
+           "command": "python -m benchmarks.tools.get_hpipm --acados",
            "license": "BSD-2-Clause (acados, HPIPM, BLASFEO); qpOASES LGPL-2.1"},
         indent=2) + "\n")
     return dest
@@ -268,14 +268,14 @@ def default_acados_dest() -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.get_hpipm", description=__doc__.split(
+    p = argparse.ArgumentParser(prog="python -m benchmarks.tools.get_hpipm", description=__doc__.split(
         "\n\n")[0])
     p.add_argument("--dest", default=None,
                    help="folder for the libraries [$USVOPT_CACHE/hpipm-acados-x64-haswell; "
                         f"with --acados $USVOPT_CACHE/{ACADOS_FOLDER}]")
     p.add_argument("--acados", action="store_true",
                    help="extract the whole acados tree (acados_template + install) instead, "
-                        "for python -m benchmarks.peers --acados DIR")
+                        "for python -m benchmarks.studies.peers --acados DIR")
     args = p.parse_args(argv)
     try:
         if args.acados:

@@ -1,13 +1,13 @@
-"""Solver settings compared on recorded problems: ``python -m benchmarks.solver_replay``.
+"""Solver settings compared on recorded problems: ``python -m benchmarks.studies.solver_replay``.
 
-    python -m benchmarks.solver_replay ipopt --out results/solver_replay/ipopt
-    python -m benchmarks.solver_replay rti --out results/solver_replay/rti
+    python -m benchmarks.studies.solver_replay ipopt --out results/solver_replay/ipopt
+    python -m benchmarks.studies.solver_replay rti --out results/solver_replay/rti
 
 Settings were chosen this way: a shared machine's speed drifts by 15-20 % within an hour, so
 two closed-loop runs a few minutes apart cannot tell a 10 % change from noise. This command
 records the ``solve()`` arguments of closed-loop runs (``sports-boundary-v1``, full length,
 on ``TUNE_SEED`` trials, never the evaluation trials; compiled; ``slack_l2 = 0`` as in
-``benchmarks.peers``) and then solves every recorded problem with each variant in turn
+``benchmarks.studies.peers``) and then solves every recorded problem with each variant in turn
 (interleaved), so that machine load hits all variants alike.
 
 ``ipopt``
@@ -22,7 +22,7 @@ on ``TUNE_SEED`` trials, never the evaluation trials; compiled; ``slack_l2 = 0``
     1e-8 QP's and from the converged NLP's (IPOPT at tol 1e-8 from the same point, on every
     ``--nlp-every``-th problem). With ``--closed-loop N`` also runs ``nmpc`` and each variant
     in closed loop on N trials of the seed: the closed-loop cost relative to ``nmpc`` per
-    trial (``benchmarks.peers.closed_loop_cost``) and the per-step time.
+    trial (``benchmarks.studies.peers.closed_loop_cost``) and the per-step time.
 
 Writes ``summary.md``, ``summary.json`` and ``config.json`` (command line, seed, trials,
 scenario fingerprint, versions, git revision, machine) to ``--out``.
@@ -38,12 +38,12 @@ from pathlib import Path
 
 import numpy as np
 
-from . import provenance
-from .seeds import TUNE_SEED
+from benchmarks.harness import provenance
+from benchmarks.harness.seeds import TUNE_SEED
 
 __all__ = ["IPOPT_VARIANTS", "RTI_VARIANTS", "main", "record", "replay"]
 
-MODULE = "benchmarks.solver_replay"
+MODULE = "benchmarks.studies.solver_replay"
 
 #: IPOPT variants: (tol, extra IPOPT options).
 IPOPT_VARIANTS = {
@@ -201,7 +201,7 @@ def _table(kind: str, summary: dict) -> list[str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.solver_replay",
+    p = argparse.ArgumentParser(prog="python -m benchmarks.studies.solver_replay",
                                 description=__doc__.split("\n\n")[0])
     p.add_argument("kind", choices=("ipopt", "rti"))
     p.add_argument("--trials", type=int, default=None,

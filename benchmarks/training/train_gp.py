@@ -1,8 +1,8 @@
 """Train the GP residual model of ``gpmpc``: collect data, fit, check on held-out runs.
 
-    python -m benchmarks.train_gp                      # both variants, commits-ready outputs
-    python -m benchmarks.train_gp --variant set-a      # one variant
-    python -m benchmarks.train_gp --quick              # a small smoke run into out/gpmpc-quick
+    python -m benchmarks.training.train_gp                      # both variants, commits-ready outputs
+    python -m benchmarks.training.train_gp --variant set-a      # one variant
+    python -m benchmarks.training.train_gp --quick              # a small smoke run into out/gpmpc-quick
 
 Variants (the scenario the data come from; the controllers' nominal model is Set B always):
 
@@ -19,7 +19,7 @@ filtered Gaussian force added to the command, seeded by the trial), from two con
 ``ctpd`` at 10 Hz (cheap, 120 s runs, wide excitation, for coverage) and ``nmpc`` (30 s runs, the
 closed loop ``gpmpc`` will resemble; its wall-time cap raised so that only the iteration cap
 binds and the data do not depend on machine load). Training trials come from
-``benchmarks.seeds.GP_TRAIN_SEED``, held-out trials from ``GP_VALID_SEED``; collector j uses
+``benchmarks.harness.seeds.GP_TRAIN_SEED``, held-out trials from ``GP_VALID_SEED``; collector j uses
 trial indices ``offset_j + i``. Features and targets: :func:`usvopt.gp.transitions`
 (midpoint estimator, measurements only). The fit: :class:`usvopt.gp.GPResidual` with the run
 index as ``groups``.
@@ -58,15 +58,15 @@ import numpy as np
 
 from usvopt.interface import Command, Observation
 
-from . import provenance
-from .seeds import GP_TRAIN_SEED, GP_VALID_SEED
+from benchmarks.harness import provenance
+from benchmarks.harness.seeds import GP_TRAIN_SEED, GP_VALID_SEED
 
 __all__ = [
     "Excitation", "Collector", "TrainConfig", "VARIANTS", "MODEL_FILES", "default_config",
     "quick_config", "collect", "train", "evaluate", "main", "build_parser", "scenario_for",
 ]
 
-MODULE = "benchmarks.train_gp"
+MODULE = "benchmarks.training.train_gp"
 #: Variant -> overrides of ``sports-boundary-v1`` (JSON-able, so they go into config.json).
 VARIANTS = ("table5", "set-a")
 #: Variant -> model file stem (in the model directory; ``controllers.gpmpc.MODELS``).
@@ -541,8 +541,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``python -m benchmarks.train_gp`` parser."""
-    p = _Parser(prog="python -m benchmarks.train_gp",
+    """The ``python -m benchmarks.training.train_gp`` parser."""
+    p = _Parser(prog="python -m benchmarks.training.train_gp",
                 description="Collect closed-loop data, fit the GP residual of gpmpc, and check "
                             "it on held-out runs.")
     p.add_argument("--variant", choices=(*VARIANTS, "all"), default="all",
@@ -562,7 +562,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m benchmarks.train_gp``; returns the exit status."""
+    """``python -m benchmarks.training.train_gp``; returns the exit status."""
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -1,6 +1,6 @@
 """Train the RL-based controller with Augmented Random Search (ARS V2-t).
 
-    python -m benchmarks.train_rl [--iterations N] [--seed S] [--jobs J] [--out DIR]
+    python -m benchmarks.training.train_rl [--iterations N] [--seed S] [--jobs J] [--out DIR]
 
 Algorithm: Mania, Guy & Recht, "Simple random search provides a competitive approach to
 reinforcement learning", NeurIPS 2018, Algorithm 2 (V2-t): per iteration, N random directions
@@ -17,7 +17,7 @@ Environment: the ``sports-boundary-v1`` plant (perturbed hydrodynamics, JONSWAP 
 current, sensor noise, saturation) without obstacles (avoidance comes from the shared APF
 layer), episodes of ``episode`` seconds starting at several points of the course, with a wider
 initial error than the evaluation scenario (0-1 m, +-0.5 rad) so the policy has seen the larger
-errors that avoidance manoeuvres cause. Episode draws come from ``benchmarks.seeds.RL_TRAIN_SEED``
+errors that avoidance manoeuvres cause. Episode draws come from ``benchmarks.harness.seeds.RL_TRAIN_SEED``
 only; the learning curve and the recorded evaluation use ``RL_CHECK_SEED``; Table 5 evaluates on
 ``EVAL_SEED``, which training never sees.
 
@@ -56,7 +56,7 @@ from usvopt.angles import wrap
 from usvopt.model import VesselModel
 from usvopt.simulate import simulate
 
-from .seeds import RL_CHECK_SEED, RL_TRAIN_SEED
+from benchmarks.harness.seeds import RL_CHECK_SEED, RL_TRAIN_SEED
 
 __all__ = ["ARSConfig", "train", "evaluate_policy", "episode_return", "main"]
 
@@ -285,7 +285,7 @@ def train(cfg: ARSConfig, *, jobs: int = 1, progress=None) -> tuple[LinearPolicy
 
 # ---------------------------------------------------------------------- CLI
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.train_rl",
+    p = argparse.ArgumentParser(prog="python -m benchmarks.training.train_rl",
                                 description="Train the RL-based controller with ARS V2-t.")
     d = ARSConfig()
     p.add_argument("--iterations", type=int, default=d.iterations)
@@ -344,9 +344,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _provenance(meta: dict, argv) -> None:
-    from .provenance import collect
+    from benchmarks.harness.provenance import collect
 
-    prov = collect("benchmarks.train_rl", argv)
+    prov = collect("benchmarks.training.train_rl", argv)
     meta["provenance"] = prov
     meta["git_revision"] = prov["git"]["revision"] or "unknown"
     meta["git_dirty"] = prov["git"]["dirty"]

@@ -1,4 +1,4 @@
-"""Per-step compute time of the sliding-mode controllers: ``python -m benchmarks.smc_timing``.
+"""Per-step compute time of the sliding-mode controllers: ``python -m benchmarks.studies.smc_timing``.
 
 Runs each controller (default parameters) closed loop on ``sports-boundary-v1`` without
 obstacles (EVAL_SEED trial 0, ``--duration`` seconds) and reports the simulator's per-call
@@ -19,14 +19,14 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import seeds
+from benchmarks.harness import seeds
 from benchmarks._smc_common import run_info, write_json
 
 __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.smc_timing", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m benchmarks.studies.smc_timing", description=__doc__.split("\n")[0])
     p.add_argument("--controllers", default="aptsmc,asmc,nftsmc,fsmc")
     p.add_argument("--duration", type=float, default=120.0, help="[s]")
     p.add_argument("--out", default=None, help="also write README.md and config.json here")
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, "smc_timing: --duration must be positive\n")
     sc = scenarios.make("sports-boundary-v1", obstacles=None, duration=args.duration)
     model = VesselModel()
-    info = run_info("benchmarks.smc_timing", argv)
+    info = run_info("benchmarks.studies.smc_timing", argv)
     load = os.getloadavg()
     rows = ["| controller | step mean [us] | p50 [us] | p95 [us] | max [us] | law call alone [us] |",
             "|---|---|---|---|---|---|"]

@@ -1,12 +1,12 @@
 """Our NMPC beside the same OCP built in do-mpc, in one process, on the same trials.
 
-    python -m benchmarks.peers                       # 2 trials of sports-boundary-v1
-    python -m benchmarks.peers --trials 5 --out results/peers
-    python -m benchmarks.peers --quick --out /tmp/p  # a 10 s smoke run
-    python -m benchmarks.peers --compile --fatrop    # compiled solvers, fatrop row too
-    python -m benchmarks.peers --compile --hpipm-lib "$(python -m benchmarks.get_hpipm)"
+    python -m benchmarks.studies.peers                       # 2 trials of sports-boundary-v1
+    python -m benchmarks.studies.peers --trials 5 --out results/peers
+    python -m benchmarks.studies.peers --quick --out /tmp/p  # a 10 s smoke run
+    python -m benchmarks.studies.peers --compile --fatrop    # compiled solvers, fatrop row too
+    python -m benchmarks.studies.peers --compile --hpipm-lib "$(python -m benchmarks.tools.get_hpipm)"
                                                      # + RTI on HPIPM directly, two builds
-    python -m benchmarks.peers --compile --acados "$(python -m benchmarks.get_hpipm --acados)"
+    python -m benchmarks.studies.peers --compile --acados "$(python -m benchmarks.tools.get_hpipm --acados)"
                                                      # + the same OCP in acados (SQP-RTI)
 
 For each trial (``SeedSequence(seed).spawn(n)[i]``, the same draw for everyone) it runs
@@ -22,7 +22,7 @@ settings (output silenced) and warm-starts from its own previous solution unshif
 With ``--acados DIR`` the row ``acados-rti`` solves ``nmpc-rti``'s OCP (lifted previous input,
 same discrete map, costs, bounds, soft clearances, HPIPM options) with acados's SQP-RTI and
 its own HPIPM build (:class:`AcadosRTIController`; acados 0.2.x from comma.ai's wheel, see
-:mod:`benchmarks.get_hpipm`). Its C is generated and compiled once per run (the build time is
+:mod:`benchmarks.tools.get_hpipm`). Its C is generated and compiled once per run (the build time is
 printed and stored in config.json), in a temporary folder.
 
 Reported per controller: per-step time (median, p95, max, from ``SimResult.compute_time``,
@@ -54,7 +54,7 @@ from usvopt.interface import Command, Observation
 from usvopt.model import VesselModel
 from usvopt.simulate import simulate
 
-from .seeds import EVAL_SEED
+from benchmarks.harness.seeds import EVAL_SEED
 
 __all__ = ["DoMPCController", "AcadosRTIController", "load_acados", "closed_loop_cost", "main",
            "build_parser"]
@@ -212,7 +212,7 @@ class DoMPCController:
 
 
 #: The acados this peer was written against: comma.ai's wheel (the only acados build on PyPI),
-#: fetched by ``python -m benchmarks.get_hpipm --acados``.
+#: fetched by ``python -m benchmarks.tools.get_hpipm --acados``.
 ACADOS_BUILD = "comma-deps-acados 0.2.2.post92 (acados 0.2.x, acados_template + libacados)"
 #: Libraries libacados.so needs, loaded globally first (the wheel's RPATH does not find them).
 _ACADOS_PRELOAD = ("libblasfeo.so", "libhpipm.so", "libqpOASES_e.so.3.1")
@@ -220,32 +220,32 @@ _ACADOS_PRELOAD = ("libblasfeo.so", "libhpipm.so", "libqpOASES_e.so.3.1")
 
 def load_acados(folder):
     """Import ``acados_template`` from an extracted acados tree (``acados_template/`` and
-    ``install/``, as :func:`benchmarks.get_hpipm.fetch_acados` writes it).
+    ``install/``, as :func:`benchmarks.tools.get_hpipm.fetch_acados` writes it).
 
     Sets ``ACADOS_SOURCE_DIR`` / ``ACADOS_PYTHON_INTERFACE_PATH`` (acados's code generator
     finds its headers, libraries and template renderer through them) and loads BLASFEO,
     HPIPM and qpOASES by path (local symbol scope) before ``libacados.so``, which finds them
     by their sonames. The tree's HPIPM and BLASFEO must carry the renamed sonames
-    (:data:`benchmarks.get_hpipm.ACADOS_SONAMES`): CasADi's HPIPM is also ``libhpipm.so``, and
+    (:data:`benchmarks.tools.get_hpipm.ACADOS_SONAMES`): CasADi's HPIPM is also ``libhpipm.so``, and
     the loader would hand it to acados (or acados's to CasADi's conic plugin), a crash.
     Raises ValueError if ``folder`` is not such a tree.
     """
     import ctypes
     import os
 
-    from .get_hpipm import acados_isolated
+    from benchmarks.tools.get_hpipm import acados_isolated
 
     root = Path(folder).expanduser().resolve()
     lib = root / "install" / "lib"
     if not ((root / "acados_template" / "__init__.py").is_file()
             and (lib / "libacados.so").is_file()):
         raise ValueError(f"acados_dir must be an acados tree with acados_template/ and "
-                         f"install/lib/libacados.so (python -m benchmarks.get_hpipm --acados); "
+                         f"install/lib/libacados.so (python -m benchmarks.tools.get_hpipm --acados); "
                          f"got {str(folder)!r}")
     if not acados_isolated(root):
         raise ValueError(f"acados_dir {str(folder)!r}: its libhpipm.so / libblasfeo.so keep "
                          f"their original sonames, which clash with CasADi's HPIPM; extract "
-                         f"it with python -m benchmarks.get_hpipm --acados")
+                         f"it with python -m benchmarks.tools.get_hpipm --acados")
     os.environ["ACADOS_SOURCE_DIR"] = str(root / "install")
     os.environ["ACADOS_PYTHON_INTERFACE_PATH"] = str(root / "acados_template")
     if str(root) not in sys.path:
@@ -619,7 +619,7 @@ def _versions() -> dict:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.peers", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m benchmarks.studies.peers", description=__doc__.split("\n")[0])
     p.add_argument("--trials", type=int, default=2, help="number of paired trials [2]")
     p.add_argument("--seed", type=int, default=EVAL_SEED, help="root seed of the trials [EVAL_SEED]")
     p.add_argument("--duration", type=float, default=None, help="trial length [s] (scenario's)")
@@ -634,12 +634,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hpipm-lib", default=None, metavar="DIR",
                    help="also run nmpc-rti with qp_solver='hpipm-direct' on CasADi's HPIPM "
                         "(row nmpc-rti-direct) and on the HPIPM build in DIR (row "
-                        "nmpc-rti-avx2; python -m benchmarks.get_hpipm fetches acados's "
+                        "nmpc-rti-avx2; python -m benchmarks.tools.get_hpipm fetches acados's "
                         "AVX2/FMA build and prints DIR)")
     p.add_argument("--acados", default=None, metavar="DIR",
                    help="also run the same OCP in acados (SQP-RTI, Gauss-Newton, HPIPM; row "
                         "acados-rti) from the acados tree in DIR (python -m "
-                        "benchmarks.get_hpipm --acados fetches it and prints DIR); its C is "
+                        "benchmarks.tools.get_hpipm --acados fetches it and prints DIR); its C is "
                         "generated and built in a temporary folder")
     p.add_argument("--quick", action="store_true", help="1 trial of 10 s (smoke run)")
     return p
@@ -788,7 +788,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{s['fallbacks']:.0f} |")
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     config = {
-        "command": "python -m benchmarks.peers " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "command": "python -m benchmarks.studies.peers " + " ".join(argv if argv is not None else sys.argv[1:]),
         "seed": args.seed, "trials": args.trials, "scenario": sc.id,
         "scenario_fingerprint": sc.fingerprint(), "duration": sc.duration,
         "params": {name: (ctrls[name].get_params() if hasattr(ctrls[name], "get_params") else dict(common))

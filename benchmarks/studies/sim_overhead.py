@@ -1,4 +1,4 @@
-"""Simulator overhead of one closed-loop run: ``python -m benchmarks.sim_overhead``.
+"""Simulator overhead of one closed-loop run: ``python -m benchmarks.studies.sim_overhead``.
 
 Runs ``ctpd`` (the cheapest registered controller) closed loop on ``sports-boundary-v1``
 (EVAL_SEED trial 0, 120 s, all obstacles) at each requested control rate and reports the
@@ -22,13 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import provenance, seeds
+from benchmarks.harness import provenance, seeds
 
 __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.sim_overhead",
+    p = argparse.ArgumentParser(prog="python -m benchmarks.studies.sim_overhead",
                                 description=__doc__.split("\n")[0])
     p.add_argument("--rates", default="20,100",
                    help="control rates [Hz], comma-separated, each a divisor of 100 (default 20,100)")
@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        info = provenance.collect("benchmarks.sim_overhead", argv)
+        info = provenance.collect("benchmarks.studies.sim_overhead", argv)
         config = {**info, "seed": {"EVAL_SEED": seeds.EVAL_SEED, "index": 0},
                   "scenario": {"id": sc.id, "version": sc.version, "fingerprint": sc.fingerprint(),
                                "duration": sc.duration},

@@ -19,7 +19,7 @@ __all__ = ["ROOT", "git_state", "git_label", "package_versions", "machine", "com
            "collect"]
 
 #: The project root (the directory holding ``pyproject.toml``).
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 _PACKAGES = ("numpy", "scipy", "casadi", "matplotlib", "scikit-learn", "dask", "distributed")
 

@@ -1,4 +1,4 @@
-"""Fair gain tuning of the sliding-mode family: ``python -m benchmarks.tune``.
+"""Fair gain tuning of the sliding-mode family: ``python -m benchmarks.training.tune``.
 
 One procedure and one budget for every controller (APTSMC, ASMC, NFTSMC, FSMC):
 
@@ -22,7 +22,7 @@ says why the T_s term was added and how its weight was chosen, before the rerun.
 Scenario: ``sports-boundary-v1`` with ``obstacles=None`` (tracking only; avoidance is a separate
 layer, so the obstacle layout, which the avoidance engineer may still refine, does not enter),
 waves, bias, current, sensor noise, plant perturbation and actuator saturation as registered.
-Trials come from ``benchmarks.seeds.TUNE_SEED`` only (indices 0.. for stage 1, the next ones
+Trials come from ``benchmarks.harness.seeds.TUNE_SEED`` only (indices 0.. for stage 1, the next ones
 for stage 2); Table 5's ``EVAL_SEED`` is never touched.
 
 What is tuned: each baseline's gains and boundary layer, plus the shared options that act on
@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import seeds
+from benchmarks.harness import seeds
 from benchmarks._smc_common import run_info, write_json
 
 __all__ = ["SPACES", "BASE", "HAND", "W_CH", "W_TS", "FAIL_SCORE", "score", "main",
@@ -74,7 +74,7 @@ SPACES: dict[str, dict[str, tuple[float, float, str]]] = {
     # with 1 / T1, so the default must survive the Table 4 sweep and the T grid), to the
     # scenario's settling band 0.1 m (a wider neighbourhood would make Theorem 1 vacuous for T_s).
     # delta (regularisation of the fractional reaching powers) and adapt_deadzone, both in units
-    # of s, over the range of s's noise (mm/s to ~0.5 m/s, benchmarks.smc_noise) and beyond.
+    # of s, over the range of s's noise (mm/s to ~0.5 m/s, benchmarks.studies.smc_noise) and beyond.
     "aptsmc": {"b": (0.01, 10.0, "log"), "sigma": (1e-2, 0.1, "log"), "phi": (1e-3, 1.0, "log"),
                "delta": (1e-3, 1.0, "log"), "adapt_deadzone": (1e-3, 1.0, "log")},
     "asmc": {"lam": (0.1, 3.0, "log"), "k": (0.1, 10.0, "log"), "gamma": (0.01, 10.0, "log"),
@@ -194,7 +194,7 @@ def _evaluate(task: tuple) -> dict:
 
 def code_hash() -> str:
     """Hash of the library and controller sources: cached evaluations of other code are redone."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     h = hashlib.sha256()
     for f in sorted([*root.glob("usvopt/*.py"), *root.glob("controllers/*.py")]):
         h.update(f.name.encode())
@@ -211,7 +211,7 @@ def _key(name: str, params: dict, index: int, duration: float | None) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.tune", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m benchmarks.training.tune", description=__doc__.split("\n")[0])
     p.add_argument("--controllers", default="aptsmc,asmc,nftsmc,fsmc",
                    help="comma-separated subset of: " + ", ".join(SPACES))
     p.add_argument("--candidates", type=int, default=40, help="Latin-hypercube points per controller")
@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
                 done[rec["key"]] = rec
 
     t_start = time.perf_counter()
-    info = run_info("benchmarks.tune", argv)      # git revision of the code being tuned
+    info = run_info("benchmarks.training.tune", argv)      # git revision of the code being tuned
     stage1 = list(range(args.trials))
     stage2 = list(range(args.trials, args.trials + args.refine_trials))
     cands = {n: candidates(n, args.candidates, seeds.TUNE_SEED) for n in names}
@@ -351,11 +351,11 @@ def main(argv: list[str] | None = None) -> int:
     write_json(out / "config.json", config)
     _write_summary(out / "summary.md", config, names)
     if args.write_defaults:
-        data = Path(__file__).resolve().parents[1] / "controllers" / "data"
+        data = Path(__file__).resolve().parents[2] / "controllers" / "data"
         for n in names:
             write_json(data / f"{n}.json", {
                 "controller": n, "params": summary[n]["params"],
-                "source": "python -m benchmarks.tune (results/tuning/config.json)",
+                "source": "python -m benchmarks.training.tune (results/tuning/config.json)",
                 "score": summary[n]["score"], "git_revision": config["git_revision"],
             })
     for n in names:
@@ -422,7 +422,7 @@ def _write_summary(path: Path, cfg: dict, names: list[str]) -> None:
         lines += ["", "Diagnostic (not used for the defaults): APTSMC's winner with T1 = T2 = T on the "
                   "stage-1 trials, to show what T the article's design needs on CyberShip II's "
                   "actuators (2 N, 1.5 N, 1.5 N m) under this scene's sensor noise. Where the noise "
-                  "enters, term by term: `results/smc_noise/` (`python -m benchmarks.smc_noise`).", "",
+                  "enters, term by term: `results/smc_noise/` (`python -m benchmarks.studies.smc_noise`).", "",
                   "'winner's options': the T = 1 winner with T1 = T2 = T; 'options re-tuned at T': the "
                   "best of the same stage-1 candidates and trials run at T1 = T2 = T.", "",
                   "| T1 = T2 [s] | options | score | e_rms [m] | T_s [s] (settled) | J_ch [N/s] | saturated steps |",

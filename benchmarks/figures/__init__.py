@@ -23,87 +23,20 @@ import importlib
 import json
 import sys
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
 
-from benchmarks import seeds
 from benchmarks._smc_common import run_info, write_json
+
+from .spec import Drawn, FigureSpec, RunSpec
 
 __all__ = ["FIGURE_MODULES", "RunSpec", "FigureSpec", "Drawn", "registry", "load_runs", "main",
            "build_parser"]
 
 #: Modules whose ``FIGURES`` are collected, in order.
 FIGURE_MODULES: tuple[str, ...] = (
-    "benchmarks.figures_smc",
-    "benchmarks.figures_apf",
+    "benchmarks.figures.smc",
+    "benchmarks.figures.apf",
 )
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One closed-loop run a figure needs.
-
-    Attributes
-    ----------
-    name : str
-        File stem in ``runs/`` (unique across figures; figures may share runs by name).
-    scenario : str
-        Registered scenario id.
-    overrides : dict
-        ``scenarios.make`` overrides (JSON-able, e.g. ``{"obstacles": None}``).
-    controller : str
-        Registered name or ``"module:Class"``.
-    params : dict
-        Controller parameters (defaults when empty).
-    seed, index : int
-        Trial identity (``EVAL_SEED`` trial 0 by default).
-    """
-
-    name: str
-    scenario: str
-    controller: str
-    overrides: dict = field(default_factory=dict)
-    params: dict = field(default_factory=dict)
-    seed: int = seeds.EVAL_SEED
-    index: int = 0
-
-    def build(self):
-        """(scenario, controller) for this run."""
-        import controllers
-        from usvopt import scenarios
-        from usvopt.model import VesselModel
-
-        sc = scenarios.make(self.scenario, **self.overrides)
-        return sc, controllers.make(self.controller, VesselModel(), sc.dt, **self.params)
-
-    def key(self) -> dict:
-        """Everything that determines the run (its cache key)."""
-        sc, ctrl = self.build()
-        get = getattr(ctrl, "get_params", None)
-        return {"scenario": self.scenario, "overrides": self.overrides,
-                "fingerprint": sc.fingerprint(), "controller": self.controller,
-                "params": get() if callable(get) else self.params, "seed": self.seed,
-                "index": self.index}
-
-
-@dataclass(frozen=True)
-class Drawn:
-    """What a figure's ``draw`` returns: the matplotlib Figure, its caption, its numbers."""
-
-    figure: Any
-    caption: str
-    numbers: dict = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class FigureSpec:
-    """A figure: id (file stem), title, the runs it needs, and ``draw(runs) -> Drawn``."""
-
-    id: str
-    title: str
-    runs: tuple[RunSpec, ...]
-    draw: Callable[[dict], Drawn]
 
 
 def registry() -> dict[str, FigureSpec]:
@@ -218,6 +151,3 @@ def _write_readme(path: Path, sections: dict) -> None:
         L += [f"## {fid}: {s['title']}", "", f"![{fid}]({fid}.png)", "", s["caption"], ""]
     path.write_text("\n".join(L) + "\n")
 
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,4 +1,4 @@
-"""The predefined-time claim of APTSMC, measured: ``python -m benchmarks.predefined_time``.
+"""The predefined-time claim of APTSMC, measured: ``python -m benchmarks.studies.predefined_time``.
 
 Theorem 1 of the article: without disturbance and saturation, from any initial condition, the
 tracking error of APTSMC reaches the sigma-neighbourhood of the origin within T1 + 2 T2.
@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import seeds
+from benchmarks.harness import seeds
 from benchmarks._smc_common import run_info, write_json
 
 __all__ = ["error_loop", "settling_times", "draw_initial", "vessel_settling", "main",
@@ -197,7 +197,7 @@ def _worst(ts: np.ndarray) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.predefined_time",
+    p = argparse.ArgumentParser(prog="python -m benchmarks.studies.predefined_time",
                                 description=__doc__.split("\n")[0])
     p.add_argument("--T", default="0.5,1,1.5,2", help="comma-separated values of T1 and of T2 (grid)")
     p.add_argument("--n", type=int, default=1000, help="random initial errors per grid point (study A)")
@@ -326,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
                "C_vessel_disturbed": rows_c, "D_vessel_saturated": rows_d}
     write_json(out / "summary.json", summary)
     config = {
-        **run_info("benchmarks.predefined_time", argv),
+        **run_info("benchmarks.studies.predefined_time", argv),
         "seed": {"PREDEFINED_TIME_SEED": seeds.PREDEFINED_TIME_SEED},
         "grid": {"T": Ts, "n_error_dynamics": args.n, "n_vessel": int(len(sub)),
                  "pos_max_m": args.pos_max, "rate_max": 1.0, "extreme": "log-uniform 1e-2..1e3",

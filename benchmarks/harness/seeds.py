@@ -19,9 +19,9 @@ GP_TRAIN_SEED = 3003
 #: GP held-out validation data.
 GP_VALID_SEED = 3004
 #: Held-out check of the APF layer's collision avoidance (its parameters were chosen on
-#: TUNE_SEED trials): ``python -m benchmarks.figures_apf --check N`` and the no-collision test.
+#: TUNE_SEED trials): ``python -m benchmarks.figures.apf --check N`` and the no-collision test.
 APF_CHECK_SEED = 5005
-#: Random initial errors of the predefined-time study (benchmarks.predefined_time).
+#: Random initial errors of the predefined-time study (benchmarks.studies.predefined_time).
 PREDEFINED_TIME_SEED = 4004
 
 ALL = {

@@ -1,4 +1,4 @@
-"""Where the sliding-mode family's chattering comes from: ``python -m benchmarks.smc_noise``.
+"""Where the sliding-mode family's chattering comes from: ``python -m benchmarks.studies.smc_noise``.
 
 Under ``sports-boundary-v1``'s sensor noise (1 cm position, 0.3 deg heading, 5 mm/s and
 0.3 deg/s velocity) and CyberShip II's actuator limits (2 N, 1.5 N, 1.5 N m), the article's
@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import seeds
+from benchmarks.harness import seeds
 from benchmarks._smc_common import run_info, write_json
 
 __all__ = ["main", "build_parser", "configurations", "open_loop", "closed_loop", "NOISE_VARIANTS"]
@@ -220,7 +220,7 @@ def closed_loop(configs, variants, trials: int, duration=None, workers: int = 2)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.smc_noise", description=__doc__.split("\n")[0])
+    p = argparse.ArgumentParser(prog="python -m benchmarks.studies.smc_noise", description=__doc__.split("\n")[0])
     p.add_argument("--T-grid", default="1,2,5,10,20,50", help="APTSMC T1 = T2 values [s]")
     p.add_argument("--points", type=int, default=10, help="course points of study A")
     p.add_argument("--samples", type=int, default=1000, help="noise draws per point (study A)")
@@ -251,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
         args.duration = args.duration or 5.0
         variants = ["registered", "none"]
     t0 = time.perf_counter()
-    info = run_info("benchmarks.smc_noise", argv)
+    info = run_info("benchmarks.studies.smc_noise", argv)
     configs = configurations(T_grid)
     recs = closed_loop(configs, variants, args.trials, args.duration, args.workers)
     B: dict = {}
