@@ -38,12 +38,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .harness import provenance, runner
-from .harness.runner import ControllerSpec, UsageError
-from .table5 import (
-    CSV_COLUMNS, DATA, OneLineParser, _pm, _num, add_common_arguments, failures_md, footer_md,
-    make_config, out_dir, paired_tests, plan_records, report_incomplete, resolve_plan, summarize,
-    write_csv, write_json,
+from .harness import (
+    CSV_COLUMNS, DATA, ControllerSpec, OneLineParser, UsageError, add_common_arguments,
+    check_out_dir, default_jobs, failures_md, finish, footer_md, git_label, make_config, num,
+    out_dir, paired_tests, plan_records, pm, prepare, report_incomplete, resolve_plan, run,
+    summarize, write_csv, write_json,
 )
 
 __all__ = ["Sweep", "TABLE4", "DEFAULT_CONTROLLER", "DEFAULT_TRIALS", "parse_sweep",
@@ -333,10 +332,10 @@ def table4_md(cfg: dict, sweeps: list[Sweep], points: dict, stats: dict, recs: d
             if pt["nominal"]:
                 v += " nominal"
             L.append(
-                f"| {v} | {_pm(st['e_rms_mean'], st['e_rms_std'], 3)} | {_pm(st['e_max_mean'], st['e_max_std'], 3)} "
-                f"| {_pm(st['ts_mean'], st['ts_std'], 2)} | {st['n_settled']}/{st['n_ok']} "
-                f"| {_pm(st['dmin_mean'], st['dmin_std'], 2)} | {_num(st['violation_pct'], 0)} "
-                f"| {_num(st['j_ch'], 3)} | {_num(st['j_tau'], 3)} | {_num(st['compute_ms_mean'], 3)} "
+                f"| {v} | {pm(st['e_rms_mean'], st['e_rms_std'], 3)} | {pm(st['e_max_mean'], st['e_max_std'], 3)} "
+                f"| {pm(st['ts_mean'], st['ts_std'], 2)} | {st['n_settled']}/{st['n_ok']} "
+                f"| {pm(st['dmin_mean'], st['dmin_std'], 2)} | {num(st['violation_pct'], 0)} "
+                f"| {num(st['j_ch'], 3)} | {num(st['j_tau'], 3)} | {num(st['compute_ms_mean'], 3)} "
                 f"| {st['n_failed']}/{st['n_trials']} |")
         L.append("")
         L.append(f"![{sw.label}](table4_{sw.label}.png)")
@@ -434,7 +433,7 @@ def main(argv: list[str] | None = None) -> int:
         dup = sorted({x for x in labels if labels.count(x) > 1})
         if dup:
             raise UsageError(f"sweep {dup[0]!r} given twice")
-        nominal = runner.prepare(name, base_params, dt=sc.dt, label=f"{name} nominal")
+        nominal = prepare(name, base_params, dt=sc.dt, label=f"{name} nominal")
         if nominal.build_error:
             raise UsageError(f"{name} cannot be built: {nominal.build_error}")
         points: dict[str, list] = {}
@@ -443,17 +442,17 @@ def main(argv: list[str] | None = None) -> int:
         for sw in sweeps:
             pts = sweep_points(sw, nominal.used)
             for pt in pts:
-                spec = runner.prepare(name, pt["params"], dt=sc.dt, label=_point_label(sw, pt))
+                spec = prepare(name, pt["params"], dt=sc.dt, label=_point_label(sw, pt))
                 spec = by_key.setdefault(spec.key, spec)
                 if spec.key not in {s.key for s in specs}:
                     specs.append(spec)
                 pt["key"], pt["label"], pt["hash"] = spec.key, spec.label, spec.hash
             points[sw.label] = pts
-        out = runner.check_out_dir(out_dir(args, DEFAULT_OUT))
+        out = check_out_dir(out_dir(args, DEFAULT_OUT))
     except UsageError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
-    jobs = args.jobs or runner.default_jobs()
+    jobs = args.jobs or default_jobs()
     extra = {
         "controller": name,
         "nominal_params": nominal.used,
@@ -468,14 +467,15 @@ def main(argv: list[str] | None = None) -> int:
     cfg = make_config(MODULE, argv, plan, sc, specs, jobs=jobs, executor=args.executor,
                       quick=args.quick, extra=extra)
     write_json(out / "config.json", cfg)
-    git = provenance.git_label(cfg["provenance"]["git"])
+    git = git_label(cfg["provenance"]["git"])
     try:
-        outcome = runner.run(specs, plan, out, jobs=jobs, executor=args.executor, git=git)
+        outcome = run(specs, plan, out, jobs=jobs, executor=args.executor, git=git)
     except UsageError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
     cfg["run"] = {"new_trials": outcome.new, "reused_trials": outcome.reused,
                   "wall_s": round(outcome.wall_s, 2), "complete": outcome.complete}
+    finish(cfg["provenance"])
     write_json(out / "config.json", cfg)
     if not outcome.complete:
         return report_incomplete(prog, outcome)

@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib
 from types import MappingProxyType
 
-__all__ = ["REGISTRY", "TABLE5_ROWS", "make", "resolve", "names", "table5_names", "check_controller"]
+__all__ = ["REGISTRY", "make", "resolve", "names", "check_controller"]
 
 #: Stable controller names -> "module:Class".
 REGISTRY: MappingProxyType[str, str] = MappingProxyType({
@@ -32,24 +32,6 @@ REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "rl-apf": "controllers.apf_wrap:RLAPF",
 })
 
-
-#: Table 5 rows in the article's order: registry name -> the article's method name.
-#: ``nmpc-rti`` is our extra row beyond the article's table.
-TABLE5_ROWS: MappingProxyType[str, str] = MappingProxyType({
-    "asmc-apf": "ASMC",
-    "nftsmc-apf": "NFTSMC",
-    "fsmc-apf": "FSMC",
-    "nmpc": "NMPC",
-    "gpmpc": "GP-MPC",
-    "rl-apf": "RL-based",
-    "aptsmc-apf": "APTSMC-APF",
-    "nmpc-rti": "NMPC-RTI",
-})
-
-
-def table5_names() -> list[str]:
-    """The registered Table 5 controllers, in the article's row order."""
-    return [n for n in TABLE5_ROWS if n in REGISTRY]
 
 
 def names() -> list[str]:

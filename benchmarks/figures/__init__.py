@@ -21,11 +21,10 @@ import argparse
 import hashlib
 import importlib
 import json
-import sys
 import time
 from pathlib import Path
 
-from benchmarks._smc_common import run_info, write_json
+from benchmarks.harness.provenance import collect, finish, git_revision, write_json
 
 from .spec import Drawn, FigureSpec, RunSpec
 
@@ -82,8 +81,6 @@ def load_runs(specs, run_dir: Path, *, rerun: bool = False, log=print) -> dict:
         res = simulate(sc, ctrl, seed=spec.seed, index=spec.index)
         log(f"  simulated {spec.name} ({res.status}, {time.perf_counter() - t0:.1f} s)")
         res.save(npz)
-        from benchmarks._smc_common import git_revision
-
         write_json(side, {"digest": digest, "key": key, "status": res.status,
                           "git_revision": git_revision()})
         out[spec.name] = SimResult.load(npz)
@@ -132,9 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     order = [f for f in reg if f in sections] + [f for f in sections if f not in reg]
     write_json(sections_path, {f: sections[f] for f in order})
     _write_readme(out / "README.md", {f: sections[f] for f in order})
-    cfg = {**run_info("benchmarks.figures", argv), "figures": ids,
+    cfg = {**collect("benchmarks.figures", argv), "figures": ids,
            "modules": list(FIGURE_MODULES), "wall_time_s": time.perf_counter() - t0}
-    write_json(out / "config.json", cfg)
+    write_json(out / "config.json", finish(cfg))
     print(f"wrote {len(ids)} figure(s) to {out} in {cfg['wall_time_s']:.0f} s")
     return 0
 

@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any, Callable, NamedTuple
@@ -37,6 +36,7 @@ from typing import Any, Callable, NamedTuple
 import numpy as np
 
 from benchmarks.harness import seeds
+from benchmarks.harness.provenance import collect, finish, write_json
 
 __all__ = [
     "FIGURES", "Made", "layout", "fig10", "fig11", "apf_gamma", "ensure_runs", "gamma_encounters",
@@ -57,45 +57,6 @@ GAMMA_TRIALS = 8
 
 
 # ---------------------------------------------------------------------- provenance, runs
-def _provenance(argv) -> dict:
-    try:
-        from benchmarks.harness.provenance import collect  # the harness's, once merged
-    except ImportError:
-        import platform
-        import subprocess
-
-        import casadi
-        import matplotlib
-
-        rev = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                             check=False).stdout.strip() or None
-        dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                                    capture_output=True, text=True, check=False).stdout.strip())
-        args = list(sys.argv[1:] if argv is None else argv)
-        return {"command": " ".join(["python", "-m", "benchmarks.figures.apf", *args]),
-                "git": {"revision": rev, "dirty": dirty},
-                "packages": {"python": platform.python_version(), "numpy": np.__version__,
-                             "casadi": casadi.__version__, "matplotlib": matplotlib.__version__},
-                "machine": {"os": platform.platform(),
-                            "note": "shared 2-core machine; timings contaminated by load"}}
-    return collect("benchmarks.figures.apf", argv)
-
-
-def _write_json(path: Path, obj) -> None:
-    def clean(o):
-        if isinstance(o, float) and not np.isfinite(o):
-            return None
-        if isinstance(o, (np.floating, np.integer)):
-            return clean(o.item())
-        if isinstance(o, dict):
-            return {k: clean(v) for k, v in o.items()}
-        if isinstance(o, (list, tuple)):
-            return [clean(v) for v in o]
-        return o
-
-    Path(path).write_text(json.dumps(clean(obj), indent=2) + "\n")
-
-
 def _digest(key: dict) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True, default=repr).encode()).hexdigest()[:16]
 
@@ -196,8 +157,8 @@ def ensure_runs(runs_dir: Path, tracker: str = "ctpd", *, seed: int = seeds.EVAL
                     rows.append({"index": i, "status": r.status, **metrics.evaluate(r, sc)})
                 extra = {"trials": rows}
             log(f"  simulated {name} ({time.perf_counter() - t0:.0f} s)")
-            _write_json(side, {"digest": digest, "key": key, **extra,
-                               "provenance": _provenance(argv)})
+            write_json(side, {"digest": digest, "key": key, **extra,
+                               "provenance": collect("benchmarks.figures.apf", argv)})
         if spec["kind"] == "fleet":
             out[name] = [SimResult.load(f) for f in files]
         elif spec["kind"] == "encounter":
@@ -675,6 +636,7 @@ def main(argv: list[str] | None = None) -> int:
                        f"{', '.join(n for n in controllers.names() if n.endswith('-apf'))}\n")
     if args.seed < 0 or args.index < 0 or args.check < 0:
         parser.exit(2, "figures_apf: --seed, --index and --check must be >= 0\n")
+    info = collect("benchmarks.figures.apf", argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     runs_dir = Path(args.runs) if args.runs else out / "runs"
@@ -704,9 +666,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{name}, {c['n']} trials of sports-boundary-v1 (seed {c['seed']}): d_min mean "
               f"{c['dmin_mean']:.2f} m (min {c['dmin_min']:.2f}), violations {c['violations']}, "
               f"collisions {c['collisions']}")
-    _write_json(numbers_path, numbers)
+    write_json(numbers_path, numbers)
     _write_readme(out / "README_apf.md", numbers)
-    _write_json(out / "config_apf.json", {**_provenance(argv), "figures": ids,
+    write_json(out / "config_apf.json", {**finish(info), "figures": ids,
                                           "tracker": args.tracker, "seed": args.seed,
                                           "index": args.index,
                                           "wall_time_s": time.perf_counter() - t0})

@@ -1,0 +1,54 @@
+"""The run machinery of the benchmarks, with one public API.
+
+Commands (``benchmarks.table5``, ``benchmarks.table4``, the studies) import from here only:
+
+* :mod:`.runner`: controllers x paired trials, serial, in a process pool or on Dask;
+* :mod:`.records`: trial identities, ``trials.jsonl`` (resumable) and a run's ``config.json``;
+* :mod:`.cli`: the options the table commands share, one-line usage errors (exit 2);
+* :mod:`.aggregate`: means, standard deviations and paired tests of the records;
+* :mod:`.report`: CSV and markdown pieces, the provenance footer;
+* :mod:`.provenance`: code revision, packages, machine and load of a run; ``write_json``;
+* :mod:`.seeds`: the root seeds, disjoint per procedure;
+* :mod:`.rows`: which controllers make up Table 5, under which labels.
+
+Importing this package has no side effects and imports neither CasADi nor a controller.
+"""
+
+from . import provenance, runner, seeds
+from .aggregate import PAIRED_METRICS, is_ok, paired_tests, plan_records, summarize
+from .cli import (
+    DEFAULT_SCENARIO, QUICK_OVERRIDES, QUICK_TRIALS, OneLineParser, add_common_arguments,
+    nonneg_int, out_dir, parse_params, positive_int, report_incomplete, resolve_plan,
+)
+from .provenance import collect, finish, git_label, git_revision, jsonable, write_json
+from .records import (
+    TRIALS_FILE, canonical_json, load_records, make_config, params_hash, record_key, trial_key,
+)
+from .report import CSV_COLUMNS, DATA, TIMING_COLUMNS, failures_md, footer_md, num, pm, write_csv
+from .rows import TABLE5_ROWS, row_label, table5_names
+from .runner import (
+    ControllerSpec, RunOutcome, RunPlan, UsageError, check_out_dir, default_jobs, prepare, run,
+    run_trial,
+)
+
+__all__ = [
+    # modules
+    "provenance", "runner", "seeds",
+    # running trials
+    "ControllerSpec", "RunPlan", "RunOutcome", "UsageError", "prepare", "run", "run_trial",
+    "check_out_dir", "default_jobs",
+    # records
+    "TRIALS_FILE", "canonical_json", "params_hash", "record_key", "trial_key", "load_records",
+    "make_config", "plan_records",
+    # command line
+    "OneLineParser", "positive_int", "nonneg_int", "add_common_arguments", "out_dir",
+    "parse_params", "resolve_plan", "report_incomplete", "QUICK_OVERRIDES", "QUICK_TRIALS",
+    "DEFAULT_SCENARIO",
+    # aggregation and report
+    "PAIRED_METRICS", "is_ok", "summarize", "paired_tests", "CSV_COLUMNS", "TIMING_COLUMNS",
+    "DATA", "write_csv", "pm", "num", "failures_md", "footer_md",
+    # provenance
+    "collect", "finish", "git_label", "git_revision", "jsonable", "write_json",
+    # Table 5 rows
+    "TABLE5_ROWS", "table5_names", "row_label",
+]

@@ -1,12 +1,16 @@
-"""Where a benchmark number came from: code revision, package versions, machine, command line.
+"""Where a benchmark number came from: code revision, package versions, machine, load, command.
 
-Every benchmark writes :func:`collect` into its ``config.json`` and a short form into the
-footer of its tables, so a number in ``results/`` can be traced to the code and the machine
-that produced it.
+The one provenance module of the benchmarks: every command writes :func:`collect` (at its
+start, completed by :func:`finish` at its end) into its ``config.json`` with :func:`write_json`,
+and the tables carry a short form in their footer, so a number in ``results/`` can be traced to
+the code and the machine that produced it. What the machine was doing is recorded as measured
+facts (CPU model and counts, the load average at start and end), never as a canned remark.
 """
 
 from __future__ import annotations
 
+import json
+import math
 import os
 import platform
 import shlex
@@ -14,9 +18,13 @@ import subprocess
 import sys
 from importlib import metadata
 from pathlib import Path
+from typing import Any
 
-__all__ = ["ROOT", "git_state", "git_label", "package_versions", "machine", "command_line",
-           "collect"]
+import numpy as np
+
+__all__ = ["ROOT", "git_state", "git_label", "git_revision", "package_versions", "machine",
+           "usable_cores", "load_average", "command_line", "collect", "finish", "jsonable",
+           "write_json"]
 
 #: The project root (the directory holding ``pyproject.toml``).
 ROOT = Path(__file__).resolve().parents[2]
@@ -36,16 +44,18 @@ def _git(*args: str) -> str | None:
 def git_state() -> dict:
     """The code revision: ``{"revision", "branch", "dirty", "modified"}``.
 
-    ``dirty`` is True when tracked files differ from the revision (``modified`` lists them).
-    Untracked files are ignored, because benchmark outputs written into ``results/`` are
-    untracked until committed and would otherwise mark every run dirty. Values are None outside
-    a git checkout.
+    ``dirty`` is True when tracked files outside ``results/`` differ from the revision
+    (``modified`` lists them). Untracked files and ``results/`` are ignored: they hold the
+    outputs of runs (a resumed run appends to its committed ``trials.jsonl``, a figure run
+    rewrites its sidecars), not the code that produced them. Values are None outside a git
+    checkout.
     """
     rev = _git("rev-parse", "HEAD")
     if rev is None:
         return {"revision": None, "branch": None, "dirty": None, "modified": []}
     branch = _git("rev-parse", "--abbrev-ref", "HEAD")
-    status = _git("status", "--porcelain", "--untracked-files=no") or ""
+    status = _git("status", "--porcelain", "--untracked-files=no", "--", ".",
+                  ":(exclude)results") or ""
     modified = [line[3:] for line in status.splitlines() if line.strip()]
     return {"revision": rev.strip(), "branch": (branch or "").strip() or None,
             "dirty": bool(modified), "modified": modified}
@@ -58,6 +68,15 @@ def git_label(state: dict | None = None) -> str:
     if not rev:
         return "unknown"
     return rev[:10] + ("-dirty" if state.get("dirty") else "")
+
+
+def git_revision(state: dict | None = None) -> str:
+    """Long form for configs: the full revision, ``-dirty`` appended ("unknown" outside git)."""
+    state = git_state() if state is None else state
+    rev = state.get("revision")
+    if not rev:
+        return "unknown"
+    return rev + ("-dirty" if state.get("dirty") else "")
 
 
 def _project_version() -> str | None:
@@ -74,10 +93,11 @@ def _project_version() -> str | None:
         return None
 
 
-def package_versions() -> dict[str, str | None]:
-    """Versions of Python, usvopt and the numerical packages (None when not installed)."""
+def package_versions(extra: tuple[str, ...] = ()) -> dict[str, str | None]:
+    """Versions of Python, usvopt, the numerical packages and ``extra`` distributions (None
+    when not installed)."""
     out: dict[str, str | None] = {"python": platform.python_version(), "usvopt": _project_version()}
-    for name in _PACKAGES:
+    for name in (*_PACKAGES, *extra):
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
@@ -115,17 +135,76 @@ def machine() -> dict:
     }
 
 
+def load_average() -> list[float] | None:
+    """The 1, 5 and 15 minute load averages [runnable processes] (None where the OS has none)."""
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except (AttributeError, OSError):
+        return None
+
+
 def command_line(module: str, argv: list[str] | None) -> str:
     """The command that reproduces this run, e.g. ``python -m benchmarks.table5 --quick``."""
     args = sys.argv[1:] if argv is None else list(argv)
     return shlex.join(["python", "-m", module, *args])
 
 
-def collect(module: str, argv: list[str] | None) -> dict:
-    """Everything above, as one JSON-able dict for ``config.json``."""
+def collect(module: str, argv: list[str] | None, *, packages: tuple[str, ...] = ()) -> dict:
+    """Everything above, as one JSON-able dict for ``config.json``, taken at a command's start.
+
+    Parameters
+    ----------
+    module : str
+        The command's module, e.g. ``"benchmarks.table5"``.
+    argv : list of str or None
+        Its arguments (None: ``sys.argv[1:]``).
+    packages : tuple of str
+        Distributions to record besides the numerical stack (e.g. ``("do-mpc",)``).
+
+    Returns
+    -------
+    dict
+        ``command``, ``git`` (:func:`git_state`), ``git_revision`` (:func:`git_revision`),
+        ``packages``, ``machine`` and ``load`` (``{"start": load_average()}``; :func:`finish`
+        adds ``"end"``).
+    """
+    git = git_state()
     return {
         "command": command_line(module, argv),
-        "git": git_state(),
-        "packages": package_versions(),
+        "git": git,
+        "git_revision": git_revision(git),
+        "packages": package_versions(packages),
         "machine": machine(),
+        "load": {"start": load_average()},
     }
+
+
+def finish(info: dict) -> dict:
+    """Record the load average at the end of the run into ``info`` (from :func:`collect`)."""
+    info.setdefault("load", {})["end"] = load_average()
+    return info
+
+
+def jsonable(obj: Any) -> Any:
+    """NumPy scalars/arrays and tuples to plain JSON; non-finite floats to None."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    return obj
+
+
+def write_json(path: Path | str, obj: Any) -> None:
+    """Write ``obj`` as indented JSON (:func:`jsonable`: NaN and infinities as null; any other
+    object by its ``str``)."""
+    Path(path).write_text(json.dumps(jsonable(obj), indent=2, sort_keys=False, default=str) + "\n",
+                          encoding="utf-8")

@@ -22,9 +22,7 @@ in flight and changing one controller's parameters reruns only that controller.
 from __future__ import annotations
 
 import concurrent.futures as cf
-import hashlib
 import json
-import math
 import multiprocessing
 import os
 import shutil
@@ -32,52 +30,22 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, TextIO
+from typing import Iterable, TextIO
 
 import numpy as np
 
-__all__ = [
-    "UsageError", "ControllerSpec", "RunPlan", "RunOutcome", "prepare", "params_hash",
-    "canonical_json", "run", "run_trial", "load_records", "trial_key", "record_key",
-    "nan_metrics", "check_out_dir", "default_jobs", "get_scenario", "get_controller",
-    "TRIALS_FILE",
-]
+from .provenance import jsonable
+from .records import TRIALS_FILE, canonical_json, load_records, params_hash, restore, trial_key
 
-TRIALS_FILE = "trials.jsonl"
-_HASH_LEN = 16
+__all__ = [
+    "UsageError", "ControllerSpec", "RunPlan", "RunOutcome", "Progress", "prepare", "run",
+    "run_trial", "nan_metrics", "check_out_dir", "default_jobs", "get_scenario",
+    "get_controller",
+]
 
 
 class UsageError(ValueError):
     """A bad argument: the command-line front ends print its message and exit 2."""
-
-
-# ---------------------------------------------------------------------- identities
-def canonical_json(obj: Any) -> str:
-    """Key-sorted, whitespace-free JSON: equal dicts give equal strings."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"))
-
-
-def params_hash(params: dict) -> str:
-    """First 16 hex digits of the sha256 of the canonical JSON of ``params``."""
-    return hashlib.sha256(canonical_json(params).encode()).hexdigest()[:_HASH_LEN]
-
-
-def _jsonable(obj: Any) -> Any:
-    """NumPy scalars/arrays and tuples to plain JSON; non-finite floats to None."""
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    return obj
 
 
 @dataclass(frozen=True)
@@ -252,7 +220,7 @@ def prepare(name: str, params: dict | None = None, *, dt: float, label: str | No
     dt : float
         The scenario's base period [s].
     label : str, optional
-        Row label; ``controllers.TABLE5_ROWS[name]`` or ``name`` when None.
+        Row label; ``benchmarks.harness.rows.TABLE5_ROWS[name]`` or ``name`` when None.
 
     Raises
     ------
@@ -264,6 +232,8 @@ def prepare(name: str, params: dict | None = None, *, dt: float, label: str | No
     """
     import controllers
 
+    from .rows import row_label
+
     params = dict(params or {})
     try:
         controllers.resolve(name)
@@ -274,7 +244,7 @@ def prepare(name: str, params: dict | None = None, *, dt: float, label: str | No
     except (TypeError, ValueError) as exc:
         raise UsageError(f"parameters of {name} are not JSON-able: {exc}") from None
     if label is None:
-        label = controllers.TABLE5_ROWS.get(name, name)
+        label = row_label(name)
     phash_given = params_hash(params)
     try:
         ctrl = get_controller(name, params, phash_given, dt)
@@ -288,7 +258,7 @@ def prepare(name: str, params: dict | None = None, *, dt: float, label: str | No
     used = params
     if callable(getattr(ctrl, "get_params", None)):
         try:
-            used = _jsonable(ctrl.get_params())
+            used = jsonable(ctrl.get_params())
             json.dumps(used)
         except Exception as exc:  # noqa: BLE001
             raise UsageError(f"{name}: get_params() is not JSON-able: {exc}") from None
@@ -366,63 +336,14 @@ def run_trial(task: dict) -> dict:
     except Exception as exc:  # noqa: BLE001 - a task never takes a worker down
         status = f"failed: {type(exc).__name__}: {exc}"
     rec["status"] = status
-    rec["metrics"] = _jsonable(metrics if metrics is not None else nan_metrics())
-    rec["telemetry"] = _jsonable(telemetry)
-    rec.update(_jsonable(extra))
+    rec["metrics"] = jsonable(metrics if metrics is not None else nan_metrics())
+    rec["telemetry"] = jsonable(telemetry)
+    rec.update(jsonable(extra))
     rec["params"] = task["used"]
     rec["git"] = task.get("git")
     rec["cpu"] = _cpu()
     rec["wall_s"] = round(time.perf_counter() - t0, 4)
     return rec
-
-
-# ---------------------------------------------------------------------- trials.jsonl
-def record_key(rec: dict) -> tuple:
-    """The identity of a record in ``trials.jsonl``."""
-    return (rec["controller"], rec["params_hash"], rec["scenario"], rec["fingerprint"],
-            int(rec["seed"]), int(rec["index"]))
-
-
-def trial_key(spec: ControllerSpec, plan: RunPlan, fingerprint: str, index: int) -> tuple:
-    """The identity of trial ``index`` of ``spec`` under ``plan``."""
-    return (spec.name, spec.hash, plan.scenario_id, fingerprint, int(plan.seed), int(index))
-
-
-def _restore(obj: Any) -> Any:
-    """Inverse of :func:`_jsonable` for metrics: null back to NaN."""
-    if isinstance(obj, dict):
-        return {k: (float("nan") if v is None else v) for k, v in obj.items()}
-    return obj
-
-
-def load_records(path: Path | str, *, repair: bool = False) -> dict[tuple, dict]:
-    """Read ``trials.jsonl``: ``record key -> record`` (first occurrence wins).
-
-    Lines that do not parse (a run killed mid-write) are skipped. With ``repair``, an
-    unterminated last line is cut off the file, so that appending continues on a clean line.
-    """
-    path = Path(path)
-    out: dict[tuple, dict] = {}
-    if not path.exists():
-        return out
-    data = path.read_bytes()
-    if repair and data and not data.endswith(b"\n"):
-        cut = data.rfind(b"\n") + 1
-        with open(path, "r+b") as fh:
-            fh.truncate(cut)
-        data = data[:cut]
-    for line in data.decode("utf-8", errors="replace").splitlines():
-        line = line.strip()
-        if not line:
-            continue
-        try:
-            rec = json.loads(line)
-            key = record_key(rec)
-        except (ValueError, KeyError, TypeError):
-            continue
-        rec["metrics"] = _restore(rec.get("metrics") or {})
-        out.setdefault(key, rec)
-    return out
 
 
 # ---------------------------------------------------------------------- progress
@@ -568,7 +489,7 @@ def run(specs: Iterable[ControllerSpec], plan: RunPlan, out_dir: Path | str, *, 
             def finish(rec: dict, s: ControllerSpec) -> None:
                 fh.write(json.dumps(rec, sort_keys=True) + "\n")
                 fh.flush()
-                rec["metrics"] = _restore(rec["metrics"])
+                rec["metrics"] = restore(rec["metrics"])
                 outcome.records[(s.key, int(rec["index"]))] = rec
                 outcome.new += 1
                 bar.update(s.label)

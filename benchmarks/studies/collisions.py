@@ -103,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     if not rows:
         L.append("\nNo trial collided.")
     (out / "collisions.md").write_text("\n".join(L) + "\n")
-    (out / "collisions.json").write_text(json.dumps({**info, "rows": rows}, indent=2) + "\n")
+    provenance.write_json(out / "collisions.json", {**provenance.finish(info), "rows": rows})
     print("\n".join(L))
     return 0
 

@@ -28,7 +28,6 @@ Per-step times depend on machine load; the iteration counts do not.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -220,13 +219,13 @@ def main(argv: list[str] | None = None) -> int:
             f"({time.perf_counter() - t0:.0f} s). Per-step times are wall-clock on the machine "
             "of config.json and depend on its load; iteration counts do not.")
     (out / "summary.md").write_text(_md(summary, head))
-    (out / "summary.json").write_text(json.dumps(runner._jsonable(summary), indent=2) + "\n")
+    provenance.write_json(out / "summary.json", summary)
     cfg = {"benchmark": MODULE, "seed": args.seed, "trials": args.trials,
            "scenario": {"id": sc.id, "fingerprint": sc.fingerprint(), "overrides": overrides},
            "controllers": [{"label": s.label, "name": s.name, "params": s.used, "hash": s.hash}
                            for s in specs],
-           "provenance": provenance.collect(MODULE, argv)}
-    (out / "config.json").write_text(json.dumps(runner._jsonable(cfg), indent=2) + "\n")
+           "provenance": provenance.finish(provenance.collect(MODULE, argv))}
+    provenance.write_json(out / "config.json", cfg)
     print(_md(summary, head))
     if not outcome.complete:
         print(f"{prog}: {outcome.missing} trial(s) not done; rerun to resume", file=sys.stderr)

@@ -39,8 +39,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import platform
-import subprocess
 import sys
 import time
 import warnings
@@ -54,7 +52,10 @@ from usvopt.interface import Command, Observation
 from usvopt.model import VesselModel
 from usvopt.simulate import simulate
 
+from benchmarks.harness import provenance
 from benchmarks.harness.seeds import EVAL_SEED
+
+MODULE = "benchmarks.studies.peers"
 
 __all__ = ["DoMPCController", "AcadosRTIController", "load_acados", "closed_loop_cost", "main",
            "build_parser"]
@@ -598,26 +599,6 @@ class AcadosRTIController:
                              "solve_ms": solve_ms})
 
 
-def _git_revision() -> str:
-    try:
-        return subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                              check=True).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def _versions() -> dict:
-    out = {"python": platform.python_version()}
-    for mod in ("casadi", "numpy", "do_mpc"):
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                out[mod] = __import__(mod).__version__
-        except ImportError:
-            out[mod] = None
-    return out
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m benchmarks.studies.peers", description=__doc__.split("\n")[0])
     p.add_argument("--trials", type=int, default=2, help="number of paired trials [2]")
@@ -648,6 +629,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    info = provenance.collect(MODULE, argv, packages=("do-mpc",))
     if args.trials < 1:
         parser.error(f"--trials must be >= 1; got {args.trials}")
     if args.quick:
@@ -771,7 +753,7 @@ def main(argv: list[str] | None = None) -> int:
         for name in summary:
             summary[name]["speedup_vs_dompc_median"] = ref["step_ms_median"] / summary[name]["step_ms_median"]
             summary[name]["cost_vs_dompc"] = summary[name]["cost_mean"] / ref["cost_mean"]
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    provenance.write_json(out / "summary.json", summary)
     with open(out / "trials.csv", "w", newline="") as fh:
         wr = csv.DictWriter(fh, fieldnames=list(rows[0]))
         wr.writeheader()
@@ -788,17 +770,15 @@ def main(argv: list[str] | None = None) -> int:
             f"{s['fallbacks']:.0f} |")
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     config = {
-        "command": "python -m benchmarks.studies.peers " + " ".join(argv if argv is not None else sys.argv[1:]),
+        **provenance.finish(info),
         "seed": args.seed, "trials": args.trials, "scenario": sc.id,
         "scenario_fingerprint": sc.fingerprint(), "duration": sc.duration,
         "params": {name: (ctrls[name].get_params() if hasattr(ctrls[name], "get_params") else dict(common))
                    for name in ctrls},
-        "versions": _versions(), "git_revision": _git_revision(), "platform": platform.platform(),
         "hpipm_build": hpipm_build,
         "acados": acados_info,
-        "note": "per-step times depend on machine load",
     }
-    (out / "config.json").write_text(json.dumps(config, indent=2))
+    provenance.write_json(out / "config.json", config)
     print("\n".join(lines))
     return 0
 

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.harness import seeds
-from benchmarks._smc_common import run_info, write_json
+from benchmarks.harness.provenance import collect, finish, write_json
 
 __all__ = ["error_loop", "settling_times", "draw_initial", "vessel_settling", "main",
            "build_parser", "bound", "sharp_bound", "HOLD"]
@@ -326,7 +326,7 @@ def main(argv: list[str] | None = None) -> int:
                "C_vessel_disturbed": rows_c, "D_vessel_saturated": rows_d}
     write_json(out / "summary.json", summary)
     config = {
-        **run_info("benchmarks.studies.predefined_time", argv),
+        **collect("benchmarks.studies.predefined_time", argv),
         "seed": {"PREDEFINED_TIME_SEED": seeds.PREDEFINED_TIME_SEED},
         "grid": {"T": Ts, "n_error_dynamics": args.n, "n_vessel": int(len(sub)),
                  "pos_max_m": args.pos_max, "rate_max": 1.0, "extreme": "log-uniform 1e-2..1e3",
@@ -336,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
                      f"horizon, and for at least the last {HOLD:g} s of it"),
         "wall_time_s": wall,
     }
-    write_json(out / "config.json", config)
+    write_json(out / "config.json", finish(config))
     _plot(out / "predefined_time.png", rows_a, sweep, keep, sigma)
     _write_md(out / "README.md", config, summary, sigma)
     worst = max(r["default_normal_worst"] / r["bound"] for r in rows_a)

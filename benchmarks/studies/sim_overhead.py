@@ -14,7 +14,6 @@ one warm-up run and the median is reported. With ``--out DIR`` the table is writ
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -90,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
                                "duration": sc.duration},
                   "repeats": args.repeats, "load_average_at_start": list(load),
                   "measured": measured}
-        (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+        provenance.write_json(out / "config.json", provenance.finish(config))
         text = ["# Simulator overhead of one 120 s closed-loop run", "",
                 f"Command: `{info['command']}` (git {provenance.git_label(info['git'])}). "
                 f"`ctpd` on `{sc.id}` (all obstacles, disturbances and noise), EVAL_SEED trial 0, "

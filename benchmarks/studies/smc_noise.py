@@ -54,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.harness import seeds
-from benchmarks._smc_common import run_info, write_json
+from benchmarks.harness.provenance import collect, finish, write_json
 
 __all__ = ["main", "build_parser", "configurations", "open_loop", "closed_loop", "NOISE_VARIANTS"]
 
@@ -251,7 +251,7 @@ def main(argv: list[str] | None = None) -> int:
         args.duration = args.duration or 5.0
         variants = ["registered", "none"]
     t0 = time.perf_counter()
-    info = run_info("benchmarks.studies.smc_noise", argv)
+    info = collect("benchmarks.studies.smc_noise", argv)
     configs = configurations(T_grid)
     recs = closed_loop(configs, variants, args.trials, args.duration, args.workers)
     B: dict = {}
@@ -283,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
            "params": params, "wall_time_s": time.perf_counter() - t0}
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "config.json", cfg)
+    write_json(out / "config.json", finish(cfg))
     write_json(out / "summary.json", {"open_loop": A, "closed_loop": B})
     _write_readme(out / "README.md", cfg, A, B, configs, variants)
     print(f"wrote {out} in {cfg['wall_time_s']:.0f} s")

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.harness import seeds
-from benchmarks._smc_common import run_info, write_json
+from benchmarks.harness.provenance import collect, finish, write_json
 
 __all__ = ["main", "build_parser"]
 
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, "smc_timing: --duration must be positive\n")
     sc = scenarios.make("sports-boundary-v1", obstacles=None, duration=args.duration)
     model = VesselModel()
-    info = run_info("benchmarks.studies.smc_timing", argv)
+    info = collect("benchmarks.studies.smc_timing", argv)
     load = os.getloadavg()
     rows = ["| controller | step mean [us] | p50 [us] | p95 [us] | max [us] | law call alone [us] |",
             "|---|---|---|---|---|---|"]
@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        write_json(out / "config.json", {**info, "seed": {"EVAL_SEED": seeds.EVAL_SEED, "index": 0},
+        write_json(out / "config.json", {**finish(info), "seed": {"EVAL_SEED": seeds.EVAL_SEED, "index": 0},
                                          "scenario": {"id": "sports-boundary-v1", "overrides": {"obstacles": None, "duration": args.duration},
                                                       "fingerprint": sc.fingerprint()},
                                          "load_average_at_start": list(load), "cpu_count": os.cpu_count()})

@@ -31,7 +31,6 @@ scenario fingerprint, versions, git revision, machine) to ``--out``.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -242,7 +241,7 @@ def main(argv: list[str] | None = None) -> int:
                          f"{c['step_p95_ms']:.3f} | {c['fallbacks']} |")
     wall = time.perf_counter() - t0
     out.mkdir(parents=True, exist_ok=True)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    provenance.write_json(out / "summary.json", summary)
     cmd = provenance.command_line(MODULE, argv)
     (out / "summary.md").write_text(
         f"Produced by `{cmd}` ({wall:.0f} s): {len(rec)} recorded problems of {trials} "
@@ -254,8 +253,8 @@ def main(argv: list[str] | None = None) -> int:
                                                 "duration": sc.duration},
               "controller_params": ctrl.get_params(),
               "variants": IPOPT_VARIANTS if args.kind == "ipopt" else RTI_VARIANTS,
-              "provenance": provenance.collect(MODULE, argv)}
-    (out / "config.json").write_text(json.dumps(config, indent=2, default=str) + "\n")
+              "provenance": provenance.finish(provenance.collect(MODULE, argv))}
+    provenance.write_json(out / "config.json", config)
     print("\n".join(lines))
     return 0
 

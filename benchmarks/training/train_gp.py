@@ -525,9 +525,9 @@ def train(cfg: TrainConfig, *, out: Path, model_dir: Path, log=print,
     cfg_json = {
         "benchmark": MODULE, "config": cfg.to_dict(), "scenario_overrides": scenario_overrides(cfg.variant),
         "scenario_fingerprints": fps, "summary": summary,
-        "provenance": provenance.collect(MODULE, argv),
+        "provenance": provenance.finish(provenance.collect(MODULE, argv)),
     }
-    (out / "config.json").write_text(json.dumps(cfg_json, indent=2, default=float) + "\n")
+    provenance.write_json(out / "config.json", cfg_json)
     for r in rows:
         if r["data"] == ("all" if len(valid_sets) > 1 else next(iter(valid_sets))):
             log(f"  {r['model']:24s} {r['channel']}: nominal {r['true_nominal']:.4f} -> "

@@ -54,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.harness import seeds
-from benchmarks._smc_common import run_info, write_json
+from benchmarks.harness.provenance import collect, finish, write_json
 
 __all__ = ["SPACES", "BASE", "HAND", "W_CH", "W_TS", "FAIL_SCORE", "score", "main",
            "build_parser", "candidates", "scenario"]
@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
                 done[rec["key"]] = rec
 
     t_start = time.perf_counter()
-    info = run_info("benchmarks.training.tune", argv)      # git revision of the code being tuned
+    info = collect("benchmarks.training.tune", argv)      # git revision of the code being tuned
     stage1 = list(range(args.trials))
     stage2 = list(range(args.trials, args.trials + args.refine_trials))
     cands = {n: candidates(n, args.candidates, seeds.TUNE_SEED) for n in names}
@@ -348,7 +348,7 @@ def main(argv: list[str] | None = None) -> int:
         "results": summary, "aptsmc_T_diagnostic": diagnostic, "code_hash": _CODE,
         "wall_time_s": wall,
     }
-    write_json(out / "config.json", config)
+    write_json(out / "config.json", finish(config))
     _write_summary(out / "summary.md", config, names)
     if args.write_defaults:
         data = Path(__file__).resolve().parents[2] / "controllers" / "data"

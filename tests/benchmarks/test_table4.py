@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import pytest
 
 from benchmarks import table4
-from benchmarks.harness.runner import TRIALS_FILE, UsageError
+from benchmarks.harness import TRIALS_FILE, UsageError
 from controllers.ctpd import CTPD
 
 ME = __name__

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 import controllers
-from benchmarks import provenance, runner, table5
-from benchmarks.harness.runner import TRIALS_FILE
+from benchmarks import table5
+from benchmarks.harness import TABLE5_ROWS, TRIALS_FILE, params_hash, provenance, runner
 from controllers.base import BaseController
 from usvopt.errordyn import ErrorDynamics
 from usvopt.fastcall import FastFunction
@@ -364,8 +364,8 @@ def test_paired_tests_known_answers():
 
 
 def test_params_hash_is_canonical():
-    assert runner.params_hash({"a": 1, "b": [1, 2]}) == runner.params_hash({"b": [1, 2], "a": 1})
-    assert runner.params_hash({"a": 1}) != runner.params_hash({"a": 1.5})
+    assert params_hash({"a": 1, "b": [1, 2]}) == params_hash({"b": [1, 2], "a": 1})
+    assert params_hash({"a": 1}) != params_hash({"a": 1.5})
 
 
 def test_provenance():
@@ -383,7 +383,7 @@ def test_paper_table_copy_has_the_article_rows():
     paper = table5.paper_table()
     assert list(paper) == ["ASMC", "NFTSMC", "FSMC", "NMPC", "GP-MPC", "RL-based", "APTSMC-APF"]
     assert paper["APTSMC-APF"]["e_rms_mean"] == 0.154 and paper["ASMC"]["j_ch"] == 1.0
-    assert set(paper) <= set(controllers.TABLE5_ROWS.values())
+    assert set(paper) <= set(TABLE5_ROWS.values())
 
 
 def test_readme_plugin_example_works(tmp_path, monkeypatch):
