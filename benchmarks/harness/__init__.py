@@ -27,15 +27,15 @@ from .records import (
 from .report import CSV_COLUMNS, DATA, TIMING_COLUMNS, failures_md, footer_md, num, pm, write_csv
 from .rows import TABLE5_ROWS, row_label, table5_names
 from .runner import (
-    ControllerSpec, RunOutcome, RunPlan, UsageError, check_out_dir, default_jobs, prepare, run,
-    run_trial,
+    ControllerSpec, RunOutcome, RunPlan, UsageError, check_out_dir, default_jobs, make_task, prepare,
+    run, run_trial,
 )
 
 __all__ = [
     # modules
     "provenance", "runner", "seeds",
     # running trials
-    "ControllerSpec", "RunPlan", "RunOutcome", "UsageError", "prepare", "run", "run_trial",
+    "ControllerSpec", "RunPlan", "RunOutcome", "UsageError", "prepare", "run", "make_task", "run_trial",
     "check_out_dir", "default_jobs",
     # records
     "TRIALS_FILE", "canonical_json", "params_hash", "record_key", "trial_key", "load_records",

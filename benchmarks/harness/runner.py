@@ -39,7 +39,7 @@ from .records import TRIALS_FILE, canonical_json, load_records, params_hash, res
 
 __all__ = [
     "UsageError", "ControllerSpec", "RunPlan", "RunOutcome", "Progress", "prepare", "run",
-    "run_trial", "nan_metrics", "check_out_dir", "default_jobs", "get_scenario",
+    "make_task", "run_trial", "nan_metrics", "check_out_dir", "default_jobs", "get_scenario",
     "get_controller",
 ]
 
@@ -288,6 +288,16 @@ def _telemetry_summary(telemetry: dict) -> dict:
     return out
 
 
+def make_task(spec: ControllerSpec, plan: RunPlan, index: int, *, git: str | None = None) -> dict:
+    """The JSON-able task of trial ``index`` of ``spec`` under ``plan``, for :func:`run_trial`."""
+    sc = plan.scenario()
+    return {
+        "name": spec.name, "params": spec.params, "hash": spec.hash, "used": spec.used,
+        "scenario": plan.scenario_id, "overrides": plan.overrides, "fingerprint": sc.fingerprint(),
+        "version": sc.version, "seed": int(plan.seed), "index": int(index), "git": git,
+    }
+
+
 def run_trial(task: dict) -> dict:
     """Run one (controller, trial) task; never raises.
 
@@ -295,7 +305,7 @@ def run_trial(task: dict) -> dict:
     ----------
     task : dict
         ``name, params, hash, used, scenario, overrides, fingerprint, version, seed, index,
-        git`` (see :func:`run`).
+        git`` (:func:`make_task`).
 
     Returns
     -------
@@ -473,13 +483,7 @@ def run(specs: Iterable[ControllerSpec], plan: RunPlan, out_dir: Path | str, *, 
         progress = bool(getattr(sys.stderr, "isatty", lambda: False)())
     bar = Progress(totals, done, enabled=progress and bool(todo))
 
-    tasks = []
-    for s, i in todo:
-        tasks.append(({
-            "name": s.name, "params": s.params, "hash": s.hash, "used": s.used,
-            "scenario": plan.scenario_id, "overrides": plan.overrides, "fingerprint": fp,
-            "version": sc.version, "seed": int(plan.seed), "index": int(i), "git": git,
-        }, s))
+    tasks = [(make_task(s, plan, i, git=git), s) for s, i in todo]
 
     client = None
     pool = None
