@@ -270,5 +270,5 @@ def test_a_build_under_casadis_sonames_is_refused(tmp_path):
     for lib in ("libhpipm.so", "libblasfeo.so"):
         shutil.copy(src / lib, tmp_path / lib)
     with pytest.raises(ValueError, match=r"soname libblasfeo.so.0, libhpipm.so is also "
-                                         r"CasADi's .* python -m benchmarks.tools.get_hpipm"):
+                                         r"CasADi's .* python -m benchmarks\.(tools\.)?get_hpipm"):
         hpipm_library(str(tmp_path))
