@@ -1,0 +1,1 @@
+"""Studies behind the tables: ``python -m benchmarks.studies.<name>``."""

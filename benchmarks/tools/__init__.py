@@ -1,0 +1,1 @@
+"""Tools: ``python -m benchmarks.tools.get_hpipm``."""

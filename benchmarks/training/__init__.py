@@ -1,0 +1,1 @@
+"""Tuning and training on their own seeds: ``python -m benchmarks.training.<name>``."""
