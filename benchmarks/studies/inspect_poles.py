@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.provenance import ROOT, collect, git_label
+from benchmarks.harness.provenance import ROOT, collect, git_label
 
 MODULE = "benchmarks.studies.inspect_poles"
 SMC_NOISE = Path("results/smc_noise")
