@@ -260,6 +260,21 @@ def _json(obj: Any) -> Any:
     return obj
 
 
+#: Significant digits of the floats that enter :meth:`Scenario.fingerprint`.
+FINGERPRINT_DIGITS = 12
+
+
+def _rounded(obj: Any) -> Any:
+    """``obj`` with every float rounded to :data:`FINGERPRINT_DIGITS` significant digits."""
+    if isinstance(obj, dict):
+        return {k: _rounded(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_rounded(v) for v in obj]
+    if isinstance(obj, float) and np.isfinite(obj):
+        return float(f"{obj:.{FINGERPRINT_DIGITS}g}")
+    return obj
+
+
 @dataclass(frozen=True, kw_only=True)
 class Scenario:
     """A closed-loop test case.
@@ -401,8 +416,15 @@ class Scenario:
         return _json(self)
 
     def fingerprint(self) -> str:
-        """Short hash of the full definition: results of different definitions never mix."""
-        blob = json.dumps(self.to_dict(), sort_keys=True, default=repr).encode()
+        """Short hash of the full definition: results of different definitions never mix.
+
+        Floats enter rounded to :data:`FINGERPRINT_DIGITS` significant digits. Some fields
+        (the obstacles placed along the course) are computed with NumPy's trigonometric
+        functions, whose last bits differ between CPUs (SIMD code paths): hashing exact bits
+        would give the same definition a different identity on another machine, and its
+        records could never be resumed or compared there.
+        """
+        blob = json.dumps(_rounded(self.to_dict()), sort_keys=True, default=repr).encode()
         return hashlib.sha256(blob).hexdigest()[:12]
 
     def replace(self, **overrides) -> "Scenario":

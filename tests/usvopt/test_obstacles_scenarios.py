@@ -159,3 +159,21 @@ def test_two_usv_scenario_registered():
     sc = scenarios.make("sports-boundary-2usv-v1")
     assert sc.fingerprint() != scenarios.make("sports-boundary-v1").fingerprint()
     assert sc.to_dict()["escorts"][0]["reference"]["type"] == "ReversedPath"
+
+
+def test_fingerprint_ignores_last_bit_differences_but_not_real_changes():
+    # Obstacle positions come from NumPy trig, whose last bits differ between CPUs: the same
+    # definition must keep its identity; a real move of a buoy must not.
+    import dataclasses
+
+    sc = scenarios.make("sports-boundary-v1")
+    layout = sc.obstacles
+    first = layout.static[0]
+    pos = np.asarray(first.position, dtype=float)
+
+    def moved(delta):
+        buoy = dataclasses.replace(first, position=tuple(pos * (1.0 + delta)))
+        return sc.replace(obstacles=dataclasses.replace(layout, static=(buoy, *layout.static[1:])))
+
+    assert moved(4e-16).fingerprint() == sc.fingerprint()
+    assert moved(1e-6).fingerprint() != sc.fingerprint()
