@@ -125,6 +125,16 @@ _ARRAY_FIELDS = ("t", "x", "eta_d", "eta_d_dot", "tau_cmd", "tau", "t_ctrl", "co
 _SCALAR_FIELDS = ("scenario_id", "controller", "seed", "index", "dt", "period_steps", "status")
 
 
+_perf_counter = time.perf_counter
+
+
+def _readonly_copy(a: np.ndarray) -> np.ndarray:
+    """A C-contiguous copy of ``a`` that cannot be written (rows of it are read-only views)."""
+    out = np.array(a, dtype=float, order="C")
+    out.flags.writeable = False
+    return out
+
+
 def _controller_name(controller) -> str:
     return getattr(controller, "name", None) or f"{type(controller).__module__}:{type(controller).__qualname__}"
 
@@ -143,8 +153,21 @@ class _Loop:
                            getattr(controller, "period_steps", 1), low=1)
         self.scenario, self.controller, self.trial = scenario, controller, trial
         n = self.n = scenario.n_steps
-        self.ref = scenario.ref
-        self.tau_max = scenario.tau_max
+        self.ref = ref = scenario.ref
+        tau_max = np.array(scenario.tau_max, dtype=float)
+        # What the controller sees is read-only and its own (usvopt/README.md, the observation
+        # contract): per-trial copies of the reference and the limits, rows of which each
+        # Observation views; the plant, the checks and the results keep the scenario's arrays
+        # and a separate copy of the limits, so no write through an observation reaches them.
+        self._obs_eta = _readonly_copy(ref.eta)
+        self._obs_eta_dot = _readonly_copy(ref.eta_dot)
+        self._obs_eta_ddot = _readonly_copy(ref.eta_ddot)
+        self._obs_tau_max = _readonly_copy(tau_max)
+        self.tau_max = tau_max
+        self._t = scenario.t.tolist()
+        self._eta_xy = ref.eta[:, :2].tolist()
+        self._noise = trial.noise
+        self._W = trial.W
         self.x = np.empty((n + 1, 6))
         self.x[0] = trial.x0
         self.tau_cmd = np.zeros((n, 3))
@@ -152,83 +175,118 @@ class _Loop:
         self.m = -(-n // self.k)
         self.t_ctrl = np.zeros(self.m)
         self.compute = np.zeros(self.m)
-        self.info_log: dict[str, np.ndarray] = {}
+        # Telemetry per call: its keys and values as tuples, made into arrays in `result`.
+        self._info_keys: list[tuple] = []
+        self._info_vals: list[tuple] = []
         self.plants: dict[int, FastFunction] = {}
         self.status = "ok"
-        self.last_tau = np.zeros(3)
-        self.applied = np.zeros(3)
-        self.lo, self.hi = -self.tau_max, self.tau_max
+        self.last_tau = _readonly_copy(np.zeros(3))
+        self.applied = self.last_tau
+        self.tau = np.zeros(3)
+        self.lo, self.hi = -tau_max, tau_max.copy()
         self.i = 0
         self.j = 0
         controller.reset(seed=trial.controller_seed)
 
     def measured(self) -> np.ndarray:
-        """The measured state at the current index (noisy, heading wrapped)."""
-        meas = self.x[self.i] + self.trial.noise[self.i]
+        """The measured state at the current index (noisy, heading wrapped; a new read-only array)."""
+        meas = self.x[self.i] + self._noise[self.i]
         meas[2] = wrap(float(meas[2]))
+        meas.flags.writeable = False
         return meas
 
     def control(self, obstacles) -> bool:
         """Call the controller at the current index with these measured obstacles."""
-        i, j, sc, ref = self.i, self.j, self.scenario, self.ref
+        i, j = self.i, self.j
+        for a in (obstacles.p, obstacles.v, obstacles.radius):
+            if a.flags.writeable:
+                a.flags.writeable = False
         obs = Observation(
-            t=float(sc.t[i]), x=self.measured(), eta_d=ref.eta[i], eta_d_dot=ref.eta_dot[i],
-            eta_d_ddot=ref.eta_ddot[i], reference=sc.reference, obstacles=obstacles,
-            tau_applied=self.last_tau, tau_max=self.tau_max,
+            self._t[i], self.measured(), self._obs_eta[i], self._obs_eta_dot[i],
+            self._obs_eta_ddot[i], self.scenario.reference, obstacles, self.last_tau,
+            self._obs_tau_max,
         )
         try:
-            t0 = time.perf_counter()
+            t0 = _perf_counter()
             out = self.controller.step(obs)
-            self.compute[j] = time.perf_counter() - t0
+            self.compute[j] = _perf_counter() - t0
             cmd = out if type(out) is Command else as_command(out)
             tau = np.asarray(cmd.tau, dtype=float).reshape(-1)
         except Exception as exc:  # noqa: BLE001 - a failing controller is a failed trial
             self.status = f"failed: controller raised {type(exc).__name__}: {exc}"
             return False
-        self.t_ctrl[j] = sc.t[i]
+        self.t_ctrl[j] = self._t[i]
         if tau.shape != (3,) or not math.isfinite(tau[0] + tau[1] + tau[2]):
             self.status = f"failed: controller returned tau {np.array2string(tau, precision=3)} (need 3 finite values)"
             return False
-        for key, val in cmd.info.items():
-            arr = self.info_log.get(key)
-            if arr is None:
-                arr = self.info_log[key] = np.full(self.m, np.nan)
-            try:
-                arr[j] = val
-            except (TypeError, ValueError):
-                pass
+        info = cmd.info
+        # Snapshot now: a controller may hand back the same (mutated) dict every step.
+        self._info_keys.append(tuple(info))
+        self._info_vals.append(tuple(info.values()))
         self.tau = tau
-        self.applied = np.minimum(np.maximum(tau, self.lo), self.hi)
+        applied = np.minimum(np.maximum(tau, self.lo), self.hi)
+        applied.flags.writeable = False
+        self.applied = applied
         self.j += 1
         return True
 
     def advance(self, hold: int) -> bool:
         """Integrate ``hold`` base steps under the last command."""
-        i, sc = self.i, self.scenario
+        i = self.i
         plant = self.plants.get(hold)
         if plant is None:
+            sc = self.scenario
             plant = self.plants[hold] = FastFunction(
                 plant_step_function(self.trial.plant_params, sc.dt, sc.n_sub, hold)
             )
-        X = plant(self.x[i], self.applied, self.trial.W[i:i + hold].T)
         if hold == 1:
+            X = plant(self.x[i], self.applied, self._W[i])
             self.x[i + 1] = X
+            self.tau_cmd[i] = self.tau
+            self.tau_app[i] = self.applied
+            i = self.i = i + 1
         else:
+            X = plant(self.x[i], self.applied, self._W[i:i + hold].T)
             self.x[i + 1:i + 1 + hold] = X.T
-        self.tau_cmd[i:i + hold] = self.tau
-        self.tau_app[i:i + hold] = self.applied
+            self.tau_cmd[i:i + hold] = self.tau
+            self.tau_app[i:i + hold] = self.applied
+            i = self.i = i + hold
         self.last_tau = self.applied
-        i = self.i = i + hold
-        end = self.x[i]
-        if not math.isfinite(end[0] + end[1] + end[2] + end[3] + end[4] + end[5]):
-            self.status = f"failed: state became non-finite at t = {sc.t[i]:.2f} s"
+        e0, e1, e2, e3, e4, e5 = self.x[i].tolist()
+        if not math.isfinite(e0 + e1 + e2 + e3 + e4 + e5):
+            self.status = f"failed: state became non-finite at t = {self._t[i]:.2f} s"
             return False
-        err = math.hypot(end[0] - self.ref.eta[i, 0], end[1] - self.ref.eta[i, 1])
-        if err > sc.divergence_limit:
-            self.status = (f"failed: diverged (position error {err:.1f} m > {sc.divergence_limit:g} m) "
-                           f"at t = {sc.t[i]:.2f} s")
+        ex, ey = self._eta_xy[i]
+        err = math.hypot(e0 - ex, e1 - ey)
+        limit = self.scenario.divergence_limit
+        if err > limit:
+            self.status = (f"failed: diverged (position error {err:.1f} m > {limit:g} m) "
+                           f"at t = {self._t[i]:.2f} s")
             return False
         return True
+
+    def telemetry(self, m_done: int) -> dict[str, np.ndarray]:
+        """The controllers' info scalars of the first ``m_done`` calls, one array per key
+        (NaN where a call did not report the key or reported a non-number)."""
+        keys, vals = self._info_keys[:m_done], self._info_vals[:m_done]
+        if keys and all(k == keys[0] for k in keys):
+            try:
+                table = np.array(vals, dtype=float).reshape(len(vals), len(keys[0]))
+            except (TypeError, ValueError):
+                pass  # a non-number somewhere: the general path below skips it
+            else:
+                return {key: table[:, c].copy() for c, key in enumerate(keys[0])}
+        out: dict[str, np.ndarray] = {}
+        for j, (ks, vs) in enumerate(zip(keys, vals)):
+            for key, val in zip(ks, vs):
+                arr = out.get(key)
+                if arr is None:
+                    arr = out[key] = np.full(m_done, np.nan)
+                try:
+                    arr[j] = val
+                except (TypeError, ValueError):
+                    pass
+        return out
 
     def result(self, obstacles: ObstacleTrajectories) -> SimResult:
         """The run so far as a SimResult (truncated to what was simulated if it failed)."""
@@ -242,7 +300,7 @@ class _Loop:
             eta_d_dot=ref.eta_dot[:n_done + 1].copy(), tau_cmd=self.tau_cmd[:n_done],
             tau=self.tau_app[:n_done], obstacles=obstacles.truncated(n_done + 1),
             t_ctrl=self.t_ctrl[:m_done], compute_time=self.compute[:m_done],
-            telemetry={key: v[:m_done] for key, v in self.info_log.items()}, status=self.status,
+            telemetry=self.telemetry(m_done), status=self.status,
         )
 
 
