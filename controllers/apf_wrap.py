@@ -87,12 +87,18 @@ class APFWrapper:
     def step(self, obs: Observation) -> Command:
         """Correct the reference, then let the tracker track it."""
         out = self.layer.step(obs.x, obs.eta_d, obs.eta_d_dot, obs.eta_d_ddot, obs.obstacles)
-        corrected = dataclasses.replace(obs, eta_d=out.eta_d, eta_d_dot=out.eta_d_dot,
-                                        eta_d_ddot=out.eta_d_ddot)
-        cmd = as_command(self.inner.step(corrected))
-        info = dict(cmd.info)
-        info.update(out.info)
-        return Command(cmd.tau, info)
+        # The corrected reference is new each step and, like the rest of obs, read-only.
+        for a in out[:3]:
+            a.flags.writeable = False
+        if type(obs) is Observation:
+            corrected = Observation(obs.t, obs.x, out.eta_d, out.eta_d_dot, out.eta_d_ddot,
+                                    obs.reference, obs.obstacles, obs.tau_applied, obs.tau_max)
+        else:
+            corrected = dataclasses.replace(obs, eta_d=out.eta_d, eta_d_dot=out.eta_d_dot,
+                                            eta_d_ddot=out.eta_d_ddot)
+        out_inner = self.inner.step(corrected)
+        cmd = out_inner if type(out_inner) is Command else as_command(out_inner)
+        return Command(cmd.tau, {**cmd.info, **out.info})
 
     def get_params(self) -> dict[str, Any]:
         """``{"tracker": <the tracker's get_params()>, "apf": <APFParams as a dict>}``."""

@@ -373,9 +373,7 @@ class SMCController(BaseController):
             obs.x, obs.eta_d, obs.eta_d_dot, obs.eta_d_ddot, obs.tau_max, self.K_hat,
             *self._extra_args(),
         )
-        K = self.K_hat
-        info = dict(zip(self._keys, (float(s[0]), float(s[1]), float(s[2]),
-                                     float(K[0]), float(K[1]), float(K[2]), float(sat[0]))))
+        info = dict(zip(self._keys, (*s.tolist(), *self.K_hat.tolist(), float(sat[0]))))
         self.K_hat = K_next.copy()
         self._after_step(x1)
         return Command(tau.copy(), info)

@@ -372,6 +372,16 @@ def _filter_matrices(prm: APFParams, h: float) -> tuple[np.ndarray, np.ndarray]:
     return E[:9, :9], E[:9, 9:]
 
 
+def _max(values: list) -> float:
+    """max() of floats as NumPy's ``ndarray.max`` gives it (NaN if any is NaN)."""
+    return math.nan if any(v != v for v in values) else max(values)
+
+
+def _min(values: list) -> float:
+    """min() of floats as NumPy's ``ndarray.min`` gives it (NaN if any is NaN)."""
+    return math.nan if any(v != v for v in values) else min(values)
+
+
 class APFOutput(NamedTuple):
     """Result of one :meth:`APFLayer.step`.
 
@@ -565,26 +575,28 @@ class APFLayer:
         u[self._sl_P] = obstacles.p.ravel()
         u[self._sl_V] = obstacles.v.ravel()
         u[self._sl_r] = obstacles.radius
-        c, s = math.cos(x[2]), math.sin(x[2])
-        u[0], u[1] = x[0], x[1]
-        u[2], u[3] = c * x[3] - s * x[4], s * x[3] + c * x[4]
-        u[4], u[5] = eta_d[0], eta_d[1]
-        u[6], u[7] = eta_d_dot[0], eta_d_dot[1]
-        z = u[8:17]
+        # Plain floats from here on: the same IEEE operations as on NumPy scalars, cheaper.
+        x0, x1, x2, x3, x4 = x[:5].tolist()
+        e0, e1, e2 = eta_d.tolist()
+        d0, d1, d2 = eta_d_dot.tolist()
+        a0, a1, a2 = eta_d_ddot.tolist()
+        c, s = math.cos(x2), math.sin(x2)
+        u[0:8] = (x0, x1, c * x3 - s * x4, s * x3 + c * x4, e0, e1, d0, d1)
+        z = u[8:17].tolist()
         # The output is the state *before* this update: a function of the filter state only.
-        eta = np.array([eta_d[0] + z[0], eta_d[1] + z[1], wrap(eta_d[2] + z[6])])
-        eta_dot = np.array([eta_d_dot[0] + z[2], eta_d_dot[1] + z[3], eta_d_dot[2] + z[7]])
-        eta_ddot = np.array([eta_d_ddot[0] + z[4], eta_d_ddot[1] + z[5], eta_d_ddot[2] + z[8]])
+        eta = np.array([e0 + z[0], e1 + z[1], wrap(e2 + z[6])])
+        eta_dot = np.array([d0 + z[2], d1 + z[3], d2 + z[7]])
+        eta_ddot = np.array([a0 + z[4], a1 + z[5], a2 + z[8]])
         corr_norm = math.hypot(z[0], z[1])
         corr_speed = math.hypot(z[2], z[3])
         y = self._step(u)
         o = 9
-        mode = y[o:o + n]
-        w = y[o + N:o + N + 2]
+        mode = y[o:o + n].tolist()
+        w0, w1 = y[o + N:o + N + 2].tolist()
         o2 = o + N + 4
-        theta = y[o2:o2 + n]
-        rho = y[o2 + N:o2 + N + n]
-        psi = y[o2 + 4 * N:o2 + 4 * N + n]
+        theta = y[o2:o2 + n].tolist()
+        rho = y[o2 + N:o2 + N + n].tolist()
+        psi = y[o2 + 4 * N:o2 + 4 * N + n].tolist()
         is_active = y[-1] > 0.5
         if is_active:
             self._engaged = True
@@ -593,23 +605,22 @@ class APFLayer:
         info = {
             "apf_active": 1.0 if (is_active or self._engaged) else 0.0,
             "apf_mode": 2.0 if is_active else (1.0 if self._engaged else 0.0),
-            "apf_n_active": float(np.count_nonzero(mode > 0.5)),
-            "apf_n_detected": float(np.count_nonzero(rho <= prm.rho_detect)),
-            "apf_threat_max": float(theta.max()) if n else 0.0,
+            "apf_n_active": float(sum(m > 0.5 for m in mode)),
+            "apf_n_detected": float(sum(r <= prm.rho_detect for r in rho)),
+            "apf_threat_max": _max(theta) if n else 0.0,
             "apf_corr_norm": corr_norm,
             "apf_corr_speed": corr_speed,
-            "apf_cmd_norm": math.hypot(w[0], w[1]),
-            "apf_psi_max": float(psi.max()) if n else 1.0,
-            "apf_rho_min": float(rho.min()) if n else math.inf,
-            "apf_delta_x": float(z[0]),
-            "apf_delta_y": float(z[1]),
-            "apf_delta_psi": float(z[6]),
+            "apf_cmd_norm": math.hypot(w0, w1),
+            "apf_psi_max": _max(psi) if n else 1.0,
+            "apf_rho_min": _min(rho) if n else math.inf,
+            "apf_delta_x": z[0],
+            "apf_delta_y": z[1],
+            "apf_delta_psi": z[6],
         }
-        for i, (kt, km) in enumerate(self._keys):
-            info[kt] = float(theta[i])
-            info[km] = float(mode[i])
-        u[8:17] = y[0:9]
-        u[17:17 + N] = y[9:9 + N]
+        for kt, km, th, md in zip(self._kt, self._km, theta, mode):
+            info[kt] = th
+            info[km] = md
+        u[8:17 + N] = y[0:9 + N]
         return APFOutput(eta, eta_dot, eta_ddot, info)
 
     def _pack_layout(self, n: int) -> None:
@@ -623,5 +634,6 @@ class APFLayer:
         self._sl_P = slice(o, o + 2 * n)
         self._sl_V = slice(o + 2 * N, o + 2 * N + 2 * n)
         self._sl_r = slice(o + 4 * N, o + 4 * N + n)
-        self._keys = [(f"apf_threat_{i}", f"apf_mode_{i}") for i in range(n)]
+        self._kt = [f"apf_threat_{i}" for i in range(n)]
+        self._km = [f"apf_mode_{i}" for i in range(n)]
         self._n_last = n
