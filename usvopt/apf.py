@@ -374,12 +374,18 @@ def _filter_matrices(prm: APFParams, h: float) -> tuple[np.ndarray, np.ndarray]:
 
 def _max(values: list) -> float:
     """max() of floats as NumPy's ``ndarray.max`` gives it (NaN if any is NaN)."""
-    return math.nan if any(v != v for v in values) else max(values)
+    total = sum(values)  # NaN if any is NaN (or +inf and -inf both present)
+    if total != total and any(v != v for v in values):
+        return math.nan
+    return max(values)
 
 
 def _min(values: list) -> float:
     """min() of floats as NumPy's ``ndarray.min`` gives it (NaN if any is NaN)."""
-    return math.nan if any(v != v for v in values) else min(values)
+    total = sum(values)
+    if total != total and any(v != v for v in values):
+        return math.nan
+    return min(values)
 
 
 class APFOutput(NamedTuple):
@@ -605,8 +611,8 @@ class APFLayer:
         info = {
             "apf_active": 1.0 if (is_active or self._engaged) else 0.0,
             "apf_mode": 2.0 if is_active else (1.0 if self._engaged else 0.0),
-            "apf_n_active": float(sum(m > 0.5 for m in mode)),
-            "apf_n_detected": float(sum(r <= prm.rho_detect for r in rho)),
+            "apf_n_active": float(len([m for m in mode if m > 0.5])),
+            "apf_n_detected": float(len([r for r in rho if r <= prm.rho_detect])),
             "apf_threat_max": _max(theta) if n else 0.0,
             "apf_corr_norm": corr_norm,
             "apf_corr_speed": corr_speed,
@@ -617,9 +623,10 @@ class APFLayer:
             "apf_delta_y": z[1],
             "apf_delta_psi": z[6],
         }
-        for kt, km, th, md in zip(self._kt, self._km, theta, mode):
-            info[kt] = th
-            info[km] = md
+        per = self._per_obstacle
+        per[0::2] = theta
+        per[1::2] = mode
+        info.update(zip(self._per_keys, per))
         u[8:17 + N] = y[0:9 + N]
         return APFOutput(eta, eta_dot, eta_ddot, info)
 
@@ -634,6 +641,6 @@ class APFLayer:
         self._sl_P = slice(o, o + 2 * n)
         self._sl_V = slice(o + 2 * N, o + 2 * N + 2 * n)
         self._sl_r = slice(o + 4 * N, o + 4 * N + n)
-        self._kt = [f"apf_threat_{i}" for i in range(n)]
-        self._km = [f"apf_mode_{i}" for i in range(n)]
+        self._per_keys = [k for i in range(n) for k in (f"apf_threat_{i}", f"apf_mode_{i}")]
+        self._per_obstacle = [0.0] * (2 * n)
         self._n_last = n

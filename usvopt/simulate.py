@@ -198,8 +198,8 @@ class _Loop:
     def control(self, obstacles) -> bool:
         """Call the controller at the current index with these measured obstacles."""
         i, j = self.i, self.j
-        for a in (obstacles.p, obstacles.v, obstacles.radius):
-            if a.flags.writeable:
+        if obstacles.p.flags.writeable:  # a fresh snapshot (the fleet's): make it read-only too
+            for a in (obstacles.p, obstacles.v, obstacles.radius):
                 a.flags.writeable = False
         obs = Observation(
             self._t[i], self.measured(), self._obs_eta[i], self._obs_eta_dot[i],
@@ -216,7 +216,7 @@ class _Loop:
             self.status = f"failed: controller raised {type(exc).__name__}: {exc}"
             return False
         self.t_ctrl[j] = self._t[i]
-        if tau.shape != (3,) or not math.isfinite(tau[0] + tau[1] + tau[2]):
+        if tau.shape != (3,) or not math.isfinite(sum(tau.tolist())):
             self.status = f"failed: controller returned tau {np.array2string(tau, precision=3)} (need 3 finite values)"
             return False
         info = cmd.info
