@@ -155,10 +155,11 @@ class _Loop:
         n = self.n = scenario.n_steps
         self.ref = ref = scenario.ref
         tau_max = np.array(scenario.tau_max, dtype=float)
-        # What the controller sees is read-only and its own (usvopt/README.md, the observation
-        # contract): per-trial copies of the reference and the limits, rows of which each
-        # Observation views; the plant, the checks and the results keep the scenario's arrays
-        # and a separate copy of the limits, so no write through an observation reaches them.
+        # What a controller sees is read-only and its own: per-trial copies of the reference
+        # and the limits, rows of which each Observation views (never rewritten, so a kept
+        # observation keeps its values); the plant, the checks and the results keep the
+        # scenario's arrays and another copy of the limits, which no write through an
+        # observation (even after flipping the write flag back on) can reach.
         self._obs_eta = _readonly_copy(ref.eta)
         self._obs_eta_dot = _readonly_copy(ref.eta_dot)
         self._obs_eta_ddot = _readonly_copy(ref.eta_ddot)
