@@ -26,6 +26,7 @@ from usvopt.interface import Command, Observation, as_command
 from usvopt.model import VesselModel
 
 from .base import build_params
+from .smc import compiled
 
 __all__ = [
     "APFWrapper", "CTPDAPF", "APTSMCAPF", "ASMCAPF", "NFTSMCAPF", "FSMCAPF", "RLAPF",
@@ -71,7 +72,13 @@ class APFWrapper:
         self.inner = resolve(self.tracker_name)(model, dt, **(tracker or {}))
         self.period_steps = int(self.inner.period_steps)
         self.apf_params = build_params(APFParams, f"{owner} (apf)", dict(apf or {}))
-        self.layer = APFLayer(self.apf_params, dt * self.period_steps)
+        self.compiled = False
+
+        def compiler(fun):
+            fun, self.compiled = compiled(fun)
+            return fun
+
+        self.layer = APFLayer(self.apf_params, dt * self.period_steps, compiler=compiler)
         self.dt = dt
 
     @property

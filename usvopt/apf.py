@@ -93,7 +93,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -426,7 +426,8 @@ class APFLayer:
         One step of the layer (decision logic, forces, saturation, filter); see the source.
     """
 
-    def __init__(self, params: APFParams | None = None, period: float = 0.01):
+    def __init__(self, params: APFParams | None = None, period: float = 0.01, *,
+                 compiler: Callable[[ca.Function], ca.Function] | None = None):
         self.params = prm = params if params is not None else APFParams()
         if not isinstance(prm, APFParams):
             raise ValueError(f"APFLayer.params must be an APFParams; got {type(prm).__name__}")
@@ -447,7 +448,7 @@ class APFLayer:
                                   ["q", "v", "P", "V", "r", "mask"],
                                   ["rho", "tcpa", "dcpa", "theta"])
         self.step_function = self._build_step(N)
-        self._step = FastFunction(self.step_function)
+        self._step = FastFunction(compiler(self.step_function) if compiler else self.step_function)
         self._u = np.zeros(17 + 7 * N)
         self._n_last = -1
         self.reset()
