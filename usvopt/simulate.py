@@ -166,7 +166,7 @@ class _Loop:
         self._obs_tau_max = _readonly_copy(tau_max)
         self.tau_max = tau_max
         self._t = scenario.t.tolist()
-        self._eta_xy = ref.eta[:, :2].tolist()
+        self._eta_x, self._eta_y = ref.eta[:, 0].tolist(), ref.eta[:, 1].tolist()
         self._noise = trial.noise
         self._W = trial.W
         self.x = np.empty((n + 1, 6))
@@ -257,8 +257,7 @@ class _Loop:
         if not math.isfinite(e0 + e1 + e2 + e3 + e4 + e5):
             self.status = f"failed: state became non-finite at t = {self._t[i]:.2f} s"
             return False
-        ex, ey = self._eta_xy[i]
-        err = math.hypot(e0 - ex, e1 - ey)
+        err = math.hypot(e0 - self._eta_x[i], e1 - self._eta_y[i])
         limit = self.scenario.divergence_limit
         if err > limit:
             self.status = (f"failed: diverged (position error {err:.1f} m > {limit:g} m) "
