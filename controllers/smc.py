@@ -61,9 +61,6 @@ Drones 2026, 10(6):441, eq. (8)-(17).
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import subprocess
 from dataclasses import dataclass
 from importlib import resources
 from types import MappingProxyType
@@ -81,7 +78,7 @@ from .base import BaseController
 
 __all__ = [
     "BOUNDARIES", "BARE", "SMCOptions", "SMCController", "sig", "sig_c1", "switch", "adapt_update",
-    "CHANNELS", "load_tuned", "compiled",
+    "CHANNELS", "load_tuned",
 ]
 
 #: Realisations of sgn(s).
@@ -109,33 +106,6 @@ def load_tuned(name: str) -> dict:
     except (FileNotFoundError, ModuleNotFoundError):
         return {}
     return dict(json.loads(text)["params"])
-
-
-def compiled(fun: ca.Function) -> tuple[ca.Function, bool]:
-    """``fun`` as C compiled once per machine and code hash, or ``fun`` itself (CasADi's VM).
-
-    The library comes from :func:`controllers.ocp.compile_cached` (``$USVOPT_CACHE``; built by
-    the first process that needs it, loaded by the others). The VM is kept where no C compiler
-    is found, where compiling fails, or when the environment sets ``USVOPT_COMPILE=0``. The
-    generated code performs the VM's operations in the VM's order with the same libm calls, so
-    the outputs are the same bit for bit on x86-64 (whose baseline has no fused multiply-add to
-    contract into; tests/controllers/test_compiled_laws.py checks it).
-
-    Returns
-    -------
-    (casadi.Function, bool)
-        The Function to evaluate and whether it is the compiled one.
-    """
-    if os.environ.get("USVOPT_COMPILE", "1") == "0" or shutil.which("gcc") is None:
-        return fun, False
-    from .ocp import compile_cached
-
-    try:
-        so = compile_cached(lambda path: fun.generate(path, {"with_header": False}),
-                            f"usvopt_{fun.name()}")
-        return ca.external(fun.name(), str(so)), True
-    except (OSError, RuntimeError, subprocess.SubprocessError):
-        return fun, False
 
 
 def sig(x, p):
@@ -357,8 +327,7 @@ class SMCController(BaseController):
             [*ed.IN_NAMES, "tau_max", "K_hat", *extra_names],
             ["tau", "K_next", "s", "x1", "saturated"],
         )
-        law, self.compiled = compiled(self.law)
-        self._fast = FastFunction(law)
+        self._fast = FastFunction(self.law)
         self._K0 = np.full(3, self._K_init())
         self.K_hat = self._K0.copy()
         self._keys = ([f"s_{c}" for c in CHANNELS] + [f"K_{c}" for c in CHANNELS]
