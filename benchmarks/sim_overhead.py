@@ -208,7 +208,18 @@ def main(argv: list[str] | None = None) -> int:
                      "timed trials. CPU = `time.process_time` of the trial (simulator and "
                      "controller), the fairer figure when other jobs share the cores. Load "
                      f"average {load[0]:.2f} at the start and {load_end[0]:.2f} at the end on "
-                     f"{os.cpu_count()} cores.", "", *row_lines]
+                     f"{os.cpu_count()} cores.", "", *row_lines, "",
+                     "The machine was shared with other jobs while this ran (the load averages "
+                     "above): wall times are inflated by waiting for a core, and CPU times "
+                     "somewhat by the shared caches, so compare the two code trees' ratio, "
+                     "measured side by side, rather than the absolute times.", "",
+                     "Speed work here changes no closed loop: the trials give the same records "
+                     "as the baseline bit for bit (every metric except `compute_ms_*` and "
+                     "`wall_s`, the histories of state and force, the telemetry); "
+                     "tests/controllers/test_compiled_apf.py checks the compiled APF layer "
+                     "against CasADi's VM. Column `compiled (layer/law)`: whether the "
+                     "APF layer's step and the tracker's law run as compiled C (`n/a`: the "
+                     "code has no such switch)."]
         (out / "README.md").write_text("\n".join(text) + "\n")
     return 0
 
