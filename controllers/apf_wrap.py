@@ -19,7 +19,12 @@ tracker gets the layer the same way: subclass :class:`APFWrapper` with
 from __future__ import annotations
 
 import dataclasses
+import os
+import shutil
+import subprocess
 from typing import Any, ClassVar
+
+import casadi as ca
 
 from usvopt.apf import APFLayer, APFParams
 from usvopt.interface import Command, Observation, as_command
@@ -28,8 +33,37 @@ from usvopt.model import VesselModel
 from .base import build_params
 
 __all__ = [
-    "APFWrapper", "CTPDAPF", "APTSMCAPF", "ASMCAPF", "NFTSMCAPF", "FSMCAPF", "RLAPF",
+    "APFWrapper", "CTPDAPF", "APTSMCAPF", "ASMCAPF", "NFTSMCAPF", "FSMCAPF", "RLAPF", "compiled",
 ]
+
+
+def compiled(fun: ca.Function) -> tuple[ca.Function, bool]:
+    """``fun`` as C compiled once per machine and code hash, or ``fun`` itself (CasADi's VM).
+
+    The library comes from :func:`controllers.ocp.compile_cached` (``$USVOPT_CACHE``; built by
+    the first process that needs it, loaded by the others). The VM is kept where no C compiler
+    is found, where compiling fails, or when the environment sets ``USVOPT_COMPILE=0``. The
+    generated code performs the VM's operations in the VM's order with the same libm calls, so
+    the outputs are the same bit for bit on x86-64 (whose baseline has no fused multiply-add to
+    contract into; tests/controllers/test_compiled_apf.py checks it). Worth it where a Function
+    is costly and built from few distinct parameter sets (the APF layer's step); a small law
+    rebuilt for every tuning candidate would spend more compiling than it saves.
+
+    Returns
+    -------
+    (casadi.Function, bool)
+        The Function to evaluate and whether it is the compiled one.
+    """
+    if os.environ.get("USVOPT_COMPILE", "1") == "0" or shutil.which("gcc") is None:
+        return fun, False
+    from .ocp import compile_cached
+
+    try:
+        so = compile_cached(lambda path: fun.generate(path, {"with_header": False}),
+                            f"usvopt_{fun.name()}")
+        return ca.external(fun.name(), str(so)), True
+    except (OSError, RuntimeError, subprocess.SubprocessError):
+        return fun, False
 
 
 class APFWrapper:
@@ -71,7 +105,13 @@ class APFWrapper:
         self.inner = resolve(self.tracker_name)(model, dt, **(tracker or {}))
         self.period_steps = int(self.inner.period_steps)
         self.apf_params = build_params(APFParams, f"{owner} (apf)", dict(apf or {}))
-        self.layer = APFLayer(self.apf_params, dt * self.period_steps)
+        self.compiled = False
+
+        def compiler(fun):
+            fun, self.compiled = compiled(fun)
+            return fun
+
+        self.layer = APFLayer(self.apf_params, dt * self.period_steps, compiler=compiler)
         self.dt = dt
 
     @property
@@ -87,12 +127,18 @@ class APFWrapper:
     def step(self, obs: Observation) -> Command:
         """Correct the reference, then let the tracker track it."""
         out = self.layer.step(obs.x, obs.eta_d, obs.eta_d_dot, obs.eta_d_ddot, obs.obstacles)
-        corrected = dataclasses.replace(obs, eta_d=out.eta_d, eta_d_dot=out.eta_d_dot,
-                                        eta_d_ddot=out.eta_d_ddot)
-        cmd = as_command(self.inner.step(corrected))
-        info = dict(cmd.info)
-        info.update(out.info)
-        return Command(cmd.tau, info)
+        # The corrected reference is new each step and, like the rest of obs, read-only.
+        for a in out[:3]:
+            a.flags.writeable = False
+        if type(obs) is Observation:
+            corrected = Observation(obs.t, obs.x, out.eta_d, out.eta_d_dot, out.eta_d_ddot,
+                                    obs.reference, obs.obstacles, obs.tau_applied, obs.tau_max)
+        else:
+            corrected = dataclasses.replace(obs, eta_d=out.eta_d, eta_d_dot=out.eta_d_dot,
+                                            eta_d_ddot=out.eta_d_ddot)
+        out_inner = self.inner.step(corrected)
+        cmd = out_inner if type(out_inner) is Command else as_command(out_inner)
+        return Command(cmd.tau, {**cmd.info, **out.info})
 
     def get_params(self) -> dict[str, Any]:
         """``{"tracker": <the tracker's get_params()>, "apf": <APFParams as a dict>}``."""
