@@ -21,7 +21,10 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["check_range", "check_vector", "check_choice", "check_int", "fmt_interval", "is_real"]
+__all__ = [
+    "check_range", "check_vector", "check_choice", "check_int", "check_bool", "check_instance",
+    "check_items", "fmt_interval", "is_real",
+]
 
 #: Marks "read the value from ``obj``" (None is a value to check, not a request to read it).
 _FROM_OBJ: Any = object()
@@ -209,3 +212,55 @@ def check_int(obj: Any, name: str, value: Any = _FROM_OBJ, *, low: int | None = 
         raise ValueError(f"{where} must be an integer in {interval}; got {_fmt(v)}")
     _store(obj, name, value, int(v))
     return int(v)
+
+
+def check_bool(obj: Any, name: str, value: Any = _FROM_OBJ) -> bool:
+    """Check a flag: ``True`` or ``False`` (or a NumPy bool), never 0/1 or a string; read from a
+    dataclass ``obj``, it is stored back as ``bool``."""
+    v = _read(obj, name, value)
+    if not isinstance(v, (bool, np.bool_)):
+        raise ValueError(f"{_owner(obj)}.{name} must be True or False; got {_got(v)}")
+    _store(obj, name, value, bool(v))
+    return bool(v)
+
+
+def _a(cls: type) -> str:
+    n = cls.__name__
+    return f"an {n}" if n[:1] in "AEIOU" else f"a {n}"
+
+
+def check_instance(obj: Any, name: str, types: type | tuple[type, ...], value: Any = _FROM_OBJ, *,
+                   optional: bool = False, hint: str = "") -> Any:
+    """Check that a field is an instance of ``types`` (or None when ``optional``).
+
+    The message names the field, the type(s) wanted and the value given, e.g.
+    ``Scenario.noise must be a SensorNoise or None; got 5 (int)``; ``hint`` is appended to the
+    wanted type (e.g. ``" (None: no obstacles)"``).
+    """
+    v = _read(obj, name, value)
+    if v is None and optional:
+        return None
+    types = types if isinstance(types, tuple) else (types,)
+    if not isinstance(v, types):
+        want = " or ".join(_a(t) for t in types) + (" or None" if optional else "")
+        raise ValueError(f"{_owner(obj)}.{name} must be {want}{hint}; got {_got(v)}")
+    return v
+
+
+def check_items(obj: Any, name: str, types: type | tuple[type, ...], value: Any = _FROM_OBJ, *,
+                min_len: int = 0) -> tuple:
+    """Check a list or tuple whose items are instances of ``types`` (at least ``min_len``);
+    read from a dataclass ``obj``, it is stored back as a tuple."""
+    v = _read(obj, name, value)
+    types = types if isinstance(types, tuple) else (types,)
+    want = " or ".join(t.__name__ for t in types)
+    where = f"{_owner(obj)}.{name}"
+    want = (f"a non-empty tuple of {want}" if min_len == 1
+            else f"a tuple of at least {min_len} {want}" if min_len else f"a tuple of {want}")
+    if not isinstance(v, (list, tuple)) or len(v) < min_len:
+        raise ValueError(f"{where} must be {want}; got {_got(v)}")
+    for i, e in enumerate(v):
+        if not isinstance(e, types):
+            raise ValueError(f"{where}[{i}] must be {' or '.join(_a(t) for t in types)}; got {_got(e)}")
+    _store(obj, name, value, tuple(v))
+    return tuple(v)

@@ -29,7 +29,7 @@ from typing import Protocol
 import numpy as np
 from scipy.signal import lfilter
 
-from ._validation import check_choice, check_int, check_range, check_vector
+from ._validation import check_bool, check_choice, check_int, check_range, check_vector
 from .model import W_SIZE
 
 __all__ = [
@@ -75,8 +75,12 @@ class Harmonic:
     def __post_init__(self):
         check_vector(self, "bias", size=3)
         check_choice(self, "frame", ("body", "ned"))
+        check_bool(self, "random_phase")
+        if not isinstance(self.terms, (list, tuple)):
+            raise ValueError(f"Harmonic.terms must be a tuple of (channel, amplitude, omega, phase); "
+                             f"got {self.terms!r}")
         for i, term in enumerate(self.terms):
-            if len(term) != 4:
+            if not isinstance(term, (list, tuple)) or len(term) != 4:
                 raise ValueError(
                     f"Harmonic.terms[{i}] must be (channel, amplitude, omega, phase); got {term!r}"
                 )
@@ -84,6 +88,7 @@ class Harmonic:
             check_range("Harmonic", f"terms[{i}].amplitude", term[1])
             check_range("Harmonic", f"terms[{i}].omega", term[2], low=0.0)
             check_range("Harmonic", f"terms[{i}].phase", term[3])
+        object.__setattr__(self, "terms", tuple(tuple(t) for t in self.terms))
 
     def realize(self, t, rng):
         W = np.zeros((len(t), W_SIZE))
@@ -351,8 +356,11 @@ class Composite:
     parts: tuple = ()
 
     def __post_init__(self):
+        if not isinstance(self.parts, (list, tuple)):
+            raise ValueError(f"Composite.parts must be a tuple of disturbance models; got {self.parts!r}")
+        object.__setattr__(self, "parts", tuple(self.parts))
         for i, p in enumerate(self.parts):
-            if not (hasattr(p, "realize") and hasattr(p, "bound")):
+            if isinstance(p, type) or not (hasattr(p, "realize") and hasattr(p, "bound")):
                 raise ValueError(f"Composite.parts[{i}] must be a disturbance model; got {p!r}")
 
     def realize(self, t, rng):

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import check_range
+from ._validation import check_bool, check_instance, check_range, check_vector
 
 __all__ = [
     "StaticObstacle", "MovingObstacle", "ObstacleTrajectories", "ObstacleSnapshot", "trajectories",
@@ -19,9 +19,11 @@ __all__ = [
 
 
 def _point(obj, name, value) -> tuple[float, float]:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (2,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{type(obj).__name__}.{name} must be 2 finite numbers [m]; got {value!r}")
+    try:
+        arr = check_vector(type(obj).__name__, name, value, size=2)
+    except ValueError:
+        raise ValueError(f"{type(obj).__name__}.{name} must be 2 finite numbers [m]; "
+                         f"got {value!r} ({type(value).__name__})") from None
     return (float(arr[0]), float(arr[1]))
 
 
@@ -46,6 +48,7 @@ class StaticObstacle:
     def __post_init__(self):
         object.__setattr__(self, "position", _point(self, "position", self.position))
         check_range(self, "radius", low=0.0, low_open=True)
+        check_instance(self, "kind", str)
 
     def path(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities (n, 2) on the grid t [s]."""
@@ -83,15 +86,18 @@ class MovingObstacle:
     kind: str = "support-boat"
 
     def __post_init__(self):
-        if len(self.waypoints) < 2:
+        if not isinstance(self.waypoints, (list, tuple, np.ndarray)) or len(self.waypoints) < 2:
             raise ValueError(
-                f"MovingObstacle.waypoints must hold at least 2 points; got {len(self.waypoints)}"
+                f"MovingObstacle.waypoints must hold at least 2 points (x, y) [m]; "
+                f"got {self.waypoints!r}"
             )
         wps = tuple(_point(self, f"waypoints[{i}]", w) for i, w in enumerate(self.waypoints))
         object.__setattr__(self, "waypoints", wps)
         check_range(self, "speed", low=0.0, low_open=True)
         check_range(self, "radius", low=0.0, low_open=True)
         check_range(self, "t_start", low=0.0)
+        check_bool(self, "loop")
+        check_instance(self, "kind", str)
 
     def path(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities (n, 2) on the grid t [s]."""

@@ -24,7 +24,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from ._validation import check_int, check_range
+from ._validation import check_int, check_range, check_vector
 
 __all__ = ["Reference", "RefSample", "WavePath", "FigureEightPath", "BoundaryCourse", "ReversedPath"]
 
@@ -201,9 +201,7 @@ class BoundaryCourse(Reference):
         check_range(self, "speed", low=0.0, low_open=True)
         check_int(self, "harmonics", low=1, high=200)
         check_range(self, "time_offset")
-        if len(self.centre) != 2:
-            raise ValueError(f"BoundaryCourse.centre must have 2 entries; got {self.centre!r}")
-        object.__setattr__(self, "centre", (float(self.centre[0]), float(self.centre[1])))
+        check_vector(self, "centre", size=2)
 
     def _curve(self, phi):
         """Course point at path angle phi (NumPy or CasADi)."""

@@ -35,7 +35,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ._validation import check_int, check_range, check_vector
+from ._validation import (
+    check_bool, check_instance, check_int, check_items, check_range, check_vector,
+)
 from .disturbance import (
     Composite, GaussMarkovBias, JonswapWaves, OceanCurrent, SensorNoise, constant_complex,
     time_varying,
@@ -164,6 +166,8 @@ class ObstacleLayout:
     time_jitter: float = 0.0
 
     def __post_init__(self):
+        check_items(self, "static", StaticObstacle)
+        check_items(self, "moving", MovingObstacle)
         check_range(self, "position_jitter", low=0.0)
         check_range(self, "speed_jitter", low=0.0, high=0.9)
         check_range(self, "time_jitter", low=0.0)
@@ -305,7 +309,9 @@ class Scenario:
     n_sub: int = 1
 
     def __post_init__(self):
+        check_instance(self, "id", str)
         check_int(self, "version", low=1)
+        check_instance(self, "description", str)
         check_range(self, "dt", low=0.0, low_open=True, high=1.0)
         check_range(self, "duration", low=0.0, low_open=True)
         n = self.duration / self.dt
@@ -315,10 +321,17 @@ class Scenario:
             )
         if not isinstance(self.reference, Reference):
             raise ValueError(f"Scenario.reference must be a Reference; got {self.reference!r}")
-        if self.disturbance is not None and not hasattr(self.disturbance, "realize"):
+        if self.disturbance is not None and (isinstance(self.disturbance, type)
+                                             or not hasattr(self.disturbance, "realize")):
             raise ValueError(f"Scenario.disturbance must be a disturbance model or None; got {self.disturbance!r}")
-        if not isinstance(self.saturation, bool):
-            raise ValueError(f"Scenario.saturation must be True or False; got {self.saturation!r}")
+        check_instance(self, "noise", SensorNoise, optional=True, hint=" (None: no sensor noise)")
+        check_bool(self, "saturation")
+        check_instance(self, "initial_error", InitialError,
+                       hint=" (or, in scenarios.make, a dict of its fields to change)")
+        check_instance(self, "plant", VesselParams)
+        check_instance(self, "uncertainty", PlantUncertainty, optional=True,
+                       hint=" (None: the nominal plant)")
+        check_instance(self, "obstacles", ObstacleLayout, optional=True, hint=" (None: no obstacles)")
         check_range(self, "d_safe", low=0.0)
         check_range(self, "usv_radius", low=0.0)
         check_range(self, "settling_band", low=0.0, low_open=True)
@@ -601,8 +614,10 @@ class Escort:
     usv_radius: float = USV_RADIUS
 
     def __post_init__(self):
+        check_instance(self, "name", str)
         if not isinstance(self.reference, Reference):
             raise ValueError(f"Escort.reference must be a Reference; got {self.reference!r}")
+        check_instance(self, "initial_error", InitialError)
         check_range(self, "usv_radius", low=0.0)
 
 
@@ -622,8 +637,7 @@ class FleetScenario(Scenario):
 
     def __post_init__(self):
         super().__post_init__()
-        if not self.escorts or not all(isinstance(e, Escort) for e in self.escorts):
-            raise ValueError(f"FleetScenario.escorts must be a non-empty tuple of Escort; got {self.escorts!r}")
+        check_items(self, "escorts", Escort, min_len=1)
 
     @property
     def n_vessels(self) -> int:
