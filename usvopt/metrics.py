@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._validation import is_real
+
 __all__ = [
     "APF_ACTIVE_KEY", "evaluate", "rms_error", "max_error", "settling_time", "min_clearance",
     "chattering", "control_energy", "compute_stats", "first_activation", "METRIC_NAMES",
@@ -130,6 +132,38 @@ def first_activation(result) -> float | None:
     return float(result.t_ctrl[idx[0]]) if len(idx) else None
 
 
+def _check_run(result, scenario) -> None:
+    """Refuse a run that has no step, or that was not run on ``scenario``.
+
+    The run must carry the scenario's id and base period, lie on its time grid (the whole grid
+    when it completed) and follow its reference: a run of another scenario, or of the same id
+    with another duration, dt or reference, would be scored against the wrong band, safety
+    distance or radius.
+    """
+    from .scenarios import Scenario
+    from .simulate import SimResult
+
+    if not isinstance(result, SimResult):
+        raise ValueError(f"metrics.evaluate: result must be a SimResult; got {type(result).__name__}")
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"metrics.evaluate: scenario must be a Scenario; got {type(scenario).__name__}")
+    where = f"metrics.evaluate: the run (scenario {result.scenario_id!r}, status {result.status!r})"
+    if result.scenario_id != scenario.id:
+        raise ValueError(f"{where} is not of the scenario given, {scenario.id!r}")
+    if not is_real(result.dt) or abs(float(result.dt) - scenario.dt) > 1e-12 * max(1.0, scenario.dt):
+        raise ValueError(f"{where} has dt = {result.dt!r} s; the scenario given has dt = {scenario.dt:g} s")
+    n = len(result.t)
+    if n < 2 or len(result.tau) < 1:
+        raise ValueError(f"{where} has no completed step: its metrics are undefined")
+    if n > scenario.n_steps + 1 or (result.ok and n != scenario.n_steps + 1):
+        raise ValueError(f"{where} has {n - 1} steps; the scenario given has {scenario.n_steps} "
+                         f"(duration {scenario.duration:g} s)")
+    if not np.array_equal(np.asarray(result.t), scenario.t[:n]):
+        raise ValueError(f"{where} is not on the time grid of the scenario given")
+    if not np.allclose(result.eta_d, scenario.ref.eta[:n], rtol=0.0, atol=1e-9):
+        raise ValueError(f"{where} follows another reference than the scenario given")
+
+
 def evaluate(result, scenario) -> dict[str, float]:
     """All Table 5 metrics of one run (see the module docstring).
 
@@ -137,8 +171,16 @@ def evaluate(result, scenario) -> dict[str, float]:
     ----------
     result : SimResult
     scenario : Scenario
-        Supplies the settling band, safety distance and USV radius.
+        The scenario the run was simulated on; supplies the settling band, safety distance and
+        USV radius.
+
+    Raises
+    ------
+    ValueError
+        The run has no completed step (it failed at step 0), or it was not run on ``scenario``
+        (another id, dt, duration, time grid or reference).
     """
+    _check_run(result, scenario)
     e = result.position_error
     t = result.t
     ts = settling_time(t, e, scenario.settling_band, first_activation(result))

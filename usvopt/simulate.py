@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validation import check_int
+from ._validation import check_int, is_real
 from .angles import wrap
 from .fastcall import FastFunction
 from .interface import Command, Observation, as_command
@@ -25,7 +25,7 @@ from .model import plant_step_function
 from .obstacles import ObstacleTrajectories
 from .scenarios import Scenario, Trial
 
-__all__ = ["SimResult", "simulate"]
+__all__ = ["SimResult", "simulate", "check_built_for"]
 
 
 @dataclass
@@ -246,6 +246,32 @@ class _Loop:
         )
 
 
+def check_built_for(scenario: Scenario, controller) -> None:
+    """Refuse a controller built for another base period than the scenario's.
+
+    The contract (:mod:`usvopt.interface`) builds a controller as ``Cls(model, scenario.dt,
+    **params)``; one that reports its ``dt`` (as :class:`controllers.base.BaseController`
+    does) must report the scenario's, since its discretisation, period and any model it
+    learnt assume it. A controller without a ``dt`` attribute is not checked.
+
+    Raises
+    ------
+    ValueError
+        ``controller.dt`` is not a real number, or differs from ``scenario.dt``.
+    """
+    dt = getattr(controller, "dt", None)
+    if dt is None:
+        return
+    name = type(controller).__name__
+    if not is_real(dt):
+        raise ValueError(f"simulate: {name}.dt must be a real number [s]; got {dt!r}")
+    if abs(float(dt) - scenario.dt) > 1e-12 * max(1.0, scenario.dt):
+        raise ValueError(
+            f"simulate: {name} was built for dt = {float(dt):g} s but scenario {scenario.id} "
+            f"steps at dt = {scenario.dt:g} s; build it as Cls(model, scenario.dt, **params)"
+        )
+
+
 def simulate(scenario: Scenario, controller, seed: int = 0, *, index: int = 0,
              trial: Trial | None = None) -> SimResult:
     """Run one closed-loop trial.
@@ -266,6 +292,12 @@ def simulate(scenario: Scenario, controller, seed: int = 0, *, index: int = 0,
     Returns
     -------
     SimResult
+
+    Raises
+    ------
+    ValueError
+        Not a single-vessel Scenario, a bad ``period_steps``, or a controller built for another
+        base period (:func:`check_built_for`).
     """
     if not isinstance(scenario, Scenario):
         raise ValueError(f"simulate: scenario must be a Scenario; got {type(scenario).__name__}")
@@ -273,6 +305,7 @@ def simulate(scenario: Scenario, controller, seed: int = 0, *, index: int = 0,
         raise ValueError(f"simulate: {scenario.id} has {1 + len(scenario.escorts)} vessels; "
                          "run it with usvopt.fleet.simulate_fleet")
     check_int(type(controller).__name__, "period_steps", getattr(controller, "period_steps", 1), low=1)
+    check_built_for(scenario, controller)
     if trial is None:
         trial = scenario.draw(seed, index)
     loop = _Loop(scenario, controller, trial)
