@@ -88,10 +88,17 @@ def model_path(name: str) -> Path:
 
 
 def model_sha256(stem: Path) -> str:
-    """sha256 of a saved model's arrays, as its JSON records it."""
-    import json
+    """sha256 of a saved model's arrays, as its JSON records it, checked against the arrays.
 
-    return str(json.loads(Path(stem).with_suffix(".json").read_text())["arrays_sha256"])
+    Raises
+    ------
+    ValueError
+        The model's files are missing or malformed, record no sha256, or their arrays have
+        another one (:meth:`usvopt.gp.GPResidual.load` says which).
+    """
+    from usvopt.gp import checked_arrays_sha256
+
+    return checked_arrays_sha256(stem)
 
 
 def load_model(name: str):

@@ -49,7 +49,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 import warnings
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -70,7 +72,7 @@ except ImportError:  # pragma: no cover - threadpoolctl comes with scikit-learn
 
 __all__ = [
     "FEATURES", "TARGETS", "feature_expr", "feature_columns", "Transitions", "transitions", "GPResidual",
-    "FORMAT_VERSION",
+    "FORMAT_VERSION", "checked_arrays_sha256",
 ]
 
 #: Feature names, in order: body velocities and the applied force.
@@ -839,25 +841,34 @@ class GPResidual(RegressorMixin, BaseEstimator):
     def load(cls, path) -> "GPResidual":
         """Read a model written by :meth:`save` (``<path>.npz`` + ``<path>.json``).
 
-        The GPs are rebuilt with the saved hyperparameters fixed (``optimizer=None``) on the
-        saved active set; the rebuilt posterior weights must match the saved ones (rtol 1e-6),
-        else the model was saved by an incompatible scikit-learn and ``ValueError`` says so.
+        The arrays must have the sha256 the JSON records (``arrays_sha256``, mandatory). The
+        GPs are rebuilt with the saved hyperparameters fixed (``optimizer=None``) on the saved
+        active set; the rebuilt posterior weights must match the saved ones (rtol 1e-6), else
+        the model was saved by an incompatible scikit-learn and ``ValueError`` says so.
+
+        Raises
+        ------
+        ValueError
+            A file is missing, the JSON records no sha256 of the arrays or another one than
+            theirs, or either file is malformed; the message names the file.
         """
+        meta, js, npz = _checked_meta(path)
+        try:
+            return cls._from_saved(meta, npz)
+        except ValueError as exc:
+            if str(exc).startswith("GPResidual.load:"):
+                raise
+            bad = exc
+        except (KeyError, IndexError, TypeError, AttributeError, OSError, zipfile.BadZipFile) as exc:
+            bad = exc
+        raise ValueError(f"GPResidual.load: {str(js)!r} / {str(npz)!r} is not a valid GPResidual "
+                         f"model ({type(bad).__name__}: {bad})") from None
+
+    @classmethod
+    def _from_saved(cls, meta: dict, npz: Path) -> "GPResidual":
+        """Rebuild from the JSON's contents and the (checked) arrays file."""
         from sklearn.gaussian_process import GaussianProcessRegressor
 
-        stem = _stem(path)
-        js, npz = stem.with_suffix(".json"), stem.with_suffix(".npz")
-        for f in (js, npz):
-            if not f.is_file():
-                raise ValueError(f"GPResidual.load: no such file {str(f)!r}")
-        meta = json.loads(js.read_text())
-        if meta.get("format") != FORMAT_VERSION or meta.get("class") != "usvopt.gp.GPResidual":
-            raise ValueError(f"GPResidual.load: {str(js)!r} is not a GPResidual model of format "
-                             f"{FORMAT_VERSION}")
-        digest = _sha256(npz)
-        if meta.get("arrays_sha256") not in (None, digest):
-            raise ValueError(f"GPResidual.load: {str(npz)!r} does not match its JSON "
-                             "(sha256 differs)")
         params = dict(meta["params"])
         for key in ("length_scale_bounds", "noise_level_bounds"):
             params[key] = tuple(params[key])
@@ -902,9 +913,57 @@ class GPResidual(RegressorMixin, BaseEstimator):
         return self
 
 
+def _checked_meta(path) -> tuple[dict, Path, Path]:
+    """The JSON of a saved model, once its arrays are checked against its sha256.
+
+    Returns
+    -------
+    (meta dict, json path, npz path)
+    """
+    stem = _stem(path)
+    js, npz = stem.with_suffix(".json"), stem.with_suffix(".npz")
+    for f in (js, npz):
+        if not f.is_file():
+            raise ValueError(f"GPResidual.load: no such file {str(f)!r}")
+    try:
+        meta = json.loads(js.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"GPResidual.load: {str(js)!r} is not a readable JSON file "
+                         f"({type(exc).__name__}: {exc})") from None
+    if (not isinstance(meta, dict) or meta.get("format") != FORMAT_VERSION
+            or meta.get("class") != "usvopt.gp.GPResidual"):
+        raise ValueError(f"GPResidual.load: {str(js)!r} is not a GPResidual model of format "
+                         f"{FORMAT_VERSION}")
+    recorded = meta.get("arrays_sha256")
+    if not isinstance(recorded, str) or not _SHA256.fullmatch(recorded):
+        raise ValueError(f"GPResidual.load: {str(js)!r} records no valid sha256 of its arrays "
+                         f"(arrays_sha256 must be 64 hex digits; got {recorded!r}); re-save the "
+                         "model with GPResidual.save (python -m benchmarks.train_gp)")
+    digest = _sha256(npz)
+    if recorded != digest:
+        raise ValueError(f"GPResidual.load: {str(npz)!r} does not match its JSON {str(js)!r} "
+                         f"(sha256 {digest}, recorded {recorded})")
+    return meta, js, npz
+
+
+def checked_arrays_sha256(path) -> str:
+    """The sha256 of a saved model's arrays, once checked against the one its JSON records.
+
+    Raises
+    ------
+    ValueError
+        As :meth:`GPResidual.load` for missing, unhashed or mismatched files.
+    """
+    return _checked_meta(path)[0]["arrays_sha256"]
+
+
 def _stem(path) -> Path:
     p = Path(path)
     return p.with_suffix("") if p.suffix in (".npz", ".json") else p
+
+
+#: A sha256 hex digest, as :meth:`GPResidual.save` records it.
+_SHA256 = re.compile(r"[0-9a-f]{64}")
 
 
 def _sha256(path: Path) -> str:
