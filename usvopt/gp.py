@@ -942,7 +942,7 @@ def _checked_meta(path) -> tuple[dict, Path, Path]:
     digest = _sha256(npz)
     if recorded != digest:
         raise ValueError(f"GPResidual.load: {str(npz)!r} does not match its JSON {str(js)!r} "
-                         f"(sha256 {digest}, recorded {recorded})")
+                         f"(sha256 differs: {digest}, recorded {recorded})")
     return meta, js, npz
 
 

@@ -1,5 +1,6 @@
 """The GP residual model: CasADi export vs scikit-learn, ARD, save/load, errors, data."""
 
+import hashlib
 import json
 
 import casadi as ca
@@ -136,7 +137,12 @@ def test_load_rejects_tampered_or_missing_files(fitted, tmp_path):
     with pytest.raises(ValueError, match="sha256 differs"):
         GPResidual.load(tmp_path / "m")
     meta = json.loads(js.read_text())
-    meta["arrays_sha256"] = None  # skip the hash: the posterior check still catches it
+    meta["arrays_sha256"] = None  # the hash is mandatory (tests/usvopt/test_gp_load.py)
+    js.write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="records no valid sha256"):
+        GPResidual.load(tmp_path / "m")
+    # A hash that matches the tampered arrays: the posterior check still catches them.
+    meta["arrays_sha256"] = hashlib.sha256(npz.read_bytes()).hexdigest()
     js.write_text(json.dumps(meta))
     with pytest.raises(ValueError, match="rebuilt here differs"):
         GPResidual.load(tmp_path / "m")
