@@ -22,7 +22,9 @@ BLASFEO's sonames renamed (:data:`ACADOS_SONAMES`) so that acados and CasADi's o
 live in one process; ``python -m benchmarks.peers --acados DIR`` runs it.
 
 Exit status 0 with the folder printed; 2 with one line on stderr if this machine cannot run
-the build (not x86-64, or no AVX2/FMA) or the download fails.
+the build (not x86-64, or no AVX2/FMA), the download fails, or ``--dest`` holds files this
+command did not put there (no ``PROVENANCE.json`` of it) and ``--force`` is not given: with
+``--acados`` the folder's content is replaced.
 """
 
 from __future__ import annotations
@@ -267,6 +269,29 @@ def default_acados_dest() -> Path:
     return cache_dir() / ACADOS_FOLDER
 
 
+def _foreign_dest(dest: Path, *, acados: bool) -> str | None:
+    """Why ``dest`` is not this command's to write (one line), or None.
+
+    A folder this command filled carries its ``PROVENANCE.json`` (the ``command`` names
+    get_hpipm); any other non-empty folder, a file, or (with ``--acados``) a leftover
+    ``<dest>.part`` it would delete needs ``--force``.
+    """
+    from .provenance import unwritable, written_by
+
+    if dest.exists() and not dest.is_dir():
+        return f"get_hpipm: --dest {dest} is a file, not a folder"
+    if dest.is_dir() and any(dest.iterdir()) and not written_by(dest / "PROVENANCE.json",
+                                                                 "get_hpipm"):
+        return (f"get_hpipm: --dest {dest} holds files this command did not put there (no "
+                f"PROVENANCE.json of get_hpipm); choose an empty or new folder, or pass --force"
+                + (" to delete them" if acados else " to write into it"))
+    part = dest.with_name(dest.name + ".part")
+    if acados and part.exists():
+        return f"get_hpipm: {part} exists and would be deleted; remove it or pass --force"
+    why = unwritable(dest, folder=True)
+    return f"get_hpipm: {why}" if why else None
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m benchmarks.get_hpipm", description=__doc__.split(
         "\n\n")[0])
@@ -276,12 +301,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--acados", action="store_true",
                    help="extract the whole acados tree (acados_template + install) instead, "
                         "for python -m benchmarks.peers --acados DIR")
+    p.add_argument("--force", action="store_true",
+                   help="use a --dest that holds files this command did not put there "
+                        "(with --acados its content is deleted)")
     args = p.parse_args(argv)
+    if args.acados:
+        dest = Path(args.dest) if args.dest else default_acados_dest()
+    else:
+        dest = Path(args.dest) if args.dest else default_dest()
+    why = None if args.force else _foreign_dest(dest, acados=args.acados)
+    if why:
+        print(why, file=sys.stderr)
+        return 2
     try:
-        if args.acados:
-            out = fetch_acados(Path(args.dest) if args.dest else default_acados_dest())
-        else:
-            out = fetch(Path(args.dest) if args.dest else default_dest())
+        out = fetch_acados(dest) if args.acados else fetch(dest)
     except FetchError as exc:
         print(str(exc), file=sys.stderr)
         return 2

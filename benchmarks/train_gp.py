@@ -558,7 +558,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ablations", action=argparse.BooleanOptionalAction, default=None,
                    help="also fit a random-subset GP and a GP on difference targets "
                         "(default: on for set-a only)")
+    p.add_argument("--force", action="store_true",
+                   help="write over files this command did not write, and over the committed "
+                        "models in controllers/data")
     return p
+
+
+#: What :func:`train` writes into ``<out>/<variant>``; ``config.json`` is the folder's marker.
+_OUT_FILES = ("config.json", "prediction_error.csv", "prediction_error.md", "residual.png")
+
+
+def _check_outputs(out: Path, model_dir: Path, variants, force: bool) -> str | None:
+    """Why the outputs cannot be written (one line), found before any work; or None."""
+    why = (provenance.unwritable(out, folder=True)
+           or provenance.unwritable(model_dir, folder=True))
+    if why:
+        return why
+    for v in variants:
+        stem = model_dir / MODEL_FILES[v]
+        js = stem.with_suffix(".json")
+        why = (provenance.overwrite_refusal(
+                   [js, stem.with_suffix(".npz")], "train_gp", force=force,
+                   ours=lambda f, js=js: provenance.written_by(js, "train_gp"))
+               or provenance.overwrite_refusal(
+                   [out / v / f for f in _OUT_FILES], "train_gp", force=force,
+                   ours=lambda f, v=v: provenance.written_by(f, "train_gp",
+                                                             marker=out / v / "config.json")))
+        if why:
+            return why
+    return None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -582,6 +610,10 @@ def main(argv: list[str] | None = None) -> int:
 
         model_dir = DATA_DIR
     variants = VARIANTS if args.variant == "all" else (args.variant,)
+    why = _check_outputs(out, model_dir, variants, args.force)
+    if why:
+        print(f"{parser.prog}: error: {why}", file=sys.stderr)
+        return 2
     make = quick_config if args.quick else default_config
     kw = {} if args.n_active is None else {"n_active": args.n_active}
     t0 = time.perf_counter()

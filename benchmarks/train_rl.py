@@ -1,6 +1,7 @@
 """Train the RL-based controller with Augmented Random Search (ARS V2-t).
 
     python -m benchmarks.train_rl [--iterations N] [--seed S] [--jobs J] [--out DIR]
+                                  [--policy-out FILE] [--force]
 
 Algorithm: Mania, Guy & Recht, "Simple random search provides a competitive approach to
 reinforcement learning", NeurIPS 2018, Algorithm 2 (V2-t): per iteration, N random directions
@@ -32,7 +33,10 @@ squares: with squares the initial transient dominates the return and the learned
 for centimetre-level steady errors that squares hardly penalise.
 
 Outputs: ``controllers/data/rl_policy.npz`` (the shipped policy: weights, normalisation, JSON
-metadata) and ``results/rl/`` (learning curve png + csv, config.json).
+metadata) and ``results/rl/`` (learning curve png + csv, config.json). Both are checked before
+training: an unwritable path, or a file this command did not write (its provenance marker: the
+policy's metadata, the folder's config.json) exits 2; the committed policy is replaced only with
+``--force``.
 """
 
 from __future__ import annotations
@@ -112,7 +116,7 @@ class ARSConfig:
     divergence_limit: float = 5.0
 
     def __post_init__(self):
-        check_int(self, "iterations", low=0)
+        check_int(self, "iterations", low=1)
         check_int(self, "n_directions", low=1)
         check_int(self, "top_directions", low=1, high=self.n_directions)
         check_range(self, "step_size", low=0.0, low_open=True)
@@ -294,17 +298,42 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--top", type=int, default=d.top_directions)
     p.add_argument("--episode", type=float, default=d.episode, help="episode length [s]")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
-    p.add_argument("--policy-out", default=str(DEFAULT_POLICY), help="where to write the policy")
+    p.add_argument("--policy-out", default=str(DEFAULT_POLICY),
+                   help="where to write the policy (the committed default, controllers/data/"
+                        "rl_policy.npz, is replaced only with --force)")
     p.add_argument("--out", default="results/rl", help="learning curve and config folder")
+    p.add_argument("--force", action="store_true",
+                   help="write over files this command did not write (and the committed policy)")
     return p
+
+
+#: What ``main`` writes into ``--out``; ``config.json`` is the folder's provenance marker.
+_OUT_FILES = ("config.json", "learning_curve.csv", "learning_curve.png")
+
+
+def _check_outputs(args) -> str | None:
+    """Why the outputs cannot be written (one line), found before training; or None."""
+    from .provenance import overwrite_refusal, unwritable, written_by
+
+    policy, out = Path(args.policy_out), Path(args.out)
+    marker = out / "config.json"
+    why = (unwritable(policy) or unwritable(out, folder=True)
+           or overwrite_refusal([policy], "train_rl", force=args.force)
+           or overwrite_refusal([out / f for f in _OUT_FILES], "train_rl", force=args.force,
+                                ours=lambda f: written_by(f, "train_rl", marker=marker)))
+    return f"train_rl: {why}" if why else None
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        check_int("train_rl", "--iterations", args.iterations, low=1)
         cfg = ARSConfig(iterations=args.iterations, seed=args.seed, n_directions=args.directions,
                         top_directions=min(args.top, args.directions), episode=args.episode)
         check_int("train_rl", "--jobs", args.jobs, low=1)
+        why = _check_outputs(args)
+        if why:
+            raise ValueError(why)
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
     except (ValueError, OSError) as exc:

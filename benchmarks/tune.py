@@ -37,7 +37,9 @@ Writes ``--out`` (default ``results/tuning/``): ``config.json`` (command, seeds,
 spaces, scenario fingerprint, versions, git revision, winners and scores), ``evals.jsonl``
 (every (candidate, trial) evaluation; a rerun skips those already there), ``summary.md``; and
 with ``--write-defaults`` the winners to ``controllers/data/<name>.json``, which the
-controllers load as their defaults.
+controllers load as their defaults. Before any run, a file there that another command wrote
+(its provenance marker: the folder's config.json, or tune's records in evals.jsonl), and every
+committed default in ``controllers/data``, make it exit 2 unless ``--force`` is given.
 """
 
 from __future__ import annotations
@@ -225,7 +227,38 @@ def build_parser() -> argparse.ArgumentParser:
                    help="write the winners to controllers/data/<name>.json (the controllers' defaults)")
     p.add_argument("--quick", action="store_true",
                    help="smoke run: 2 candidates x 1 trial, 1 refined x 1 trial, 10 s scenario")
+    p.add_argument("--force", action="store_true",
+                   help="write over files this command did not write (needed with "
+                        "--write-defaults: controllers/data holds the committed defaults)")
     return p
+
+
+def _tune_log(path: Path) -> bool:
+    """Whether ``evals.jsonl`` holds this command's records (its first line is one)."""
+    try:
+        with open(path) as fh:
+            rec = json.loads(fh.readline())
+    except (OSError, ValueError):
+        return False
+    return isinstance(rec, dict) and {"key", "score", "controller"} <= set(rec)
+
+
+def _check_outputs(out: Path, names: list[str], write_defaults: bool, force: bool) -> str | None:
+    """Why the outputs cannot be written (one line), found before any run; or None."""
+    from .provenance import COMMITTED_DATA, overwrite_refusal, unwritable, written_by
+
+    marker = out / "config.json"
+
+    def ours(f: Path) -> bool:
+        return written_by(f, "tune", marker=marker) or (f.name == "evals.jsonl" and _tune_log(f))
+
+    files = [out / f for f in ("config.json", "summary.md", "evals.jsonl")]
+    why = unwritable(out, folder=True) or overwrite_refusal(files, "tune", force=force, ours=ours)
+    if why is None and write_defaults:
+        why = (unwritable(COMMITTED_DATA, folder=True)
+               or overwrite_refusal([COMMITTED_DATA / f"{n}.json" for n in names], "tune",
+                                    force=force))
+    return why
 
 
 def _run(tasks, workers, done, log_path):
@@ -262,6 +295,9 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, flag) < (0 if flag == "refine_trials" else 1):
             parser.exit(2, f"tune: --{flag.replace('_', '-')} must be a positive integer\n")
     out = Path(args.out)
+    why = _check_outputs(out, names, args.write_defaults, args.force)
+    if why:
+        parser.exit(2, f"tune: {why}\n")
     out.mkdir(parents=True, exist_ok=True)
     log_path = out / "evals.jsonl"
     done: dict[str, dict] = {}

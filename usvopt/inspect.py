@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import tempfile
 from pathlib import Path
 
 import casadi as ca
@@ -95,9 +96,15 @@ def main(argv: list[str] | None = None) -> int:
     model = VesselModel(SET_A if args.params == "A" else SET_B)
     if args.codegen:
         try:
+            # Probe the folder first: CasADi reports a file it cannot open as a RuntimeError.
+            Path(args.codegen).mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=args.codegen):
+                pass
             path = codegen(args.codegen, model)
-        except OSError as exc:
-            print(f"error: cannot write C code to {args.codegen!r}: {exc.strerror}", file=sys.stderr)
+        except (OSError, RuntimeError) as exc:
+            why = (exc.strerror if isinstance(exc, OSError) and exc.strerror
+                   else " ".join(str(exc).split()[-4:]))
+            print(f"error: cannot write C code to {args.codegen!r}: {why}", file=sys.stderr)
             return 2
         sys.stdout.write(f"wrote {path} and {path.with_suffix('.h')} "
                          f"({', '.join(CODEGEN_FUNCTIONS)})\n")
