@@ -45,8 +45,9 @@ class CTPDParams:
     period_steps: int = 1
 
     def __post_init__(self):
-        object.__setattr__(self, "omega_n", tuple(check_vector(self, "omega_n", size=3, low=0.0, low_open=True)))
-        object.__setattr__(self, "zeta", tuple(check_vector(self, "zeta", size=3, low=0.0, low_open=True)))
+        # Stored back as tuples of floats by check_vector.
+        check_vector(self, "omega_n", size=3, low=0.0, low_open=True)
+        check_vector(self, "zeta", size=3, low=0.0, low_open=True)
         check_int(self, "period_steps", low=1)
 
 
