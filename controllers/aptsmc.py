@@ -62,7 +62,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
-from usvopt._validation import check_range
+from usvopt.validation import check_range
 
 from .smc import SMCController, SMCOptions, load_tuned, sig, sig_c1, switch
 

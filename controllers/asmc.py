@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from usvopt._validation import check_range
+from usvopt.validation import check_range
 
 from .smc import SMCController, SMCOptions, load_tuned, switch
 

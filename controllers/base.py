@@ -17,7 +17,7 @@ import dataclasses
 import json
 from typing import Any
 
-from usvopt._validation import check_int, check_range
+from usvopt.validation import check_int, check_range
 from usvopt.interface import Command, Controller, Observation
 from usvopt.model import VesselModel
 

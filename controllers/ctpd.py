@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from usvopt._validation import check_int, check_vector
+from usvopt.validation import check_int, check_vector
 from usvopt.errordyn import ErrorDynamics
 from usvopt.fastcall import FastFunction
 from usvopt.interface import Command, Observation

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from usvopt._validation import check_int, check_range
+from usvopt.validation import check_int, check_range
 
 from .smc import SMCController, SMCOptions, load_tuned, switch
 

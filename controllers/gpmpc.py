@@ -51,7 +51,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from usvopt._validation import check_range
+from usvopt.validation import check_range
 from usvopt.fastcall import FastFunction
 from usvopt.interface import Command, Observation
 

@@ -45,7 +45,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from usvopt._validation import check_int
+from usvopt.validation import check_int
 from usvopt.angles import wrap
 from usvopt.fastcall import FastFunction
 from usvopt.interface import Command, Observation

@@ -69,7 +69,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from usvopt._validation import check_choice, check_int, check_range, check_vector
+from usvopt.validation import check_choice, check_int, check_range, check_vector
 from usvopt.errordyn import ErrorDynamics
 from usvopt.fastcall import FastFunction
 from usvopt.interface import Command, Observation

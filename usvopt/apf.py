@@ -99,7 +99,7 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import expm
 
-from ._validation import check_choice, check_int, check_range
+from .validation import check_choice, check_int, check_range
 from .angles import wrap
 from .fastcall import FastFunction
 from .obstacles import ObstacleSnapshot

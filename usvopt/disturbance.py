@@ -29,7 +29,7 @@ from typing import Protocol
 import numpy as np
 from scipy.signal import lfilter
 
-from ._validation import check_bool, check_choice, check_int, check_range, check_vector
+from .validation import check_bool, check_choice, check_int, check_range, check_vector
 from .model import W_SIZE
 
 __all__ = [

@@ -60,7 +60,7 @@ import casadi as ca
 import numpy as np
 from sklearn.base import BaseEstimator, RegressorMixin
 
-from ._validation import check_choice, check_int, check_range
+from .validation import check_choice, check_int, check_range
 
 try:
     from threadpoolctl import threadpool_limits

@@ -46,7 +46,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ._validation import check_range
+from .validation import check_range
 from .angles import wrap
 from .errordyn import S_MATRIX, ErrorDynamics
 from .model import VesselModel

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._validation import is_real
+from .validation import is_real
 
 __all__ = [
     "APF_ACTIVE_KEY", "evaluate", "rms_error", "max_error", "settling_time", "min_clearance",

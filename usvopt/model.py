@@ -37,7 +37,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ._validation import check_int, check_range
+from .validation import check_int, check_range
 from .params import PARAM_NAMES, VesselParams, mass_matrix_entries
 
 __all__ = ["VesselModel", "W_SIZE", "plant_step_function", "parameter_symbols", "SYMBOLIC_KINDS"]

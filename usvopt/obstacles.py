@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validation import check_bool, check_instance, check_range, check_vector
+from .validation import check_bool, check_instance, check_range, check_vector
 
 __all__ = [
     "StaticObstacle", "MovingObstacle", "ObstacleTrajectories", "ObstacleSnapshot", "trajectories",

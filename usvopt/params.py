@@ -16,7 +16,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from ._validation import check_range, check_vector
+from .validation import check_range, check_vector
 
 __all__ = [
     "VesselParams", "SET_A", "SET_B", "DAMPING_FIELDS", "ADDED_MASS_FIELDS", "PARAM_NAMES",

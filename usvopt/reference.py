@@ -24,7 +24,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
-from ._validation import check_int, check_range, check_vector
+from .validation import check_int, check_range, check_vector
 
 __all__ = ["Reference", "RefSample", "WavePath", "FigureEightPath", "BoundaryCourse", "ReversedPath"]
 

@@ -35,7 +35,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ._validation import (
+from .validation import (
     check_bool, check_instance, check_int, check_items, check_range, check_vector,
 )
 from .disturbance import (

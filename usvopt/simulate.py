@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validation import check_int, is_real
+from .validation import check_int, is_real
 from .angles import wrap
 from .fastcall import FastFunction
 from .interface import Command, Observation, as_command

@@ -55,7 +55,7 @@ import numpy as np
 
 from controllers.rl import DEFAULT_POLICY, N_FEATURES, RL, LinearPolicy
 from usvopt import scenarios
-from usvopt._validation import check_int, check_range, check_vector
+from usvopt.validation import check_int, check_range, check_vector
 from usvopt.angles import wrap
 from usvopt.model import VesselModel
 from usvopt.simulate import simulate

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from usvopt import scenarios
-from usvopt._validation import check_choice, check_int, check_range, check_vector
+from usvopt.validation import check_choice, check_int, check_range, check_vector
 from usvopt.angles import wrap
 from usvopt.fastcall import FastFunction
 from usvopt.interface import Command, Observation

@@ -28,7 +28,7 @@ from typing import Any, Callable, Sequence
 import casadi as ca
 import numpy as np
 
-from usvopt._validation import check_int, check_range, check_vector
+from usvopt.validation import check_int, check_range, check_vector
 from usvopt.angles import wrap
 from usvopt.fastcall import FastFunction
 

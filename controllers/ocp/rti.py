@@ -7,7 +7,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from usvopt._validation import check_choice
+from usvopt.validation import check_choice
 from usvopt.fastcall import FastFunction
 
 from .codegen import compile_cached

@@ -111,7 +111,7 @@ def no_fit(monkeypatch):
 def test_train_gp_replaces_committed_models_only_with_force(capsys, no_fit, tmp_path):
     before = _digest(DATA / "gp_residual.npz")
     assert train_gp.main(["--variant", "table5", "--out", str(tmp_path / "gp")]) == 2
-    assert (f"python -m benchmarks.train_gp: error: {DATA / 'gp_residual.json'} is a committed "
+    assert (f"python -m benchmarks.training.train_gp: error: {DATA / 'gp_residual.json'} is a committed "
             "default (controllers/data); pass --force to overwrite it") in _one_line(capsys)
     assert _digest(DATA / "gp_residual.npz") == before
     with pytest.raises(_Started):

@@ -11,7 +11,7 @@ import pytest
 
 import controllers
 from usvopt import metrics, scenarios
-from usvopt._validation import (check_bool, check_choice, check_instance, check_int, check_items,
+from usvopt.validation import (check_bool, check_choice, check_instance, check_int, check_items,
                                 check_range, check_vector)
 from usvopt.interface import Command
 from usvopt.model import VesselModel
