@@ -5,7 +5,7 @@ step still holds that step's values at the next."""
 import numpy as np
 import pytest
 
-from benchmarks import runner
+from benchmarks.harness import runner
 from usvopt import scenarios
 from usvopt.interface import Command
 from usvopt.model import VesselModel
