@@ -8,9 +8,9 @@ from usvopt.model import VesselModel, plant_step_function
 from usvopt.params import SET_A, SET_B, VesselParams
 
 
-def numpy_xdot(p: VesselParams, x, tau, delta=np.zeros(3)):
-    """Independent NumPy transcription of reference/cybership2.md."""
-    psi, u, v, r = x[2], x[3], x[4], x[5]
+def numpy_matrices(p: VesselParams, nu):
+    """M, C(nu), D(nu): an independent NumPy transcription of reference/cybership2.md."""
+    u, v, r = nu
     m11 = p.m - p.X_udot
     m22 = p.m - p.Y_vdot
     m23 = p.m * p.xg - p.Y_rdot
@@ -25,10 +25,30 @@ def numpy_xdot(p: VesselParams, x, tau, delta=np.zeros(3)):
         [0, -p.Y_v - p.Y_vv * abs(v) - p.Y_rv * abs(r), -p.Y_r - p.Y_vr * abs(v) - p.Y_rr * abs(r)],
         [0, -p.N_v - p.N_vv * abs(v) - p.N_rv * abs(r), -p.N_r - p.N_vr * abs(v) - p.N_rr * abs(r)],
     ])
-    nu = np.array([u, v, r])
+    return M, C, D
+
+
+def numpy_xdot(p: VesselParams, x, tau, delta=np.zeros(3), v_c=None):
+    """Independent NumPy model, with an optional NED current v_c [m/s] (2,).
+
+    With a current the kinetics are written in the relative velocity nu_r = nu - nu_c
+    (Fossen 2021, sec. 10.3, eq. 10.1): M nu_r_dot + C(nu_r) nu_r + D(nu_r) nu_r = tau + delta.
+    For a current constant in NED, v_c = R(psi) nu_c, so differentiating v_c_dot = 0 with
+    R_dot = R S(r) gives nu_c_dot = -S(r) nu_c, S the skew matrix of [0, 0, r]
+    (Fossen 2021, eq. 2.60 and 10.7), and nu_dot = nu_r_dot + nu_c_dot.
+    """
+    psi, nu, r = x[2], np.asarray(x[3:6], dtype=float), x[5]
     R = np.array([[np.cos(psi), -np.sin(psi), 0], [np.sin(psi), np.cos(psi), 0], [0, 0, 1]])
-    nu_dot = np.linalg.solve(M, tau + delta - C @ nu - D @ nu)
-    return np.concatenate([R @ nu, nu_dot])
+    if v_c is None:
+        nu_c = nu_c_dot = np.zeros(3)
+    else:
+        nu_c = R.T @ np.array([v_c[0], v_c[1], 0.0])
+        S = np.array([[0.0, -r, 0.0], [r, 0.0, 0.0], [0.0, 0.0, 0.0]])
+        nu_c_dot = -S @ nu_c
+    nu_r = nu - nu_c
+    M, C, D = numpy_matrices(p, nu_r)
+    nu_r_dot = np.linalg.solve(M, tau + delta - C @ nu_r - D @ nu_r)
+    return np.concatenate([R @ nu, nu_r_dot + nu_c_dot])
 
 
 @pytest.mark.parametrize("params", [SET_B, SET_A], ids=["setB", "setA"])
@@ -113,6 +133,69 @@ def test_vessel_drifts_with_current():
         x = np.asarray(step(x, [0, 0, 0], [0, 0, 0], vc)).ravel()
     np.testing.assert_allclose(x[:2], vc * 10.0, atol=1e-9)
     np.testing.assert_allclose(x[2], psi, atol=1e-12)
+
+
+@pytest.mark.parametrize("params", [SET_B, SET_A], ids=["setB", "setA"])
+def test_current_while_turning_matches_numpy(params):
+    """f_current against the NumPy relative-velocity model at random turning states (r != 0):
+    the rotating-current term nu_c_dot = -S(r) nu_c is part of the answer."""
+    model = VesselModel(params)
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        x = rng.uniform([-5, -5, -4, -0.8, -0.5, 0.2], [5, 5, 4, 0.8, 0.5, 0.6])
+        x[5] *= rng.choice([-1.0, 1.0])
+        tau = rng.uniform(-2, 2, 3)
+        delta = rng.uniform(-0.5, 0.5, 3)
+        v_c = rng.uniform(-0.3, 0.3, 2)
+        got = np.asarray(model.f_current(x, tau, delta, v_c)).ravel()
+        np.testing.assert_allclose(got, numpy_xdot(params, x, tau, delta, v_c), rtol=1e-12, atol=1e-12)
+        # The current matters here: without it the answer differs well beyond the tolerance.
+        assert np.abs(got - numpy_xdot(params, x, tau, delta)).max() > 1e-3
+
+
+def test_turning_in_a_current_rk4_matches_adaptive_integrator():
+    """10 s of a turning manoeuvre in a current: the plant's RK4 against solve_ivp on the
+    NumPy model (the heading sweeps more than half a turn, so nu_c rotates through both body axes)."""
+    model = VesselModel()
+    step = model.rk4_step(0.05, 2)
+    x0 = np.array([1.0, -2.0, 0.4, 0.3, 0.05, 0.6])
+    tau = np.array([1.0, 0.2, 0.6])
+    v_c = np.array([0.15, -0.1])
+    x = x0.copy()
+    for _ in range(200):
+        x = np.asarray(step(x, tau, [0, 0, 0], v_c)).ravel()
+    ref = solve_ivp(lambda t, z: numpy_xdot(SET_B, z, tau, v_c=v_c), (0, 10), x0, rtol=1e-11, atol=1e-12)
+    assert abs(ref.y[2, -1] - x0[2]) > np.pi
+    np.testing.assert_allclose(x, ref.y[:, -1], atol=1e-6)
+
+
+def test_vessel_spinning_in_a_current_drifts_with_it():
+    """Known answer: a vessel that spins at constant r_0 with no motion relative to the water
+    (nu_r = [0, 0, r_0], held by the force that balances C(nu_r) nu_r + D(nu_r) nu_r) drifts
+    with the current. Its centre moves at v_c in NED, psi = psi_0 + r_0 t, and its body
+    velocity is nu = R(psi)^T [v_c; 0] + [0, 0, r_0], which rotates in the body frame: this is
+    exactly the rotating-current term's work."""
+    p = SET_B
+    model = VesselModel(p)
+    r0, psi0, T = 0.5, 0.3, 8.0
+    v_c = np.array([0.06, -0.04])
+    nu_r = np.array([0.0, 0.0, r0])
+    _, C, D = numpy_matrices(p, nu_r)
+    tau = C @ nu_r + D @ nu_r
+
+    def nu_of(psi):
+        c, s = np.cos(psi), np.sin(psi)
+        return np.array([c * v_c[0] + s * v_c[1], -s * v_c[0] + c * v_c[1], r0])
+
+    x = np.concatenate([[0.0, 0.0, psi0], nu_of(psi0)])
+    step = model.rk4_step(0.01)
+    for _ in range(int(round(T / 0.01))):
+        x = np.asarray(step(x, tau, [0, 0, 0], v_c)).ravel()
+    # RK4's own error on a 0.01 s step is far below the 1e-6 tolerance; a wrong current term
+    # moves the vessel by centimetres over the run.
+    np.testing.assert_allclose(x[:2], v_c * T, atol=1e-6)
+    assert x[2] == pytest.approx(psi0 + r0 * T, abs=1e-6)
+    np.testing.assert_allclose(x[3:], nu_of(psi0 + r0 * T), atol=1e-6)
 
 
 def test_plant_hold_equals_repeated_steps():
