@@ -47,7 +47,8 @@ def test_hold_and_saturation(sc):
     np.testing.assert_array_equal(res.tau[0], [2.0, -0.5, 0.2])  # surge limit 2 N
     np.testing.assert_array_equal(res.telemetry["calls"], np.arange(1, ctrl.calls + 1))
     assert res.x.shape == (sc.n_steps + 1, 6) and res.tau.shape == (sc.n_steps, 3)
-    assert np.all(res.compute_time > 0)
+    # One timing per controller call (never a comparison of wall-clock values).
+    assert res.compute_time.shape == (ctrl.calls,) and np.all(np.isfinite(res.compute_time))
 
 
 def test_unsaturated_variant(sc):
@@ -139,6 +140,14 @@ def test_compute_stats():
     s = metrics.compute_stats(np.array([1e-3] * 19 + [2e-3]))
     assert s["compute_ms_max"] == pytest.approx(2.0)
     assert s["compute_ms_mean"] == pytest.approx(1.05)
+    # p95 by linear interpolation between order statistics: rank 0.95 (20 - 1) = 18.05 lies
+    # between the 19th (1 ms) and 20th (2 ms) sorted samples, so 1 + 0.05 (2 - 1) ms.
+    assert s["compute_ms_p95"] == pytest.approx(1.05)
+    s = metrics.compute_stats(np.array([4e-3, 1e-3, 10e-3, 2e-3, 3e-3]))
+    # rank 0.95 (5 - 1) = 3.8 between 4 and 10 ms: 4 + 0.8 * 6 ms (the 90th would be 7.6).
+    assert s["compute_ms_p95"] == pytest.approx(8.8)
+    assert (s["compute_ms_mean"], s["compute_ms_max"]) == (pytest.approx(4.0), pytest.approx(10.0))
+    assert all(np.isnan(v) for v in metrics.compute_stats(np.zeros(0)).values())
 
 
 def test_evaluate_uses_apf_activation_for_settling(sc):
@@ -149,6 +158,17 @@ def test_evaluate_uses_apf_activation_for_settling(sc):
     assert np.isnan(m["dmin"]) and m["violation"] == 0.0
     res.telemetry[metrics.APF_ACTIVE_KEY] = (res.t_ctrl > 1.0).astype(float)
     assert metrics.first_activation(res) == pytest.approx(1.01)
+    # evaluate cuts the settling window there. With no force the vessel falls behind, its
+    # error grows: a band just above the error at the activation holds over the window (settled
+    # from t = 0), not over the whole run (never settled without the cut).
+    e = res.position_error
+    band = float(e[res.t <= 1.01].max()) * 1.001
+    assert e[-1] > band
+    m = metrics.evaluate(res, sc.replace(settling_band=band))
+    assert m["ts"] == 0.0 and m["settled"] == 1.0
+    del res.telemetry[metrics.APF_ACTIVE_KEY]
+    m = metrics.evaluate(res, sc.replace(settling_band=band))
+    assert np.isnan(m["ts"]) and m["settled"] == 0.0
 
 
 def test_save_and_load_roundtrip(tmp_path):
@@ -167,3 +187,90 @@ def test_save_and_load_roundtrip(tmp_path):
     np.testing.assert_array_equal(back.telemetry["gain"], res.telemetry["gain"])
     assert (back.status, back.seed, back.period_steps) == (res.status, res.seed, res.period_steps)
     np.testing.assert_equal(metrics.evaluate(back, sc), metrics.evaluate(res, sc))  # NaN-aware
+
+
+# ------------------------------------------------------------- evaluate on hand-made runs
+def _hand_made(obstacle_b=(0.5, 0.75), obstacles=True, apf=True):
+    """A SimResult built by hand: dt = 0.5 s, 10 base steps (t = 0 ... 5 s), the controller
+    every 2 steps (t_ctrl = 0, 1, 2, 3, 4 s); the reference at the origin, so the error is the
+    distance of (x, y) to it."""
+    from usvopt.obstacles import ObstacleTrajectories
+    from usvopt.simulate import SimResult
+
+    xy = np.array([[3.0, 4.0], [0.0, 2.0], [1.0, 0.0], [0.05, 0.0], [0.3, 0.0], [0.0, 0.05],
+                   [0.02, 0.0], [0.01, 0.0], [0.5, 0.0], [0.6, 0.0], [0.0, 0.7]])
+    n = 10
+    x = np.zeros((n + 1, 6))
+    x[:, :2] = xy
+    tau = np.zeros((n, 3))
+    tau[:, 0] = [1, 1, 1, 1, 1, -1, -1, -1, -1, -1]
+    tau[1, 2] = 0.5
+    if obstacles:
+        # A: static at (1, 1), radius 0.25; B: radius 0.25, far away except at step 8.
+        p = np.zeros((2, n + 1, 2))
+        p[0] = [1.0, 1.0]
+        p[1] = [10.0, 10.0]
+        if obstacle_b is not None:
+            p[1, 8] = obstacle_b
+        obs = ObstacleTrajectories(p, np.zeros_like(p), np.array([0.25, 0.25]),
+                                   ("buoy", "vessel"), np.array([False, True]))
+    else:
+        obs = ObstacleTrajectories(np.zeros((0, n + 1, 2)), np.zeros((0, n + 1, 2)), np.zeros(0),
+                                   (), np.zeros(0, dtype=bool))
+    # NaN where the key was missing counts as inactive; first activation at t_ctrl[3] = 3 s.
+    telemetry = {metrics.APF_ACTIVE_KEY: np.array([0.0, np.nan, 0.0, 1.0, 1.0])} if apf else {}
+    return SimResult(
+        scenario_id="hand", controller="hand", seed=0, index=0, dt=0.5, period_steps=2,
+        t=np.arange(n + 1) * 0.5, x=x, eta_d=np.zeros((n + 1, 3)), eta_d_dot=np.zeros((n + 1, 3)),
+        tau_cmd=2.0 * tau, tau=tau, obstacles=obs, t_ctrl=np.arange(5) * 1.0,
+        compute_time=np.array([1e-3, 2e-3, 3e-3, 4e-3, 10e-3]), telemetry=telemetry,
+    )
+
+
+@pytest.fixture(scope="module")
+def hand_scenario():
+    return scenarios.make("wave-v1").replace(settling_band=0.1, d_safe=0.5, usv_radius=0.25)
+
+
+def test_evaluate_on_a_hand_made_run(hand_scenario):
+    m = metrics.evaluate(_hand_made(), hand_scenario)
+    assert set(m) == set(metrics.METRIC_NAMES)
+    e2 = [25.0, 4.0, 1.0, 0.05**2, 0.3**2, 0.05**2, 0.02**2, 0.01**2, 0.5**2, 0.6**2, 0.7**2]
+    assert m["e_rms"] == pytest.approx(np.sqrt(sum(e2) / 11), rel=1e-12)    # all 11 samples
+    assert m["e_max"] == 5.0
+    # Settling window: t <= 3 s (the first APF activation, t_ctrl[3]); the last sample outside
+    # the 0.1 m band in it is t = 2 s (0.3 m), so ts = 2.5 s. The whole run would not settle
+    # (0.7 m at the end); a cut at t[3] = 1.5 s (the index read on the wrong grid) gives 1.5 s.
+    assert m["ts"] == 2.5 and m["settled"] == 1.0
+    # Clearances (centre distance - 0.25 - 0.25): A from (1, 0) at step 2: 1 - 0.5 = 0.5 m;
+    # B from (0.5, 0) at step 8: 0.75 - 0.5 = 0.25 m, the minimum.
+    assert m["dmin"] == 0.25
+    assert m["violation"] == 1.0 and m["collision"] == 0.0          # 0 <= 0.25 < d_safe = 0.5
+    # Applied tau (tau_cmd is twice it): total variation 2 (surge) + 0.5 + 0.5 (yaw) over the
+    # run's 5 s (10 steps of 0.5 s, not 11 samples); energy (10 * 1 + 0.5^2) * 0.5 s.
+    assert m["j_ch"] == pytest.approx(3.0 / 5.0, rel=1e-12)
+    assert m["j_tau"] == pytest.approx(10.25 * 0.5, rel=1e-12)
+    # 1, 2, 3, 4, 10 ms: mean 4, max 10, p95 = 4 + 0.8 (10 - 4) (rank 0.95 * 4 = 3.8).
+    assert m["compute_ms_mean"] == pytest.approx(4.0)
+    assert m["compute_ms_p95"] == pytest.approx(8.8)
+    assert m["compute_ms_max"] == pytest.approx(10.0)
+
+
+def test_evaluate_thresholds_and_missing_parts(hand_scenario):
+    # dmin exactly d_safe (B away: A's 0.5 m) is no violation: the threshold is strict.
+    m = metrics.evaluate(_hand_made(obstacle_b=None), hand_scenario)
+    assert m["dmin"] == 0.5 and m["violation"] == 0.0 and m["collision"] == 0.0
+    # B 0.375 m from the centre at step 8: clearance -0.125 m, a collision (and a violation).
+    m = metrics.evaluate(_hand_made(obstacle_b=(0.5, 0.375)), hand_scenario)
+    assert m["dmin"] == -0.125 and m["violation"] == 1.0 and m["collision"] == 1.0
+    # A clearance of exactly 0 touches but does not collide.
+    m = metrics.evaluate(_hand_made(obstacle_b=(0.5, 0.5)), hand_scenario)
+    assert m["dmin"] == 0.0 and m["collision"] == 0.0 and m["violation"] == 1.0
+    # No obstacles: dmin NaN, neither flag. No APF: the window is the whole run, which ends
+    # outside the band, so not settled.
+    m = metrics.evaluate(_hand_made(obstacles=False, apf=False), hand_scenario)
+    assert np.isnan(m["dmin"]) and m["violation"] == 0.0 and m["collision"] == 0.0
+    assert np.isnan(m["ts"]) and m["settled"] == 0.0
+    # A wider band (0.8 m): the whole run settles after the 1 m sample, at t = 1.5 s.
+    m = metrics.evaluate(_hand_made(apf=False), hand_scenario.replace(settling_band=0.8))
+    assert m["ts"] == 1.5 and m["settled"] == 1.0
