@@ -1,20 +1,23 @@
 """Determinism across ``--jobs`` for controllers with internal state, through the table5 command.
 
-With ``--jobs 1`` every trial of a controller runs in one process, one after the other, on one
-cached controller; with ``--jobs 2`` the trials are spread over two worker processes, each with
-its own controller. Identical tables therefore mean that ``reset`` leaves nothing of one trial
-in the next: the adaptive gain K_hat (ASMC), the warm start and GP residual state of GP-MPC, the
-error integral of the RL policy and the APF layer's filter state (rl-apf).
+With ``--jobs 1`` every trial of a controller runs in one process on one cached controller, trial
+1 right after trial 0. The ``--jobs 2`` table is built in two calls, trial 0 and then trial 1
+(the second call reuses trial 0's record), so in it every trial runs on a controller that a
+fresh worker process has just built. Identical tables therefore mean that ``reset`` leaves
+nothing of one trial in the next: the adaptive gain K_hat (ASMC), the warm start of GP-MPC,
+the error integral of the RL policy and the APF layer's filter state (rl-apf).
 """
 
 import csv
 
 from benchmarks import table5
 
-# GP-MPC with a short horizon: the GP enters every OCP whatever the horizon, and the cheaper
-# OCPs keep the two runs within seconds of CPU (its period stays the GP's 0.1 s training step).
-ARGS = ["--quick", "--trials", "2", "--controllers", "asmc,gpmpc,rl-apf",
-        "--params", 'gpmpc={"horizon": 6}']
+# ASMC without its adaptation dead-zone, so that K_hat moves on the quick scenario (with the
+# tuned dead-zone it can stay at K0 and a stale K_hat would go unseen). GP-MPC with a short
+# horizon: the GP enters every OCP whatever the horizon, and cheaper OCPs keep the runs within
+# seconds of CPU (its period stays the GP's 0.1 s training step).
+ARGS = ["--quick", "--controllers", "asmc,gpmpc,rl-apf",
+        "--params", 'asmc={"adapt_deadzone": 0.0}', "--params", 'gpmpc={"horizon": 6}']
 
 
 def _table(path):
@@ -24,10 +27,13 @@ def _table(path):
     return [{k: v for k, v in r.items() if not k.startswith("compute_ms")} for r in rows]
 
 
-def test_stateful_controllers_are_deterministic_across_jobs(tmp_path):
+def test_stateful_controllers_are_deterministic_across_jobs(tmp_path, capsys):
     a, b = tmp_path / "jobs1", tmp_path / "jobs2"
-    assert table5.main(["--out", str(a), "--jobs", "1", *ARGS]) == 0
-    assert table5.main(["--out", str(b), "--jobs", "2", *ARGS]) == 0
+    assert table5.main(["--out", str(a), "--jobs", "1", "--trials", "2", *ARGS]) == 0
+    assert table5.main(["--out", str(b), "--jobs", "2", "--trials", "1", *ARGS]) == 0
+    capsys.readouterr()
+    assert table5.main(["--out", str(b), "--jobs", "2", "--trials", "2", *ARGS]) == 0
+    assert "3 trial(s) run, 3 reused" in capsys.readouterr().out
     ta, tb = _table(a / "table5.csv"), _table(b / "table5.csv")
     assert [r["method"] for r in ta] == ["asmc", "GP-MPC", "RL-based"]
     assert all(r["n_trials"] == "2" and r["n_failed"] == "0" for r in ta)
