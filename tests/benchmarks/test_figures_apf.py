@@ -7,10 +7,12 @@ import pytest
 
 from benchmarks import figures_apf
 
+from tests.pngcheck import assert_png
+
 
 def test_layout_figure(tmp_path):
     assert figures_apf.main(["--only", "sports_layout", "--out", str(tmp_path)]) == 0
-    assert (tmp_path / "sports_layout.png").stat().st_size > 10_000
+    assert_png(tmp_path / "sports_layout.png", (11, 8), 120)
     numbers = json.loads((tmp_path / "apf_numbers.json").read_text())
     assert "sports_layout" in numbers
     cfg = json.loads((tmp_path / "config_apf.json").read_text())

@@ -52,20 +52,29 @@ def test_quick_run_writes_results(tmp_path):
     cfg = json.loads((tmp_path / "config.json").read_text())
     assert cfg["seed"] == 0 and cfg["scenario"] == "sports-boundary-v1" and cfg["git_revision"]
     assert (tmp_path / "trials.csv").read_text().count("\n") == 4
-    assert 0 < summary["nmpc"]["glue_ms_median"] < summary["nmpc"]["step_ms_median"]
+    # The timing fields are reported (their values are wall-clock, compared in the study, not here).
+    assert all(np.isfinite(summary["nmpc"][k]) for k in ("glue_ms_median", "step_ms_median"))
 
 
 # ------------------------------------------------------------------ acados-rti
 @pytest.fixture(scope="module")
 def acados_dir():
     """acados's tree from the pinned wheel (``python -m benchmarks.get_hpipm --acados``:
-    fetched into the cache once, then reused); skipped where it cannot be fetched."""
+    fetched into the cache once, then reused). Skipped only where it is not available: a CPU the
+    build cannot run on, or a wheel pip cannot download (no network, no index). Anything else
+    (a checksum mismatch, an incomplete extraction, an OSError writing the tree) is a failure."""
     from benchmarks import get_hpipm
 
     try:
+        get_hpipm._check_cpu()
+    except get_hpipm.FetchError as exc:
+        pytest.skip(f"acados's build cannot run here: {exc}")
+    try:
         return str(get_hpipm.fetch_acados(get_hpipm.default_acados_dest()))
-    except (get_hpipm.FetchError, OSError) as exc:
-        pytest.skip(f"acados cannot be fetched here: {exc}")
+    except get_hpipm.FetchError as exc:
+        if str(exc).startswith("get_hpipm: pip download of "):
+            pytest.skip(f"acados's wheel cannot be downloaded here: {exc}")
+        raise
 
 
 def test_load_acados_refuses_other_folders(tmp_path):

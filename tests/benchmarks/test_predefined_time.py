@@ -10,6 +10,8 @@ from controllers.smc import BARE
 from benchmarks import predefined_time as pt
 from usvopt.model import VesselModel
 
+from tests.pngcheck import assert_png
+
 DT = 0.01
 MODEL = VesselModel()
 
@@ -72,8 +74,11 @@ def test_cli_quick(tmp_path):
     assert row["T1"] == 1.0 and row["default_normal_worst"] <= 3.0 + DT
     cfg = json.loads((tmp_path / "config.json").read_text())
     assert cfg["seed"]["PREDEFINED_TIME_SEED"] and "git_revision" in cfg
-    assert (tmp_path / "predefined_time.png").stat().st_size > 10000
-    assert "T1 + 2 T2" in (tmp_path / "README.md").read_text()
+    assert_png(tmp_path / "predefined_time.png", (12, 8.5), 120)
+    md = (tmp_path / "README.md").read_text()
+    assert "T1 + 2 T2" in md
+    # The study-A table has the summary's row: T1 = T2 = 1, bound 3 s, its measured worst case.
+    assert f"| 1 | 1 | 3.00 | {2 * 2 / np.pi:.2f} | {row['default_normal_worst']:.2f} |" in md
 
 
 def test_cli_bad_arguments(capsys):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import pytest
 
@@ -18,7 +19,11 @@ def test_replay_writes_its_tables_and_reproduces_the_recorded_solves(tmp_path, k
     names = list(solver_replay.IPOPT_VARIANTS if kind == "ipopt" else solver_replay.RTI_VARIANTS)
     assert list(summary) == names
     for s in summary.values():
-        assert s["failed"] == 0 and 0 < s["median_ms"] <= s["p95_ms"] <= s["max_ms"]
+        assert s["failed"] == 0
+        # Timings are reported, as order statistics of one sample (no wall-clock value or
+        # comparison between solvers is asserted: speed is the study's, not the test's).
+        assert all(math.isfinite(s[k]) for k in ("median_ms", "p95_ms", "max_ms"))
+        assert s["median_ms"] <= s["p95_ms"] <= s["max_ms"]
     if kind == "ipopt":
         # The recording ran the current settings: replaying them gives the same optimum.
         assert summary["current"]["cost_change_max"] == 0.0

@@ -11,6 +11,8 @@ from benchmarks import table4
 from benchmarks.runner import TRIALS_FILE, UsageError
 from controllers.ctpd import CTPD
 
+from tests.pngcheck import assert_png
+
 ME = __name__
 
 
@@ -108,8 +110,10 @@ def test_table4_with_ctpd_gains(tmp_path, capsys):
     assert rows[1]["e_rms_mean"] == rows[4]["e_rms_mean"]
     # Faster gains: more chattering (J_ch grows with omega_n for a PD).
     assert float(rows[0]["j_ch"]) < float(rows[1]["j_ch"]) < float(rows[2]["j_ch"])
-    for f in ("table4.md", "table4_omega_n.png", "table4_zeta.png", "config.json"):
+    for f in ("table4.md", "config.json"):
         assert (tmp_path / f).stat().st_size > 0
+    for f in ("table4_omega_n.png", "table4_zeta.png"):
+        assert_png(tmp_path / f, (14, 6.5), 110)
     md = (tmp_path / "table4.md").read_text()
     assert "| omega_n | `omega_n` | [0.8, 0.8, 1] |" in md and "(not in the article)" in md
     assert "J_ch +" in md

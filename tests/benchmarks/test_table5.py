@@ -7,6 +7,7 @@ import them by that path, as they would a user's module.
 
 import csv
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -23,6 +24,8 @@ from controllers.base import BaseController
 from usvopt.errordyn import ErrorDynamics
 from usvopt.fastcall import FastFunction
 from usvopt.interface import Command
+
+from tests.pngcheck import assert_png
 
 ROOT = Path(__file__).resolve().parents[2]
 ME = __name__
@@ -97,8 +100,9 @@ def reference(tmp_path_factory):
 
 
 def test_outputs_and_columns(reference):
-    for f in ("trials.jsonl", "table5.csv", "table5.md", "table5.png", "config.json"):
+    for f in ("trials.jsonl", "table5.csv", "table5.md", "config.json"):
         assert (reference / f).stat().st_size > 0, f
+    assert_png(reference / "table5.png", (13, 7.5), 120)
     header = lines(reference / "table5.csv")[0].split(",")
     assert header == list(table5.CSV_COLUMNS)
     rows = read_csv(reference / "table5.csv")
@@ -117,6 +121,12 @@ def test_outputs_and_columns(reference):
     assert cfg["controllers"][0]["params"]["omega_n"] == [0.8, 0.8, 1.0]
     assert cfg["provenance"]["command"].startswith("python -m benchmarks.table5 --out")
     md = (reference / "table5.md").read_text()
+    # One table row per method, carrying the CSV's values (e_RMS mean +- std, 3 decimals).
+    for r in read_csv(reference / "table5.csv"):
+        row = [x for x in md.splitlines() if x.startswith(f"| {r['method']} | ")]
+        assert len(row) >= 1, r["method"]
+        assert f"{float(r['e_rms_mean']):.3f} ± {float(r['e_rms_std']):.3f}" in row[0]
+        assert f"| {r['n_failed']}/{r['n_trials']} |" in row[0]
     assert "| 50 |" in md                          # the plug-in's control period [ms]
     assert "J_ch [N/s]" in md and "ASMC is not in this run" in md
     assert "the reference is the first row, ctpd" in md
@@ -304,8 +314,17 @@ def test_progress_bar_draws_counts_and_eta():
     assert silent.getvalue() == ""
 
 
+def _distributed():
+    """``distributed``: a declared test extra (usvopt[distributed]) that CI installs, so required
+    there (an ImportError fails the test); elsewhere a missing install skips."""
+    if os.environ.get("CI"):
+        import distributed
+        return distributed
+    return pytest.importorskip("distributed")
+
+
 def test_dask_executor(reference, tmp_path):
-    distributed = pytest.importorskip("distributed")
+    distributed = _distributed()
     with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster:
         assert run5(tmp_path, "--controllers", f"ctpd,{PD}", "--executor", cluster.scheduler_address) == 0
@@ -316,7 +335,7 @@ def test_dask_executor(reference, tmp_path):
 
 @pytest.mark.slow   # waits for Dask's 10 s connection timeout
 def test_dask_unreachable_scheduler_is_a_bad_argument(tmp_path, capsys):
-    pytest.importorskip("distributed")
+    _distributed()
     rc = run5(tmp_path, "--controllers", "ctpd", "--executor", "tcp://127.0.0.1:9")
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and "cannot connect to the Dask scheduler" in err
@@ -369,8 +388,18 @@ def test_params_hash_is_canonical():
 
 
 def test_provenance():
+    import shutil
+
     g = provenance.git_state()
-    assert g["revision"] is None or len(g["revision"]) == 40
+    if (ROOT / ".git").exists() and shutil.which("git"):
+        # In a git checkout the revision is required: it is the checkout's HEAD.
+        head = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+        assert g["revision"] == head and len(head) == 40
+        assert isinstance(g["dirty"], bool) and g["branch"]
+        assert provenance.git_label(g).startswith(head[:10])
+    else:
+        assert g == {"revision": None, "branch": None, "dirty": None, "modified": []}
     assert provenance.command_line("benchmarks.table5", ["--quick", "--out", "a b"]) == \
         "python -m benchmarks.table5 --quick --out 'a b'"
     m = provenance.machine()

@@ -1,6 +1,7 @@
 """benchmarks.train_gp (deterministic training, outputs, arguments) and gpmpc_compare."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -71,5 +72,7 @@ def test_compare_runs_paired_trials(tmp_path):
     assert rc == 0
     s = json.loads((tmp_path / "summary.json").read_text())
     assert set(s) == {"nmpc", "gpmpc", "oracle"}
-    assert s["gpmpc"]["time_ratio_mean"] > 0 and s["nmpc"]["failed"] == 0
+    # Every controller ran the paired trial (the time ratio is reported, not asserted).
+    assert all(s[name]["failed"] == 0 for name in ("nmpc", "gpmpc", "oracle"))
+    assert math.isfinite(s["gpmpc"]["time_ratio_mean"])
     assert (tmp_path / "trials.jsonl").read_text().count("\n") == 3

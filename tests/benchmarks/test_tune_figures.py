@@ -8,6 +8,8 @@ import pytest
 from benchmarks import figures, tune
 from benchmarks.figures import Drawn, FigureSpec, RunSpec
 
+from tests.pngcheck import assert_png
+
 SHORT = RunSpec(name="short_asmc", scenario="wave-v1", controller="asmc", overrides={"duration": 2.0})
 
 
@@ -50,7 +52,8 @@ def test_figures_plugin_module_and_run_cache(tmp_path, monkeypatch):
     assert len(logs) == 3
 
     assert figures.main(["--only", "figtest", "--out", str(tmp_path / "out")]) == 0
-    assert (tmp_path / "out" / "figtest.png").stat().st_size > 5000
+    # The test's own figure: matplotlib's default size, saved at 120 dpi, its line drawn.
+    assert_png(tmp_path / "out" / "figtest.png", (6.4, 4.8), 120)
     readme = (tmp_path / "out" / "README.md").read_text()
     assert "a short run" in readme and "figtest.png" in readme
 

@@ -1,6 +1,7 @@
 """The generic APF wrapper: construction, parameters, telemetry, conformance on an encounter."""
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -76,14 +77,32 @@ def test_bad_arguments_name_the_field():
         APFWrapper(m, 0.01)
 
 
-def test_trackers_resolve_lazily():
-    """The module imports, and names its trackers, before the trackers exist."""
+def test_trackers_resolve_lazily(monkeypatch):
+    """The module imports, and names its trackers, before the trackers exist: importing it
+    loads no tracker module, and each wrapper finds its tracker through the registry when it is
+    built."""
+    import subprocess
+    import sys
+
     from controllers import apf_wrap
 
     assert apf_wrap.APTSMCAPF.tracker_name == "aptsmc" and apf_wrap.RLAPF.tracker_name == "rl"
-    if "aptsmc" not in controllers.REGISTRY:
-        with pytest.raises(ValueError, match="unknown controller 'aptsmc'"):
-            apf_wrap.APTSMCAPF(VesselModel(), 0.01)
+    code = ("import sys, controllers.apf_wrap; "
+            "print(sorted(m for m in sys.modules if m.startswith('controllers.')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parents[2]).stdout
+    assert out.strip() == "['controllers.apf_wrap', 'controllers.base']"
+    # Resolved at construction, by name: unregistered, it is unknown; registered as another
+    # class, that class is the tracker.
+    registry = dict(controllers.REGISTRY)
+    del registry["aptsmc"]
+    monkeypatch.setattr(controllers, "REGISTRY", registry)
+    with pytest.raises(ValueError, match="unknown controller 'aptsmc'"):
+        apf_wrap.APTSMCAPF(VesselModel(), 0.01)
+    monkeypatch.setattr(controllers, "REGISTRY", {**registry, "aptsmc": "controllers.ctpd:CTPD"})
+    from controllers.ctpd import CTPD
+
+    assert type(apf_wrap.APTSMCAPF(VesselModel(), 0.01).inner) is CTPD
 
 
 def test_wrapper_corrects_the_reference_and_merges_telemetry():

@@ -303,16 +303,51 @@ def test_iteration_cap_failure_is_reported_not_raised():
     assert np.all(np.isfinite(res.tau_cmd))
 
 
+class _ConvergedRTI:
+    """An RTI solver iterated to convergence on each OCP: Gauss-Newton SQP steps from the same
+    guess, damped by half (full steps cycle between the force bounds here), until a step moves
+    no variable by more than 1e-8; its fixed point is a KKT point of the NLP."""
+
+    def __init__(self, inner, max_iter=400):
+        self.inner, self.max_iter, self.iterations = inner, max_iter, []
+
+    def reset(self):
+        self.inner.reset()
+
+    def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw):
+        for k in range(self.max_iter):
+            res = self.inner.solve(w0, lam_g0, lam_x0, p, lbw, ubw)
+            assert res.ok, f"RTI iteration {k} failed (status {res.status})"
+            step = float(np.abs(res.w - w0).max())
+            if step < 1e-8:
+                self.iterations.append(k + 1)
+                return res
+            w0 = w0 + 0.5 * (res.w - w0)
+            lam_g0 = lam_g0 + 0.5 * (res.lam_g - lam_g0)
+            lam_x0 = lam_x0 + 0.5 * (res.lam_x - lam_x0)
+        raise AssertionError(f"RTI did not converge in {self.max_iter} iterations (last step {step:g})")
+
+
 def test_solvers_agree_on_one_ocp():
-    # IPOPT, fatrop (lifted OCP, the same problem) and converged RTI reach the same optimum.
-    sc = straight(1.0, ObstacleLayout(static=(StaticObstacle(position=(2.0, 0.3), radius=0.2),)))
+    # IPOPT, fatrop (lifted OCP, the same problem) and converged RTI (Gauss-Newton SQP to its
+    # fixed point, HPIPM at a tight tolerance) reach the same optimum of the same OCP.
+    layout = ObstacleLayout(static=(StaticObstacle(position=(2.0, 0.3), radius=0.2),))
+    sc = straight(1.0, layout)
     first = {}
-    for solver, extra in (("ipopt", {}), ("fatrop", {})):
-        ctrl = NMPC(MODEL, sc.dt, solver=solver, nlp_tol=1e-6, **extra)
+    for solver in ("ipopt", "fatrop"):
+        ctrl = NMPC(MODEL, sc.dt, solver=solver, nlp_tol=1e-6)
         res = simulate(sc, ctrl)
         assert res.ok and np.all(res.telemetry["solver_ok"] == 1.0)
         first[solver] = res.tau_cmd[::10]
     np.testing.assert_allclose(first["fatrop"], first["ipopt"], atol=1e-4)
+    # Converged RTI takes ~100 QPs per OCP: its first 3 OCPs (0.3 s of the same run).
+    short = straight(0.3, layout)
+    rti = NMPCRTI(MODEL, sc.dt, qp_tol=1e-10, qp_max_iter=200)
+    rti.solver = conv = _ConvergedRTI(rti.solver)
+    res = simulate(short, rti)
+    assert res.ok and np.all(res.telemetry["solver_ok"] == 1.0)
+    assert len(conv.iterations) == 3 and min(conv.iterations) > 1     # it did iterate
+    np.testing.assert_allclose(res.tau_cmd[::10], first["ipopt"][:3], atol=1e-4)
 
 
 def _encounter(kind: str, t0: float, duration: float):
