@@ -13,11 +13,11 @@ import csv
 from benchmarks import table5
 
 # ASMC without its adaptation dead-zone, so that K_hat moves on the quick scenario (with the
-# tuned dead-zone it can stay at K0 and a stale K_hat would go unseen). GP-MPC with a short
-# horizon: the GP enters every OCP whatever the horizon, and cheaper OCPs keep the runs within
-# seconds of CPU (its period stays the GP's 0.1 s training step).
+# tuned dead-zone it can stay at K0 and a stale K_hat would go unseen). GP-MPC with its RTI
+# solver: the GP residual enters every OCP and the warm start carries the last plan as with
+# IPOPT, at a fraction of the cost (its period stays the GP's 0.1 s training step).
 ARGS = ["--quick", "--controllers", "asmc,gpmpc,rl-apf",
-        "--params", 'asmc={"adapt_deadzone": 0.0}', "--params", 'gpmpc={"horizon": 6}']
+        "--params", 'asmc={"adapt_deadzone": 0.0}', "--params", 'gpmpc={"solver": "rti"}']
 
 
 def _table(path):

@@ -340,7 +340,7 @@ def test_solvers_agree_on_one_ocp():
         assert res.ok and np.all(res.telemetry["solver_ok"] == 1.0)
         first[solver] = res.tau_cmd[::10]
     np.testing.assert_allclose(first["fatrop"], first["ipopt"], atol=1e-4)
-    # Converged RTI takes ~100 QPs per OCP: its first 3 OCPs (0.3 s of the same run).
+    # Converged RTI costs many damped QPs per OCP: its first 3 OCPs (0.3 s of the same run).
     short = straight(0.3, layout)
     rti = NMPCRTI(MODEL, sc.dt, qp_tol=1e-10, qp_max_iter=200)
     rti.solver = conv = _ConvergedRTI(rti.solver)
