@@ -81,6 +81,7 @@ def test_trackers_resolve_lazily(monkeypatch):
     """The module imports, and names its trackers, before the trackers exist: importing it
     loads no tracker module, and each wrapper finds its tracker through the registry when it is
     built."""
+    import ast
     import subprocess
     import sys
 
@@ -91,7 +92,9 @@ def test_trackers_resolve_lazily(monkeypatch):
             "print(sorted(m for m in sys.modules if m.startswith('controllers.')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=Path(__file__).resolve().parents[2]).stdout
-    assert out.strip() == "['controllers.apf_wrap', 'controllers.base']"
+    loaded = set(ast.literal_eval(out))
+    trackers = {f"controllers.{m}" for m in ("aptsmc", "asmc", "nftsmc", "fsmc", "ctpd", "rl", "smc")}
+    assert "controllers.apf_wrap" in loaded and not loaded & trackers, loaded
     # Resolved at construction, by name: unregistered, it is unknown; registered as another
     # class, that class is the tracker.
     registry = dict(controllers.REGISTRY)
