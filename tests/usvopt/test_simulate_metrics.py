@@ -1,8 +1,12 @@
 """Simulator behaviour (hold, failures, timing) and the metrics on known signals."""
 
+from dataclasses import dataclass
+
+import casadi as ca
 import numpy as np
 import pytest
 
+from usvopt.reference import Reference
 from usvopt import metrics, scenarios
 from usvopt.interface import Command
 from usvopt.model import VesselModel
@@ -220,16 +224,27 @@ def _hand_made(obstacle_b=(0.5, 0.75), obstacles=True, apf=True):
     # NaN where the key was missing counts as inactive; first activation at t_ctrl[3] = 3 s.
     telemetry = {metrics.APF_ACTIVE_KEY: np.array([0.0, np.nan, 0.0, 1.0, 1.0])} if apf else {}
     return SimResult(
-        scenario_id="hand", controller="hand", seed=0, index=0, dt=0.5, period_steps=2,
+        scenario_id="wave-v1", controller="hand", seed=0, index=0, dt=0.5, period_steps=2,
         t=np.arange(n + 1) * 0.5, x=x, eta_d=np.zeros((n + 1, 3)), eta_d_dot=np.zeros((n + 1, 3)),
         tau_cmd=2.0 * tau, tau=tau, obstacles=obs, t_ctrl=np.arange(5) * 1.0,
         compute_time=np.array([1e-3, 2e-3, 3e-3, 4e-3, 10e-3]), telemetry=telemetry,
     )
 
 
+@dataclass(frozen=True, kw_only=True)
+class _Origin(Reference):
+    """The reference of the hand-made run: the pose (0, 0, 0) at all times."""
+
+    def position_expr(self, t):
+        return ca.vertcat(0.0 * t, 0.0 * t)
+
+
 @pytest.fixture(scope="module")
 def hand_scenario():
-    return scenarios.make("wave-v1").replace(settling_band=0.1, d_safe=0.5, usv_radius=0.25)
+    # evaluate refuses a run of another scenario: this one has the hand-made run's grid
+    # (dt 0.5 s, 5 s) and reference.
+    return scenarios.make("wave-v1").replace(settling_band=0.1, d_safe=0.5, usv_radius=0.25,
+                                             dt=0.5, duration=5.0, reference=_Origin())
 
 
 def test_evaluate_on_a_hand_made_run(hand_scenario):
