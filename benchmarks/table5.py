@@ -2,14 +2,22 @@
 
     python -m benchmarks.table5 [--controllers NAMES] [--params NAME=JSON] [--trials N]
                                 [--seed S] [--scenario ID] [--jobs J] [--out DIR] [--quick]
-                                [--executor tcp://host:port]
+                                [--executor tcp://host:port] [--companion]
 
 Every controller runs the same trials (trial i is ``scenario.draw(seed, i)``) through
 :mod:`benchmarks.harness.runner`; the outputs in DIR are ``trials.jsonl`` (one record per trial,
 appended as it finishes: a rerun resumes), ``table5.csv``, ``table5.md`` (our table beside the
 article's, paired differences with Wilcoxon signed-rank tests), ``table5.png`` (per-trial
 distributions) and ``config.json`` (command line, code revision, versions, machine, every
-controller's parameters, the scenario definition).
+controller's parameters, the scenario definition). The default DIR depends on the scenario
+(:data:`DEFAULT_OUTS`): ``results/table5`` for ``sports-boundary-v1`` (the realistic condition),
+``results/table5-article`` for ``sports-boundary-article-v1`` (the article's stated setting);
+each ``table5.md`` links the other condition's folder.
+
+``--companion`` also runs every trial's obstacle-free companion (same draw, obstacles removed;
+:meth:`benchmarks.harness.RunPlan.companion_plan`), into the same ``trials.jsonl``, for the
+``ts_free`` and ``e_rms_free`` columns. It is off by default while the committed tables predate
+it, since it doubles each trial's cost; it becomes the default when issue 17's reruns happen.
 
 Aggregation (one definition, shared with Table 4):
 
@@ -23,7 +31,10 @@ Aggregation (one definition, shared with Table 4):
 * ``compute_ms_mean``: mean over trials of the per-trial mean controller time per call;
   ``compute_ms_p95``: mean of the per-trial 95th percentiles; ``compute_ms_max``: the largest
   call over all trials. Wall-clock: these three differ between runs, everything else is
-  bit-for-bit reproducible from the seed.
+  bit-for-bit reproducible from the seed;
+* tracking versus avoidance (:func:`benchmarks.harness.summarize_tracking`): ``e_rms_track``
+  (error to the reference the tracker was given), ``sat_pct`` (saturated steps), and from the
+  companion runs ``ts_free``, ``e_rms_free`` (NaN without ``--companion``).
 """
 
 from __future__ import annotations
@@ -37,23 +48,37 @@ from pathlib import Path
 import numpy as np
 
 from .harness import (
-    CSV_COLUMNS, DATA, PAIRED_METRICS, TIMING_COLUMNS, ControllerSpec, OneLineParser, RunPlan,
-    UsageError, add_common_arguments, check_out_dir, default_jobs, failures_md, finish,
+    CSV_COLUMNS as _RUN_COLUMNS, DATA, PAIRED_METRICS, TIMING_COLUMNS, TRACKING_COLUMNS,
+    ControllerSpec, OneLineParser, RunPlan, UsageError, add_common_arguments,
+    add_companion_argument, check_out_dir, default_jobs, failures_md, finish,
     footer_md, git_label, is_ok, make_config, num, out_dir, paired_tests, parse_params,
-    plan_records, pm, prepare, report_incomplete, resolve_plan, run, summarize, table5_names,
-    write_csv, write_json,
+    plan_records, pm, prepare, report_incomplete, resolve_plan, run, summarize,
+    summarize_tracking, table5_names, write_csv, write_json,
 )
 
 __all__ = [
     "main", "build_parser", "CSV_COLUMNS", "TIMING_COLUMNS", "summarize", "write_csv",
     "paper_table", "paired_tests", "default_controllers", "write_table5", "ASMC_NAMES",
-    "PAIRED_REFERENCE",
+    "PAIRED_REFERENCE", "DEFAULT_OUTS", "default_out",
 ]
 
 MODULE = "benchmarks.table5"
 
 DEFAULT_TRIALS = 100
 DEFAULT_OUT = "results/table5"
+#: The default output folder per scenario: one folder per condition of issue 17.
+DEFAULT_OUTS = {
+    "sports-boundary-v1": DEFAULT_OUT,
+    "sports-boundary-article-v1": "results/table5-article",
+}
+#: What each condition's folder is, for the links between them in table5.md.
+CONDITION_NOTES = {
+    "sports-boundary-v1": "the realistic condition (sensor noise, 2 N actuator limits)",
+    "sports-boundary-article-v1": ("the article's stated setting (full-state feedback, no "
+                                   "actuator limits)"),
+}
+#: Columns of table5.csv: the run's columns, then the tracking-versus-avoidance ones.
+CSV_COLUMNS = (*_RUN_COLUMNS, *TRACKING_COLUMNS)
 #: The normalising row for J_ch and J_tau, by registry name, first present wins.
 ASMC_NAMES = ("asmc-apf", "asmc")
 #: The row paired differences are taken against.
@@ -73,7 +98,29 @@ def build_parser() -> argparse.ArgumentParser:
                    help='parameters of one controller as a JSON object, e.g. '
                         '--params \'ctpd={"omega_n": [1, 1, 1.2]}\' (repeatable)')
     add_common_arguments(p, out=DEFAULT_OUT, trials=DEFAULT_TRIALS)
+    add_companion_argument(p)
     return p
+
+
+def default_out(scenario_id: str) -> str:
+    """The default ``--out`` of a scenario (:data:`DEFAULT_OUTS`; ``results/table5`` otherwise)."""
+    return DEFAULT_OUTS.get(scenario_id, DEFAULT_OUT)
+
+
+def condition_links(scenario_id: str) -> list[str]:
+    """Markdown lines linking the other conditions' Table 5 folders (empty for another scene)."""
+    if scenario_id not in DEFAULT_OUTS:
+        return []
+    here = DEFAULT_OUTS[scenario_id]
+    L = []
+    for sid, folder in DEFAULT_OUTS.items():
+        if sid == scenario_id:
+            continue
+        rel = f"../{Path(folder).name}/table5.md"
+        L.append(f"The same table in {CONDITION_NOTES[sid]}: [{folder}]({rel}) "
+                 f"(`python -m benchmarks.table5 --scenario {sid}`); this one ({here}) is "
+                 f"{CONDITION_NOTES[scenario_id]}.")
+    return L + [""]
 
 
 def default_controllers() -> tuple[list[str], str | None]:
@@ -105,6 +152,7 @@ def table5_md(config: dict, specs: list[ControllerSpec], recs: dict, stats: dict
     n = config["trials"]
     L = [f"# Table 5, measured: `{config['scenario']['id']}`, seed {config['seed']}, {n} trials per controller",
          ""]
+    L += condition_links(config["scenario"]["id"])
     L.append("Our values (mean ± sample standard deviation over the trials that completed) on "
              "each method's first line; where the method is in the article, its Table 5 "
              "values (Xie, Liu & Li, Drones 2026, 10(6):441, 100 trials) in italics below.")
@@ -165,6 +213,7 @@ def table5_md(config: dict, specs: list[ControllerSpec], recs: dict, stats: dict
         "mean and listed below.",
         "",
     ]
+    L += tracking_md(specs, stats)
     if paired is not None:
         L.append(f"## Paired differences against {ref.label}")
         L.append("")
@@ -200,30 +249,60 @@ def table5_md(config: dict, specs: list[ControllerSpec], recs: dict, stats: dict
     return "\n".join(L) + "\n"
 
 
+def tracking_md(specs: list[ControllerSpec], stats: dict) -> list[str]:
+    """The tracking-versus-avoidance section of table5.md (the :data:`TRACKING_COLUMNS`)."""
+    L = ["## Tracking versus avoidance", "",
+         "e_RMS above is the error to the nominal path, so it counts the avoidance detours. "
+         "e_RMS (track) is the error to the reference the tracker was actually given (the "
+         "APF-corrected one for the layered rows, the nominal one for the others); sat: % of "
+         "steps with an applied force channel at the scenario's limit (0 without limits). "
+         "T_s (free) and e_RMS (free) come from each trial's obstacle-free companion (same "
+         "draw, obstacles removed), so T_s is not cut at the first APF activation; n/a when "
+         "the run had no companion (`--companion`).", "",
+         "| Method | e_RMS (track) [m] | sat [%] | T_s (free) [s] | settled (free) | "
+         "e_RMS (free) [m] |", "|---" * 6 + "|"]
+    for s in specs:
+        st = stats[s.key]
+        settled = (f"{st['n_settled_free']}/{st['n_companion']}" if st["n_companion"] else "n/a")
+        L.append(f"| {s.label} | {pm(st['e_rms_track_mean'], st['e_rms_track_std'], 3)} | "
+                 f"{num(st['sat_pct'], 1)} | {pm(st['ts_free_mean'], st['ts_free_std'], 2)} | "
+                 f"{settled} | {pm(st['e_rms_free_mean'], st['e_rms_free_std'], 3)} |")
+    return L + [""]
+
+
 # ---------------------------------------------------------------------- plot
 def table5_png(path: Path, specs: list[ControllerSpec], recs: dict, norm: list | None,
-               norm_label: str | None, title: str, d_safe: float | None = None) -> None:
-    """Box plots of the per-trial metrics per controller."""
+               norm_label: str | None, title: str, d_safe: float | None = None,
+               free: dict | None = None) -> None:
+    """Box plots of the per-trial metrics per controller (``free``: the companion records,
+    for the T_s (free) and e_RMS (free) panels; empty panels without them)."""
     from usvopt.plotting import new_figure
 
-    panels = [("e_rms", "e_RMS [m]"), ("e_max", "e_max [m]"), ("ts", "T_s [s] (settled trials)"),
-              ("dmin", "d_min [m]"),
+    panels = [("e_rms", "e_RMS [m]"), ("e_rms_track", "e_RMS to the tracker's reference [m]"),
+              ("e_rms_free", "e_RMS, obstacle-free companion [m]"),
+              ("sat_pct", "saturated steps [%]"), ("e_max", "e_max [m]"),
+              ("ts", "T_s [s] (settled trials)"),
+              ("ts_free", "T_s, obstacle-free companion [s]"), ("dmin", "d_min [m]"),
               ("j_ch", f"J_ch (÷ {norm_label})" if norm_label else "J_ch [N/s]"),
               ("compute_ms_mean", "time per call [ms]")]
-    fig = new_figure(figsize=(13, 7.5), layout="constrained")
-    axs = fig.subplots(2, 3).ravel()
+    fig = new_figure(figsize=(20, 7.5), layout="constrained")
+    axs = fig.subplots(2, 5).ravel()
     labels = [s.label for s in specs]
     for ax, (key, ylabel) in zip(axs, panels):
         data = []
         for s in specs:
             rs = recs[s.key]
-            if key == "j_ch" and norm is not None:
+            if key in ("ts_free", "e_rms_free"):
+                fr = (free or {}).get(s.key) or []
+                v = [r["metrics"].get(key, math.nan) for r in fr if is_ok(r)
+                     and (key != "ts_free" or r["metrics"].get("settled_free") == 1)]
+            elif key == "j_ch" and norm is not None:
                 v = [r["metrics"]["j_ch"] / q["metrics"]["j_ch"] for r, q in zip(rs, norm)
                      if is_ok(r) and is_ok(q) and q["metrics"]["j_ch"] > 0]
             elif key == "ts":
                 v = [r["metrics"]["ts"] for r in rs if is_ok(r) and r["metrics"].get("settled") == 1]
             else:
-                v = [r["metrics"][key] for r in rs if is_ok(r)]
+                v = [r["metrics"].get(key, math.nan) for r in rs if is_ok(r)]
             v = np.asarray(v, dtype=float)
             data.append(v[np.isfinite(v)])
         ax.boxplot(data, tick_labels=labels, showmeans=True)
@@ -265,7 +344,7 @@ def main(argv: list[str] | None = None) -> int:
         if extra:
             raise UsageError(f"--params given for {extra[0]!r}, which is not in --controllers")
         specs = [prepare(n, params.get(n), dt=sc.dt) for n in names]
-        out = check_out_dir(out_dir(args, DEFAULT_OUT))
+        out = check_out_dir(out_dir(args, default_out(args.scenario)))
     except UsageError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
@@ -273,35 +352,49 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{prog}: {note}", file=sys.stderr)
     jobs = args.jobs or default_jobs()
     cfg = make_config(MODULE, argv, plan, sc, specs, jobs=jobs, executor=args.executor,
-                      quick=args.quick)
+                      quick=args.quick, extra={"companion": plan.companion})
     write_json(out / "config.json", cfg)
     git = git_label(cfg["provenance"]["git"])
+    free = None
     try:
         outcome = run(specs, plan, out, jobs=jobs, executor=args.executor, git=git)
+        if plan.companion and outcome.complete:
+            free = run(specs, plan.companion_plan(), out, jobs=jobs, executor=args.executor,
+                       git=git)
     except UsageError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
     cfg["run"] = {"new_trials": outcome.new, "reused_trials": outcome.reused,
                   "wall_s": round(outcome.wall_s, 2), "complete": outcome.complete}
+    if free is not None:
+        cfg["run"]["companion"] = {"new_trials": free.new, "reused_trials": free.reused,
+                                   "wall_s": round(free.wall_s, 2), "complete": free.complete}
     finish(cfg["provenance"])
     write_json(out / "config.json", cfg)
     if not outcome.complete:
         return report_incomplete(prog, outcome)
-    write_table5(out, cfg, specs, plan, sc, outcome)
+    if free is not None and not free.complete:
+        return report_incomplete(prog, free)
+    write_table5(out, cfg, specs, plan, sc, outcome, free)
     print(f"{prog}: {outcome.new} trial(s) run, {outcome.reused} reused; wrote "
           f"{out / 'table5.csv'}, table5.md, table5.png, config.json")
     return 0
 
 
-def write_table5(out: Path, cfg: dict, specs: list[ControllerSpec], plan: RunPlan, sc, outcome) -> None:
-    """table5.csv, table5.md and table5.png from the run's records."""
+def write_table5(out: Path, cfg: dict, specs: list[ControllerSpec], plan: RunPlan, sc, outcome,
+                 free_outcome=None) -> None:
+    """table5.csv, table5.md and table5.png from the run's records (``free_outcome``: the
+    companion runs, :meth:`RunPlan.companion_plan`)."""
     recs = plan_records(outcome, specs, plan.trials)
+    free = plan_records(free_outcome, specs, plan.trials) if free_outcome is not None else None
     by_name = {s.name: s for s in specs}
     norm_spec = next((by_name[n] for n in ASMC_NAMES if n in by_name), None)
     norm = recs[norm_spec.key] if norm_spec else None
-    stats = {s.key: summarize(recs[s.key], norm) for s in specs}
+    stats = {s.key: {**summarize(recs[s.key], norm),
+                     **summarize_tracking(recs[s.key], free[s.key] if free else None)}
+             for s in specs}
     rows = [{"method": s.label, **stats[s.key]} for s in specs]
-    write_csv(out / "table5.csv", rows)
+    write_csv(out / "table5.csv", rows, CSV_COLUMNS)
 
     ref_spec = by_name.get(PAIRED_REFERENCE)
     if ref_spec is not None:
@@ -318,7 +411,8 @@ def write_table5(out: Path, cfg: dict, specs: list[ControllerSpec], plan: RunPla
     md = table5_md(cfg, specs, recs, stats, norm_label, paired, ref_spec, ref_note, sc.dt)
     (out / "table5.md").write_text(md, encoding="utf-8")
     table5_png(out / "table5.png", specs, recs, norm, norm_label,
-               f"Table 5 trials: {sc.id} (seed {plan.seed}, {plan.trials} trials)", sc.d_safe)
+               f"Table 5 trials: {sc.id} (seed {plan.seed}, {plan.trials} trials)", sc.d_safe,
+               free)
 
 
 if __name__ == "__main__":

@@ -19,6 +19,25 @@ Per trial, with e(t) the Euclidean position error to the nominal (uncorrected) r
     Control energy: integral of |tau|^2 dt of the applied tau.
 ``compute_ms_mean``, ``compute_ms_p95``, ``compute_ms_max`` [ms]
     Wall time per controller call.
+``e_rms_track`` [m]
+    RMS of the position error to the reference the tracker was actually given: the nominal
+    reference plus the avoidance layer's correction (telemetry ``apf_delta_x``,
+    ``apf_delta_y``, :data:`CORRECTION_KEYS`, reported by :class:`usvopt.apf.APFLayer` at every
+    controller call and held until the next call, as the tracker's command is) for the layered
+    rows; the nominal reference for rows without a layer, where it equals ``e_rms``. It
+    separates tracking from the avoidance detours that ``e_rms`` also counts.
+``sat_pct`` [%]
+    Share of base steps on which any applied force channel sits at the scenario's limit
+    (``|tau_i| >= tau_max_i``, :attr:`usvopt.scenarios.Scenario.tau_max`); 0 when the scenario
+    does not saturate.
+
+On a trial's obstacle-free companion (:func:`usvopt.scenarios.companion_trial`: the same draw
+minus obstacles), :func:`evaluate_free` gives
+
+``ts_free`` [s], ``settled_free``
+    T_s over the whole run, without the APF-activation window (no obstacle, no censoring).
+``e_rms_free`` [m]
+    ``e_rms`` of the companion run: the tracking error when there is nothing to avoid.
 """
 
 from __future__ import annotations
@@ -30,6 +49,8 @@ from .validation import is_real
 __all__ = [
     "APF_ACTIVE_KEY", "evaluate", "rms_error", "max_error", "settling_time", "min_clearance",
     "chattering", "control_energy", "compute_stats", "first_activation", "METRIC_NAMES",
+    "CORRECTION_KEYS", "FREE_METRIC_NAMES", "tracked_reference_error", "saturated_share",
+    "evaluate_free",
 ]
 
 #: Telemetry key an avoidance layer sets > 0 while it corrects the reference.
@@ -37,8 +58,15 @@ APF_ACTIVE_KEY = "apf_active"
 
 METRIC_NAMES = (
     "e_rms", "e_max", "ts", "settled", "dmin", "violation", "collision", "j_ch", "j_tau",
-    "compute_ms_mean", "compute_ms_p95", "compute_ms_max",
+    "compute_ms_mean", "compute_ms_p95", "compute_ms_max", "e_rms_track", "sat_pct",
 )
+
+#: Telemetry keys of the avoidance layer's position correction of the reference [m]
+#: (:meth:`usvopt.apf.APFLayer.step`: the corrected reference is eta_d + delta).
+CORRECTION_KEYS = ("apf_delta_x", "apf_delta_y")
+
+#: Metrics of an obstacle-free companion run (:func:`evaluate_free`).
+FREE_METRIC_NAMES = ("ts_free", "settled_free", "e_rms_free")
 
 
 def rms_error(e: np.ndarray) -> float:
@@ -123,6 +151,59 @@ def compute_stats(compute_time: np.ndarray) -> dict[str, float]:
             "compute_ms_max": float(ms.max())}
 
 
+def tracked_reference_error(t: np.ndarray, p: np.ndarray, p_d: np.ndarray,
+                            t_ctrl: np.ndarray | None = None, delta: np.ndarray | None = None
+                            ) -> np.ndarray:
+    """Position error to the reference the tracker was given, on the base grid [m].
+
+    Parameters
+    ----------
+    t : ndarray (n,)
+        Base grid [s].
+    p, p_d : ndarray (n, 2)
+        True position and nominal reference position [m].
+    t_ctrl : ndarray (m,), optional
+        Controller call times [s] (on the grid).
+    delta : ndarray (m, 2), optional
+        The correction added to the nominal reference at each call [m] (NaN counts as 0). It
+        holds from a call to the next; before the first call it is 0. None: no correction.
+
+    Returns
+    -------
+    ndarray (n,)
+        |p - (p_d + delta held)|.
+    """
+    p = np.asarray(p, dtype=float)
+    ref = np.array(p_d, dtype=float)
+    if delta is not None and t_ctrl is not None and len(t_ctrl):
+        d = np.nan_to_num(np.asarray(delta, dtype=float).reshape(-1, 2))
+        # The call in force at t_i is the last with t_ctrl <= t_i (within rounding of the grid).
+        j = np.searchsorted(np.asarray(t_ctrl, dtype=float), np.asarray(t) + 1e-9, side="right") - 1
+        on = j >= 0
+        ref[on] += d[j[on]]
+    return np.hypot(p[:, 0] - ref[:, 0], p[:, 1] - ref[:, 1])
+
+
+def saturated_share(tau: np.ndarray, tau_max: np.ndarray, *, rtol: float = 1e-9) -> float:
+    """Percentage of steps on which any channel of the applied tau is at its limit [%].
+
+    Parameters
+    ----------
+    tau : ndarray (n, 3)
+        Applied force and moment per step [N, N, N m].
+    tau_max : ndarray (3,)
+        Limits (inf: that channel never saturates).
+    rtol : float
+        Relative tolerance of "at the limit" (the plant clips exactly to the limit).
+    """
+    tau = np.asarray(tau, dtype=float).reshape(-1, 3)
+    lim = np.asarray(tau_max, dtype=float)
+    if len(tau) == 0 or not np.isfinite(lim).any():
+        return 0.0
+    at = np.abs(tau) >= lim * (1 - rtol)
+    return float(100.0 * np.mean(at.any(axis=1)))
+
+
 def first_activation(result) -> float | None:
     """Time of the first APF activation [s], or None."""
     act = result.telemetry.get(APF_ACTIVE_KEY)
@@ -199,4 +280,36 @@ def evaluate(result, scenario) -> dict[str, float]:
         "j_tau": control_energy(result.tau, result.dt),
     }
     out.update(compute_stats(result.compute_time))
+    out.update(_tracking_metrics(result, scenario))
     return out
+
+
+def _tracking_metrics(result, scenario) -> dict[str, float]:
+    """``e_rms_track`` and ``sat_pct`` of a checked run (module docstring)."""
+    tel = result.telemetry
+    delta = None
+    if all(k in tel for k in CORRECTION_KEYS):
+        delta = np.column_stack([np.asarray(tel[k], dtype=float) for k in CORRECTION_KEYS])
+    e_track = tracked_reference_error(result.t, result.x[:, :2], result.eta_d[:, :2],
+                                      result.t_ctrl, delta)
+    return {"e_rms_track": rms_error(e_track),
+            "sat_pct": saturated_share(result.tau, scenario.tau_max)}
+
+
+def evaluate_free(result, scenario) -> dict[str, float]:
+    """The metrics of an obstacle-free companion run: ``ts_free``, ``settled_free``,
+    ``e_rms_free`` (module docstring).
+
+    Raises
+    ------
+    ValueError
+        As :func:`evaluate`, or ``scenario`` has obstacles (a companion has none, so its T_s
+        needs no activation window).
+    """
+    _check_run(result, scenario)
+    if scenario.obstacles is not None and (scenario.obstacles.static or scenario.obstacles.moving):
+        raise ValueError(f"metrics.evaluate_free: scenario {scenario.id!r} has obstacles; give "
+                         "the obstacle-free companion (usvopt.scenarios.obstacle_free)")
+    e = result.position_error
+    ts = settling_time(result.t, e, scenario.settling_band)
+    return {"ts_free": ts, "settled_free": float(np.isfinite(ts)), "e_rms_free": rms_error(e)}

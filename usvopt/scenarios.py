@@ -18,6 +18,9 @@ Registered ids
     waves, Gauss-Markov bias, ocean current, sensor noise, perturbed plant; course buoys, a
     floating barrier and a temporary marker near and on the course, two instructor boats
     crossing it and a support vessel coming up it (usvopt/README.md §7).
+``sports-boundary-article-v1``
+    The same course, obstacles and disturbance draws as ``sports-boundary-v1`` in the
+    article's stated setting: full-state feedback (no sensor noise) and no actuator limits.
 ``sports-boundary-2usv-v1``
     The same scene with a second USV patrolling an inner lane the other way round
     (:class:`FleetScenario`; run with :func:`usvopt.fleet.simulate_fleet`).
@@ -51,7 +54,8 @@ from .reference import (
 __all__ = [
     "Scenario", "FleetScenario", "Escort", "Trial", "InitialError", "PlantUncertainty",
     "ObstacleLayout", "make", "ids", "trial_seed", "course_point", "crossing", "barrier",
-    "USV_RADIUS", "V1_USV_RADIUS", "D_SAFE",
+    "USV_RADIUS", "V1_USV_RADIUS", "D_SAFE", "COMPANION_OVERRIDES", "obstacle_free",
+    "companion_trial",
 ]
 
 
@@ -622,6 +626,77 @@ def _sports_boundary_v1() -> Scenario:
     )
 
 
+
+def _sports_boundary_article_v1() -> Scenario:
+    """``sports-boundary-v1`` in the article's stated setting (Xie, Liu & Li 2026, Section 4).
+
+    Same course, obstacles, disturbance model, initial-error distribution and plant
+    perturbation as ``sports-boundary-v1``; :meth:`Scenario.draw` draws each part from its own
+    child stream, so trial i has the same initial state, wave/bias/current input, obstacle
+    jitter, perturbed plant and controller seed as ``sports-boundary-v1``'s trial i. Two
+    fields differ, each chosen against the article's text:
+
+    ``noise = None`` (full-state feedback)
+        Section 4.1: "a full-state feedback benchmark setting is adopted to focus on the
+        controller-level performance"; "sensor noise, state-estimation errors, and
+        communication/control delays ... These effects are not explicitly modeled in the
+        present study." The article contradicts itself here: Section 4.2 says the Monte Carlo
+        trials of Table 5 randomise the "sensor-noise sequence" ("Monte Carlo simulations with
+        randomized disturbances, initial states, sensor noise, and obstacle configurations"),
+        without giving its model or level. We follow the explicit statement of the setting
+        (Section 4.1); the grid ``python -m benchmarks.conditions`` measures what the noise
+        changes.
+    ``saturation = False`` (no actuator limits)
+        Section 4.1: "practical implementation may also be constrained by actuator
+        saturation, rate limits, and onboard computational resources. These effects are not
+        explicitly modeled". The only saturation the article models is the APF correction's
+        bound (Section 3.2, "bounded by saturation"), a property of the avoidance layer, which
+        is unchanged here.
+
+    Everything the article leaves open (the sea state, the obstacle layout, the perturbation
+    ranges) stays as in ``sports-boundary-v1`` (usvopt/README.md §7), so the two scenarios
+    differ only in the two assumptions above.
+    """
+    base = _sports_boundary_v1()
+    return dataclasses.replace(
+        base, id="sports-boundary-article-v1", version=1, noise=None, saturation=False,
+        description=("sports-boundary-v1 in the article's stated setting (Section 4.1): the "
+                     "same course, obstacles and disturbance draws, full-state feedback (no "
+                     "sensor noise), no actuator limits."),
+    )
+
+
+#: The overrides that make a scenario's obstacle-free companion (:func:`obstacle_free`).
+COMPANION_OVERRIDES: MappingProxyType = MappingProxyType({"obstacles": None})
+
+
+def obstacle_free(scenario: Scenario) -> Scenario:
+    """The scenario with its obstacles removed and nothing else changed (its companion).
+
+    The id stays (the fingerprint differs, so records of the two never mix); every other field
+    is the scenario's. Because :meth:`Scenario.draw` draws the obstacles from their own child
+    stream, the companion's trial i has exactly the scenario's trial i initial state,
+    disturbance input, sensor noise, plant and controller seed (:func:`companion_trial`).
+    Equal to ``scenarios.make(id, **overrides, **COMPANION_OVERRIDES)``.
+    """
+    check_instance("obstacle_free", "scenario", Scenario, scenario)
+    return _apply_overrides(scenario, dict(COMPANION_OVERRIDES))
+
+
+def companion_trial(scenario: Scenario, seed: int = 0, index: int = 0) -> tuple[Scenario, Trial]:
+    """Trial ``index`` of ``scenario``'s obstacle-free companion: the same draw minus obstacles.
+
+    Returns
+    -------
+    (Scenario, Trial)
+        :func:`obstacle_free` of ``scenario`` and its trial, whose ``x0``, ``W``, ``noise``,
+        ``plant_params`` and ``controller_seed`` equal ``scenario.draw(seed, index)``'s and
+        whose obstacle set is empty.
+    """
+    free = obstacle_free(scenario)
+    return free, free.draw(seed, index)
+
+
 # ---------------------------------------------------------------------- fleets
 @dataclass(frozen=True, kw_only=True)
 class Escort:
@@ -743,6 +818,7 @@ _REGISTRY: MappingProxyType[str, Callable[[], Scenario]] = MappingProxyType({
     "wave-v1": _wave_v1,
     "complex-v1": _complex_v1,
     "sports-boundary-v1": _sports_boundary_v1,
+    "sports-boundary-article-v1": _sports_boundary_article_v1,
     "sports-boundary-2usv-v1": _sports_boundary_2usv_v1,
 })
 

@@ -15,16 +15,21 @@ Importing this package has no side effects and imports neither CasADi nor a cont
 """
 
 from . import provenance, runner, seeds
-from .aggregate import PAIRED_METRICS, is_ok, paired_tests, plan_records, summarize
+from .aggregate import (
+    PAIRED_METRICS, TRACKING_STATS, is_ok, paired_tests, plan_records, summarize, summarize_tracking,
+)
 from .cli import (
     DEFAULT_SCENARIO, QUICK_OVERRIDES, QUICK_TRIALS, OneLineParser, add_common_arguments,
+    add_companion_argument,
     nonneg_int, out_dir, parse_params, positive_int, report_incomplete, resolve_plan,
 )
 from .provenance import collect, finish, git_label, git_revision, jsonable, write_json
 from .records import (
     TRIALS_FILE, canonical_json, load_records, make_config, params_hash, record_key, trial_key,
 )
-from .report import CSV_COLUMNS, DATA, TIMING_COLUMNS, failures_md, footer_md, num, pm, write_csv
+from .report import (
+    CSV_COLUMNS, DATA, TIMING_COLUMNS, TRACKING_COLUMNS, failures_md, footer_md, num, pm, write_csv,
+)
 from .rows import TABLE5_ROWS, row_label, table5_names
 from .runner import (
     ControllerSpec, RunOutcome, RunPlan, UsageError, check_out_dir, default_jobs, make_task, prepare,
@@ -41,11 +46,13 @@ __all__ = [
     "TRIALS_FILE", "canonical_json", "params_hash", "record_key", "trial_key", "load_records",
     "make_config", "plan_records",
     # command line
-    "OneLineParser", "positive_int", "nonneg_int", "add_common_arguments", "out_dir",
+    "OneLineParser", "positive_int", "nonneg_int", "add_common_arguments", "add_companion_argument",
+    "out_dir",
     "parse_params", "resolve_plan", "report_incomplete", "QUICK_OVERRIDES", "QUICK_TRIALS",
     "DEFAULT_SCENARIO",
     # aggregation and report
     "PAIRED_METRICS", "is_ok", "summarize", "paired_tests", "CSV_COLUMNS", "TIMING_COLUMNS",
+    "TRACKING_STATS", "TRACKING_COLUMNS", "summarize_tracking",
     "DATA", "write_csv", "pm", "num", "failures_md", "footer_md",
     # provenance
     "collect", "finish", "git_label", "git_revision", "jsonable", "write_json",

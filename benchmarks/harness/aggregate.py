@@ -9,7 +9,12 @@
 * ``compute_ms_mean``: mean over trials of the per-trial mean controller time per call;
   ``compute_ms_p95``: mean of the per-trial 95th percentiles; ``compute_ms_max``: the largest
   call over all trials;
-* paired differences with Wilcoxon signed-rank tests (McNemar's exact test for violations).
+* paired differences with Wilcoxon signed-rank tests (McNemar's exact test for violations);
+* :func:`summarize_tracking`, the columns that separate tracking from avoidance:
+  ``e_rms_track`` and ``sat_pct`` (means over the ok trials; ``sat_pct`` also as the mean
+  over trials, in %), and from the obstacle-free companion records, when given, ``ts_free``
+  over the companion trials that settled and ``e_rms_free`` over the ok ones (NaN and
+  ``n_companion`` = 0 without them).
 """
 
 from __future__ import annotations
@@ -19,7 +24,8 @@ import warnings
 
 import numpy as np
 
-__all__ = ["PAIRED_METRICS", "is_ok", "summarize", "paired_values", "paired_tests", "plan_records"]
+__all__ = ["PAIRED_METRICS", "TRACKING_STATS", "is_ok", "summarize", "summarize_tracking",
+           "paired_values", "paired_tests", "plan_records"]
 
 #: Metrics of the paired tests: (record key, label, unit).
 PAIRED_METRICS = (
@@ -89,6 +95,46 @@ def summarize(recs: list[dict | None], norm: list[dict | None] | None = None) ->
     out["compute_ms_mean"] = _mean(cm[np.isfinite(cm)])
     out["compute_ms_p95"] = _mean(cp[np.isfinite(cp)])
     out["compute_ms_max"] = float(np.max(cx[np.isfinite(cx)])) if np.isfinite(cx).any() else math.nan
+    return out
+
+
+#: The statistics :func:`summarize_tracking` adds to a row.
+TRACKING_STATS = (
+    "e_rms_track_mean", "e_rms_track_std", "sat_pct", "ts_free_mean", "ts_free_std",
+    "n_settled_free", "e_rms_free_mean", "e_rms_free_std", "n_companion",
+)
+
+
+def summarize_tracking(recs: list[dict | None], companion: list[dict | None] | None = None) -> dict:
+    """The tracking-versus-avoidance statistics of one controller (module docstring).
+
+    Parameters
+    ----------
+    recs : list of dict
+        The controller's records, one per trial index (None where missing).
+    companion : list of dict, optional
+        Its records on the obstacle-free companion of the same trials (``RunPlan.companion``).
+
+    Returns
+    -------
+    dict
+        The keys of :data:`TRACKING_STATS`.
+    """
+    ok = [r for r in recs if is_ok(r)]
+    out: dict = {}
+    v = _vals(ok, "e_rms_track")
+    v = v[np.isfinite(v)]
+    out["e_rms_track_mean"], out["e_rms_track_std"] = _mean(v), _std(v)
+    sat = _vals(ok, "sat_pct")
+    out["sat_pct"] = _mean(sat[np.isfinite(sat)])
+    free = [r for r in (companion or []) if is_ok(r)]
+    ts = _vals(free, "ts_free")
+    ts = ts[(_vals(free, "settled_free") == 1) & np.isfinite(ts)]
+    out["ts_free_mean"], out["ts_free_std"], out["n_settled_free"] = _mean(ts), _std(ts), int(ts.size)
+    e = _vals(free, "e_rms_free")
+    e = e[np.isfinite(e)]
+    out["e_rms_free_mean"], out["e_rms_free_std"] = _mean(e), _std(e)
+    out["n_companion"] = len(free)
     return out
 
 

@@ -16,7 +16,7 @@ from .runner import RunPlan, UsageError
 from .seeds import EVAL_SEED
 
 __all__ = ["QUICK_OVERRIDES", "QUICK_TRIALS", "DEFAULT_SCENARIO", "OneLineParser", "positive_int",
-           "nonneg_int", "add_common_arguments", "out_dir", "parse_params", "resolve_plan",
+           "nonneg_int", "add_common_arguments", "add_companion_argument", "out_dir", "parse_params", "resolve_plan",
            "report_incomplete"]
 
 #: The scenario change ``--quick`` makes (30 s instead of the full course).
@@ -78,6 +78,17 @@ def add_common_arguments(p: argparse.ArgumentParser, *, out: str, trials: int) -
                         "(needs usvopt[distributed]; --jobs is then ignored)")
 
 
+def add_companion_argument(p: argparse.ArgumentParser) -> None:
+    """``--companion``: also run each trial's obstacle-free companion (``RunPlan.companion``).
+
+    Off by default for now: it doubles each trial's cost and the committed tables predate it.
+    When issue 17's reruns of Table 5 happen, the default becomes on.
+    """
+    p.add_argument("--companion", action="store_true",
+                   help="also run every trial's obstacle-free companion (same draw, obstacles "
+                        "removed), for the ts_free and e_rms_free columns; doubles the cost")
+
+
 def out_dir(args, default: str) -> str:
     """``--out``, or its default: ``default`` for a full run, ``out/<name>-quick`` for --quick."""
     if args.out is not None:
@@ -124,7 +135,7 @@ def resolve_plan(args, default_trials: int) -> tuple[RunPlan, object]:
     overrides = dict(QUICK_OVERRIDES) if args.quick else {}
     trials = args.trials if args.trials is not None else (QUICK_TRIALS if args.quick else default_trials)
     plan = RunPlan(scenario_id=args.scenario, overrides=overrides, seed=int(args.seed),
-                   trials=int(trials))
+                   trials=int(trials), companion=bool(getattr(args, "companion", False)))
     try:
         sc = plan.scenario()
     except ValueError as exc:

@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .aggregate import is_ok
+from .aggregate import TRACKING_STATS, is_ok
 
-__all__ = ["DATA", "CSV_COLUMNS", "TIMING_COLUMNS", "write_csv", "pm", "num", "ranges",
+__all__ = ["DATA", "CSV_COLUMNS", "TRACKING_COLUMNS", "TIMING_COLUMNS", "write_csv", "pm", "num", "ranges",
            "failures_md", "footer_md"]
 
 #: The article's tables (``benchmarks/data/``).
@@ -26,7 +26,11 @@ CSV_COLUMNS = (
     "ts_mean", "ts_std", "dmin_mean", "dmin_std", "violation_pct", "j_ch", "j_tau",
     "compute_ms_mean", "compute_ms_p95", "compute_ms_max",
 )
-#: Wall-clock columns: they differ between runs of the same seed.
+#: Columns that separate tracking from avoidance (Table 5 appends them to :data:`CSV_COLUMNS`;
+#: :func:`benchmarks.harness.aggregate.summarize_tracking` computes them): the error to the
+#: tracker's own reference, the saturated share, and the obstacle-free companion's T_s and
+#: e_RMS (NaN, with ``n_companion`` 0, when the run had no companion).
+TRACKING_COLUMNS = TRACKING_STATS
 
 
 #: Wall-clock columns: they differ between runs of the same seed.

@@ -39,8 +39,8 @@ from .records import TRIALS_FILE, canonical_json, load_records, params_hash, res
 
 __all__ = [
     "UsageError", "ControllerSpec", "RunPlan", "RunOutcome", "Progress", "prepare", "run",
-    "make_task", "run_trial", "nan_metrics", "check_out_dir", "default_jobs", "get_scenario",
-    "get_controller",
+    "make_task", "run_trial", "trial_metrics", "nan_metrics", "check_out_dir", "default_jobs",
+    "get_scenario", "get_controller",
 ]
 
 
@@ -60,16 +60,35 @@ class RunPlan:
     seed : int
         Root seed (``benchmarks.harness.seeds.EVAL_SEED`` for the tables).
     trials : int
+    companion : bool
+        Also run every trial's obstacle-free companion (:meth:`companion_plan`), from which
+        ``ts_free`` and ``e_rms_free`` come. Off by default while the committed tables predate
+        it (it doubles each trial's cost); issue 17's reruns of Table 5 turn it on.
     """
 
     scenario_id: str
     overrides: dict = field(default_factory=dict)
     seed: int = 0
     trials: int = 1
+    companion: bool = False
 
     def scenario(self):
         """The scenario (built once per process)."""
         return get_scenario(self.scenario_id, self.overrides)
+
+    def companion_plan(self) -> "RunPlan":
+        """The same trials on the obstacle-free companion scenario
+        (``usvopt.scenarios.COMPANION_OVERRIDES`` added to the overrides).
+
+        Trial i of the companion plan is trial i of this plan minus its obstacles
+        (:func:`usvopt.scenarios.companion_trial`); its records carry the companion's
+        fingerprint, so they sit in the same ``trials.jsonl`` without mixing with this plan's.
+        """
+        from usvopt.scenarios import COMPANION_OVERRIDES
+
+        return RunPlan(scenario_id=self.scenario_id,
+                       overrides={**self.overrides, **COMPANION_OVERRIDES},
+                       seed=self.seed, trials=self.trials, companion=False)
 
 
 @dataclass(frozen=True)
@@ -315,7 +334,6 @@ def run_trial(task: dict) -> dict:
         as null), telemetry summary (mean and max of each key the controller reported, e.g.
         solver iterations), the control period, steps run, wall time and the worker's CPU.
     """
-    from usvopt.metrics import evaluate
     from usvopt.simulate import simulate
 
     t0 = time.perf_counter()
@@ -339,7 +357,7 @@ def run_trial(task: dict) -> dict:
                      "control_period": float(result.period_steps * result.dt),
                      "steps": int(len(result.t_ctrl)), "t_end": float(result.t[-1])}
             try:
-                metrics = evaluate(result, sc)
+                metrics = trial_metrics(result, sc)
             except Exception as exc:  # noqa: BLE001 - e.g. a run that failed at step 0
                 if status == "ok":
                     status = f"failed: metrics raised {type(exc).__name__}: {exc}"
@@ -354,6 +372,18 @@ def run_trial(task: dict) -> dict:
     rec["cpu"] = _cpu()
     rec["wall_s"] = round(time.perf_counter() - t0, 4)
     return rec
+
+
+def trial_metrics(result, scenario) -> dict:
+    """The metrics of one trial record: :func:`usvopt.metrics.evaluate` (``e_rms_track``,
+    ``sat_pct`` included) and, on an obstacle-free scenario (a companion run), also
+    :func:`usvopt.metrics.evaluate_free` (``ts_free``, ``settled_free``, ``e_rms_free``)."""
+    from usvopt.metrics import evaluate, evaluate_free
+
+    out = evaluate(result, scenario)
+    if scenario.obstacles is None:
+        out.update(evaluate_free(result, scenario))
+    return out
 
 
 # ---------------------------------------------------------------------- progress
