@@ -99,6 +99,12 @@ def build_parser() -> argparse.ArgumentParser:
                         '--params \'ctpd={"omega_n": [1, 1, 1.2]}\' (repeatable)')
     add_common_arguments(p, out=DEFAULT_OUT, trials=DEFAULT_TRIALS)
     add_companion_argument(p)
+    outs = "; ".join(f"{d} for {sid}" for sid, d in DEFAULT_OUTS.items())
+    for action in p._actions:  # the shared --out help names one folder; ours is per scenario
+        if action.dest == "out":
+            action.help = (f"output directory (default per scenario: {outs}; {DEFAULT_OUT} for "
+                           "any other; with --quick out/<name>-quick, a git-ignored scratch "
+                           "folder, so a quick look never overwrites results/)")
     return p
 
 
@@ -306,6 +312,9 @@ def table5_png(path: Path, specs: list[ControllerSpec], recs: dict, norm: list |
             v = np.asarray(v, dtype=float)
             data.append(v[np.isfinite(v)])
         ax.boxplot(data, tick_labels=labels, showmeans=True)
+        if key in ("ts_free", "e_rms_free") and free is None:
+            ax.text(0.5, 0.5, "no companion run\n(--companion)", transform=ax.transAxes,
+                    ha="center", va="center", color="0.4")
         ax.set_ylabel(ylabel)
         ax.grid(True, axis="y", alpha=0.3)
         ax.tick_params(axis="x", labelrotation=30)
