@@ -173,6 +173,11 @@ def main(argv: list[str] | None = None) -> int:
         extra = sorted(set(params) - set(names))
         if extra:
             raise UsageError(f"--params given for {extra[0]!r}, which is not in --controllers")
+        off = [f for f, ov in FACTORS.items()
+               if all(getattr(sc, k) == v for k, v in ov.items())]
+        if off:
+            raise UsageError(f"scenario {sc.id} has {', '.join(off)} off already; the grid "
+                             "needs a scenario with every factor on (e.g. sports-boundary-v1)")
         specs = [prepare(n, params.get(n), dt=sc.dt) for n in names]
         plans = cell_plans(base)
         for _c, cp in plans:

@@ -85,6 +85,7 @@ def test_main_effects_known_answer():
     (["--controllers", "asmc-apf,asmc-apf"], "listed twice"),
     (["--trials", "0"], "must be >= 1"),
     (["--params", "ctpd={}"], "not in --controllers"),
+    (["--scenario", "sports-boundary-article-v1"], "noise, saturation off already"),
 ])
 def test_conditions_bad_arguments_exit_2(args, message, tmp_path, capsys):
     assert conditions.main([*args, "--out", str(tmp_path)]) == 2
