@@ -10,8 +10,11 @@ first: a change there would silently start a new set of records instead of resum
 Bit for bit holds only on a machine whose floating point gives the recording machine's last
 bits: the same code builds the scenario's obstacle positions, and integrates every closed loop,
 with last-bit differences on another host (another CPU's libm/NumPy code paths). The scenario
-fingerprint is the witness: it hashes the float definition, so it equals the committed one
-exactly when this machine reproduces those bits. There every field is compared exactly. On
+definition is the witness: it equals the committed ``config.json`` definition bit for bit
+exactly when this machine reproduces those bits (the fingerprint no longer is: it rounds floats
+so that a definition keeps its identity across hosts). There every field is compared exactly;
+fields added to the records after the committed run (newer metrics) are not in the committed
+record and are not compared, while a field the committed record has must be reproduced. On
 another host the parameter hash, the scenario definition (to its last bits) and the identity
 fields (status, steps and parameters included) must still be equal; the closed-loop numbers
 are then not comparable bit for bit (a last-bit difference grows along a switching closed
@@ -77,8 +80,8 @@ def _strip(rec: dict) -> dict:
 
 def _differences(new: dict, old: dict, prefix: str = "") -> list[str]:
     diffs = []
-    for k in sorted(set(new) | set(old)):
-        a, b = new.get(k, "<missing>"), old.get(k, "<missing>")
+    for k in sorted(old):  # a field added since the committed run has nothing to compare with
+        a, b = new.get(k, "<missing>"), old[k]
         if isinstance(a, dict) and isinstance(b, dict):
             diffs += _differences(a, b, f"{prefix}{k}.")
         elif a != b:
@@ -114,7 +117,7 @@ def _reproduce(study: str, entry: dict) -> None:
     plan = RunPlan(scenario_id=sc_cfg["id"], overrides=sc_cfg["overrides"], seed=cfg["seed"],
                    trials=len(INDICES))
     sc = plan.scenario()
-    same_bits = sc.fingerprint() == sc_cfg["fingerprint"]
+    same_bits = json.loads(json.dumps(sc.to_dict())) == sc_cfg["definition"]
     if not same_bits:
         # A changed definition (not only its last bits) would be a behaviour change: fail it.
         _assert_same_definition(sc.to_dict(), sc_cfg["definition"])
@@ -136,9 +139,8 @@ def _reproduce(study: str, entry: dict) -> None:
         notes.append(f"trial {i}: {len(diffs)} fields, e.g. {first}")
     if notes:
         pytest.skip(f"{spec.label}: identity reproduced, but this host's floating point differs "
-                    f"from the recording host's (scenario fingerprint {sc.fingerprint()} here, "
-                    f"{sc_cfg['fingerprint']} committed), so fields differ in their last bits or "
-                    f"more: " + "; ".join(notes))
+                    f"from the recording host's (the scenario definition differs in its last "
+                    f"bits), so fields differ in their last bits or more: " + "; ".join(notes))
 
 
 
