@@ -21,6 +21,7 @@ exact penalties). Fossen 2021, eq. (6.3) (the model).
 
 from __future__ import annotations
 
+import functools
 import inspect
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
@@ -161,10 +162,11 @@ def nominal_dynamics(model, h: float, n_sub: int = 1, *, smooth: float = ABS_SMO
     return f
 
 
-def _accepts_h(fn: Callable) -> bool:
-    """Whether a dynamics hook takes the stage length as keyword ``h``."""
+def _accepts_h(fn: Callable, name: str = "h") -> bool:
+    """Whether a dynamics hook takes the keyword ``name`` (the stage length ``h``, or ``p``,
+    the user parameters)."""
     try:
-        return "h" in inspect.signature(fn).parameters
+        return name in inspect.signature(fn).parameters
     except (TypeError, ValueError):
         return False
 
@@ -202,10 +204,20 @@ def with_residual(model, h: float, residual: Callable, n_sub: int = 1, *,
     ``hold=True`` the hook takes the stage length H (``f(x, u, h=H)``): the residual is
     evaluated once, at the stage's start, and held over the stage like the force,
     x_next = F_nominal(x, u; H) + [0, 0, 0, H r(x, u)] (one residual evaluation and one RK4
-    step per stage instead of H / h of each). ``smooth``: see :func:`nominal_dynamics`.
+    step per stage instead of H / h of each). A ``residual`` with a keyword ``p`` is called
+    as ``residual(x, u, p=p_user)``, the OCP's user parameters (set before each solve: a model
+    learned online without rebuilding the solver). ``smooth``: see :func:`nominal_dynamics`.
     """
     nominal = nominal_dynamics(model, h, n_sub, smooth=smooth)
     h0 = h
+    if _accepts_h(residual, "p"):
+        # A residual of the OCP's user parameters (``residual(x, u, p=p_user)``, e.g. online
+        # weights): the hook takes ``p`` too, and TrackingOCP passes its parameter symbol.
+        def fp(x, u, h=h0, *, p):
+            r = ca.vec(residual(x, u, p=p))
+            return nominal(x, u, h=h) + ca.vertcat(ca.DM.zeros(3), h * r)
+
+        return fp if hold else (lambda x, u, p: fp(x, u, p=p))
 
     def f(x, u, h=h0):
         r = ca.vec(residual(x, u))
@@ -297,12 +309,22 @@ class TrackingOCP:
         if dynamics is None:
             dynamics = nominal_dynamics(model, h, n_sub, smooth=abs_smoothing)
         x_sym, u_sym = ca.SX.sym("x", NX), ca.SX.sym("u", NU)
+        p_user = ca.SX.sym("p_user", self.n_user)
+        #: Whether the dynamics depend on the user parameters (a hook with keyword ``p``, e.g.
+        #: an online-learned residual whose weights are set before each solve): F and F_stage
+        #: then take them as a third input, ``F(x, u, p_user)``.
+        self.dynamics_params = _accepts_h(dynamics, "p")
+        if self.dynamics_params:
+            dynamics = functools.partial(dynamics, p=p_user)
+        fin, fnames = ([x_sym, u_sym, p_user], ["x", "u", "p"]) if self.dynamics_params else \
+            ([x_sym, u_sym], ["x", "u"])
         # One SX Function per stage length, called on every stage of that length: the graph
         # holds N calls, expanded inline. F is the map over one base step h.
-        self.F = ca.Function("F", [x_sym, u_sym], [dynamics(x_sym, u_sym)], ["x", "u"], ["x_next"])
+        self.F = ca.Function("F", fin, [dynamics(x_sym, u_sym)], fnames, ["x_next"])
         self.F_stage = {int(mk): self.F if mk == 1 else ca.Function(
-            f"F{mk}", [x_sym, u_sym], [stage_map(dynamics, h, int(mk))(x_sym, u_sym)],
-            ["x", "u"], ["x_next"]) for mk in sorted(set(m.tolist()))}
+            f"F{mk}", fin, [stage_map(dynamics, h, int(mk))(x_sym, u_sym)],
+            fnames, ["x_next"]) for mk in sorted(set(m.tolist()))}
+        dyn_p = [p_user] if self.dynamics_params else []
 
         # ---- parameters: x0, u_prev, reference (6 x N+1), obstacles (5 x K), margin, user
         x0 = ca.SX.sym("x0", NX)
@@ -310,7 +332,6 @@ class TrackingOCP:
         ref = ca.SX.sym("ref", 6, N + 1)
         obs = ca.SX.sym("obs", OBS_SIZE, K)
         margin = ca.SX.sym("margin", N + 1)
-        p_user = ca.SX.sym("p_user", self.n_user)
         P = ca.vertcat(x0, u_prev, ca.vec(ref), ca.vec(obs), margin, p_user)
         self.n_p = P.numel()
         self.p_slices = {}
@@ -363,7 +384,7 @@ class TrackingOCP:
             # constraints: the order (and sign) fatrop's stage structure asks for; the
             # Jacobian is banded either way.
             if not term:
-                gap = X[k + 1] - self.F_stage[int(m[k])](X[k], U[k])
+                gap = X[k + 1] - self.F_stage[int(m[k])](X[k], U[k], *dyn_p)
                 if self.lifted:
                     gap = ca.vertcat(gap, L[k + 1] - U[k])
                 add_g(gap, 0.0, 0.0, k, "dyn")
@@ -513,15 +534,20 @@ class TrackingOCP:
         lbw[self.idx_s] = 0.0
         return lbw, ubw
 
-    def initial_guess(self, x0: np.ndarray) -> np.ndarray:
-        """A cold start: zero force, the state rolled out by the OCP's own dynamics."""
+    def initial_guess(self, x0: np.ndarray, p_user: np.ndarray | None = None) -> np.ndarray:
+        """A cold start: zero force, the state rolled out by the OCP's own dynamics (with
+        user parameters ``p_user``, zero when None, if the dynamics take them)."""
         w = np.zeros(self.n_w)
         F = {mk: FastFunction(f) for mk, f in self.F_stage.items()}
         x = np.asarray(x0, dtype=float).copy()
+        extra = ()
+        if self.dynamics_params:
+            extra = (np.zeros(self.n_user) if p_user is None
+                     else np.asarray(p_user, dtype=float),)
         for k in range(self.N + 1):
             w[self.idx_x[k]] = x
             if k < self.N:
-                x = F[int(self.stage_periods[k])](x, np.zeros(NU)).copy()
+                x = F[int(self.stage_periods[k])](x, np.zeros(NU), *extra).copy()
         return w
 
     def structure(self) -> dict:

@@ -29,7 +29,8 @@ def test_committed_models_load_with_their_provenance(name):
 
 
 def test_prediction_model_is_nominal_plus_h_times_gp_mean():
-    ctrl = G.GPMPC(MODEL, 0.01, gp_model="set-a", relevance_tol=0.0, n_obstacles=0, horizon=3)
+    ctrl = G.GPMPC(MODEL, 0.01, gp_model="set-a", relevance_tol=0.0, n_obstacles=0, horizon=3,
+                   online=False)
     nominal = ca.Function("nom", *(lambda x, u: ([x, u], [nominal_dynamics(MODEL, 0.1)(x, u)]))(
         ca.SX.sym("x", 6), ca.SX.sym("u", 3)))
     rng = np.random.default_rng(0)
@@ -42,7 +43,7 @@ def test_prediction_model_is_nominal_plus_h_times_gp_mean():
 
 
 def test_default_pruned_mean_stays_close_to_the_exact_one():
-    ctrl = G.GPMPC(MODEL, 0.01, gp_model="set-a", n_obstacles=0, horizon=3)
+    ctrl = G.GPMPC(MODEL, 0.01, gp_model="set-a", n_obstacles=0, horizon=3, online=False)
     gp = ctrl.gp
     rng = np.random.default_rng(1)
     Z = np.column_stack([0.3 + 0.03 * rng.normal(size=200), 0.05 * rng.normal(size=(200, 2)),
@@ -70,6 +71,14 @@ def test_bad_parameters_are_named():
         G.GPMPC(MODEL, 0.01, cautious=1)
     with pytest.raises(ValueError, match=r"GPMPCParams.gp_model_sha256 does not match"):
         G.GPMPC(MODEL, 0.01, gp_model_sha256="0" * 64)
+    with pytest.raises(ValueError, match=r"GPMPCParams.online must be True or False"):
+        G.GPMPC(MODEL, 0.01, online="yes")
+    with pytest.raises(ValueError, match=r"GPMPCParams.online_window"):
+        G.GPMPC(MODEL, 0.01, online_window=0)
+    with pytest.raises(ValueError, match=r"GPMPCParams.online_forget_time"):
+        G.GPMPC(MODEL, 0.01, online_forget_time=0.0)
+    with pytest.raises(ValueError, match=r"GPMPCParams.online_prior_std"):
+        G.GPMPC(MODEL, 0.01, online_prior_std=(0.1, -1.0, 0.1))
 
 
 def test_get_params_pins_the_model():
@@ -142,7 +151,7 @@ def test_stage_map_holds_or_repeats_the_residual(hold):
     """A 0.3 s stage: residual held (one RK4 step over the stage + H mu at its start) or the
     learned 0.1 s transition applied three times."""
     ctrl = G.GPMPC(MODEL, 0.01, gp_model="set-a", relevance_tol=0.0, n_obstacles=0,
-                   residual_hold=hold)
+                   residual_hold=hold, online=False)
     assert ctrl.get_params()["residual_hold"] is hold
     F3 = ctrl.ocp.F_stage[3]
     nominal3 = nominal_dynamics(MODEL, 0.1)
@@ -161,3 +170,74 @@ def test_stage_map_holds_or_repeats_the_residual(hold):
             for _ in range(3):
                 want = np.asarray(ctrl.ocp.F(want, u)).ravel()
         np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+# ---------------------------------------------------------------------- online learning
+def _short_table5(duration=3.0):
+    return scenarios.make("sports-boundary-v1", duration=duration)
+
+
+def test_online_weights_enter_the_prediction_model_as_parameters():
+    """F(x, u, p) - F(x, u, 0) = [0, 0, 0, h W phi(z)]: the weights are NLP parameters."""
+    ctrl = G.GPMPC(MODEL, 0.01, n_obstacles=0, horizon=3)
+    assert ctrl.ocp.dynamics_params and ctrl.ocp.n_user == 21
+    rng = np.random.default_rng(3)
+    W = 0.05 * rng.normal(size=(3, 7))
+    for _ in range(3):
+        x = np.r_[rng.normal(size=3), 0.3 + 0.05 * rng.normal(), 0.1 * rng.normal(size=2)]
+        u = rng.uniform(-1, 1, 3)
+        d = np.asarray(ctrl.ocp.F(x, u, W.ravel()) - ctrl.ocp.F(x, u, np.zeros(21))).ravel()
+        phi = ctrl.learner.basis(np.r_[x[3:6], u][None])[0]
+        np.testing.assert_allclose(d, np.r_[0, 0, 0, 0.1 * W @ phi], atol=1e-12)
+
+
+def test_online_learning_reaches_the_solver_without_a_rebuild(monkeypatch):
+    """Builds counted at casadi.nlpsol: none during a run, while the solver gets the learner's
+    changing weights in its parameter vector at every step."""
+    sc = _short_table5()
+    calls = []
+    real = ca.nlpsol
+    monkeypatch.setattr(ca, "nlpsol", lambda *a, **k: calls.append(a[0]) or real(*a, **k))
+    ctrl = controllers.make("gpmpc", MODEL, sc.dt)
+    n_built = len(calls)
+    assert n_built >= 1
+    seen = []
+    solve = ctrl.solver.solve
+
+    def spy(w0, lam_g0, lam_x0, p, lbw, ubw):
+        seen.append((p[ctrl.ocp.p_slices["user"]].copy(), ctrl.learner.parameters()))
+        return solve(w0, lam_g0, lam_x0, p, lbw, ubw)
+
+    monkeypatch.setattr(ctrl.solver, "solve", spy)
+    res = simulate(sc, ctrl, trial=sc.draw(1001, 0))
+    assert res.ok and len(calls) == n_built
+    assert len(seen) == len(res.t_ctrl)
+    for got, want in seen:
+        np.testing.assert_array_equal(got, want)
+    W = np.array([g for g, _ in seen])
+    assert np.all(W[0] == 0.0)  # the prior before any sample
+    assert len({w.tobytes() for w in W}) > len(W) // 2  # updated step after step
+    assert ctrl.learner.n_updates_ == len(res.t_ctrl) - ctrl.params.online_window
+
+
+def test_online_reset_clears_and_runs_repeat_bit_for_bit():
+    sc = _short_table5()
+    ctrl = controllers.make("gpmpc", MODEL, sc.dt)
+    trial = sc.draw(1001, 1)
+    r1 = simulate(sc, ctrl, trial=trial)
+    assert np.any(ctrl.learner.coef_ != 0.0)
+    ctrl.reset(seed=0)
+    assert np.all(ctrl.learner.coef_ == 0.0) and ctrl.learner.n_updates_ == 0
+    np.testing.assert_array_equal(ctrl.learner.info_, ctrl.learner._J0)
+    r2 = simulate(sc, ctrl, trial=trial)
+    np.testing.assert_array_equal(r1.x, r2.x)
+    np.testing.assert_array_equal(r1.tau, r2.tau)
+    # A fresh controller gives the same closed loop too.
+    r3 = simulate(sc, controllers.make("gpmpc", MODEL, sc.dt), trial=trial)
+    np.testing.assert_array_equal(r1.x, r3.x)
+
+
+def test_offline_choice_has_no_user_parameters():
+    ctrl = G.GPMPC(MODEL, 0.01, n_obstacles=0, horizon=3, online=False)
+    assert not ctrl.ocp.dynamics_params and ctrl.ocp.n_user == 0
+    assert not hasattr(ctrl, "learner")
