@@ -193,7 +193,7 @@ class GPMPCParams(MPCParams):
     cautious_max: float = 0.5
     online: bool = True
     online_window: int = 10
-    online_forget_time: float = 60.0
+    online_forget_time: float = 30.0
     online_prior_std: tuple = (0.01, 0.01, 0.03)
     online_gate: float = 5.0
 

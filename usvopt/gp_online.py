@@ -410,7 +410,8 @@ class WindowTargets:
             self._mid.append(mid)
             self._cs.append(0.5 * (self._cs_last + cs))
             self._tau.append(tau)
-            self._acc.append(np.asarray(self._a_nom(mid[None], tau[None]), dtype=float).reshape(3))
+            # A copy: a_nom may return a buffer it reuses (usvopt.fastcall.FastFunction).
+            self._acc.append(np.array(self._a_nom(mid[None], tau[None]), dtype=float).reshape(3))
         self._nu.append(nu)
         self._cs_last = cs
         if len(self._mid) < self.window:

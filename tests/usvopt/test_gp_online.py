@@ -157,3 +157,20 @@ def test_gate_skips_outliers_and_equals_the_batch_on_the_rest():
     np.testing.assert_allclose(gated.coef_, batch.coef_, atol=1e-8)
     ungated = _est(forgetting=0.995).partial_fit(Z, Y)
     assert np.abs(gated.coef_ - W).max() < np.abs(ungated.coef_ - W).max()
+
+
+def test_window_targets_copy_a_reused_output_buffer():
+    """a_nom may return the same array each call (usvopt.fastcall.FastFunction does)."""
+    buf = np.zeros(3)
+
+    def a_nom(v, t):
+        buf[:] = -0.5 * v.ravel() + 0.1 * t.ravel()
+        return buf
+
+    rng = np.random.default_rng(6)
+    nu, tau, psi = rng.normal(size=(12, 3)), rng.normal(size=(11, 3)), rng.normal(size=12)
+    _, y = online_targets(nu, tau, 0.1, lambda v, t: -0.5 * v + 0.1 * t, psi=psi, window=4)
+    wt = WindowTargets(0.1, a_nom, window=4)
+    x = np.column_stack([np.zeros((12, 2)), psi, nu])
+    out = [wt.push(x[0], None)] + [wt.push(x[k + 1], tau[k]) for k in range(11)]
+    np.testing.assert_allclose(np.vstack([o[1] for o in out[4:]]), y, atol=1e-12)
