@@ -23,11 +23,13 @@ Which GP
 
 Online learning (default)
 -------------------------
-With ``online=True`` the residual is mu_0(z) + W phi(z): mu_0 the offline GP's mean above (the
-prior mean, what the online model starts from), W (3 x 7) the weights of an affine model of
-(nu, tau) with a bias, learned during the run by :class:`usvopt.gp_online.OnlineResidual`
-(recursive Bayesian regression with exponential forgetting of the data on a time scale
-``online_forget_time``; its docstring says which anchor it follows and why). Each control
+With ``online=True`` the residual is W phi(z) (:class:`usvopt.gp_online.OnlineResidual`:
+phi = [1, standardised (nu, tau), cos psi, sin psi], an affine model of (nu, tau) plus a slow
+bias fixed in the NED frame), W (3 x 9) learned during the run, starting from the offline GP
+(``online_prior``: by default its mean projected on phi, W_0; or its mean itself added in the
+OCP, at its cost per step), by recursive Bayesian regression
+with exponential forgetting of the data on a time scale ``online_forget_time`` (its
+docstring says which anchor it follows and why). Each control
 step first forms the newest sample from the measurements (:class:`usvopt.gp_online.
 WindowTargets`: the mean residual over the last ``online_window`` periods), updates W (fixed
 cost and memory), and passes W to the NLP as its user parameters: the solver is built once,
@@ -75,7 +77,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from usvopt.validation import check_int, check_range, check_vector
+from usvopt.validation import check_choice, check_int, check_range, check_vector
 from usvopt.fastcall import FastFunction
 from usvopt.interface import Command, Observation
 
@@ -163,6 +165,13 @@ class GPMPCParams(MPCParams):
         prediction by more (any channel; predictive sd from the posterior and the noise) is
         skipped (``inf``: learn from every sample). Telemetry ``gp_online_rejected`` counts
         them since reset.
+    online_prior : {"projected", "offline", "zero"}
+        What the online model starts from. ``"projected"`` (default): the offline GP's mean
+        projected by least squares on the online basis at the GP's active points (the prior
+        weights W_0; the OCP carries the online term only). ``"offline"``: the offline GP's
+        mean itself as the prior mean mu_0, compiled into the OCP beside the online term (the
+        exact offline start, at the offline GP's cost per step: results/gpmpc/README.md).
+        ``"zero"``: the nominal model.
     gp_model_sha256 : str, optional
         sha256 of the model's arrays; when given, the loaded model must match it.
         :meth:`GPMPC.get_params` reports the loaded model's, so a run's parameters (and the
@@ -196,6 +205,7 @@ class GPMPCParams(MPCParams):
     online_forget_time: float = 30.0
     online_prior_std: tuple = (0.01, 0.01, 0.03)
     online_gate: float = 5.0
+    online_prior: str = "projected"
 
     def __post_init__(self):
         super().__post_init__()
@@ -220,6 +230,7 @@ class GPMPCParams(MPCParams):
         check_range(self, "online_forget_time", low=0.0, low_open=True)
         check_vector(self, "online_prior_std", size=3, low=0.0, low_open=True)
         check_range(self, "online_gate", low=0.0, low_open=True)
+        check_choice(self, "online_prior", ("projected", "offline", "zero"))
 
 
 class GPMPC(MPCController):
@@ -269,8 +280,10 @@ class GPMPC(MPCController):
 
         def residual(x, u, *, p):
             W = ca.reshape(p[0:3 * N_BASIS], N_BASIS, 3).T  # coef_ (3, 9), passed row-major
-            return (gp.casadi_mean(feature_expr(x, u, names), relevance_tol=tol)
-                    + ca.mtimes(W, learner.casadi_basis(x, u)))
+            online = ca.mtimes(W, learner.casadi_basis(x, u))
+            if pr.online_prior != "offline":
+                return online
+            return gp.casadi_mean(feature_expr(x, u, names), relevance_tol=tol) + online
 
         return with_residual(self.model, self.period, residual, pr.n_sub, hold=pr.residual_hold)
 
@@ -311,7 +324,30 @@ class GPMPC(MPCController):
         return OnlineResidual(z_mean=mu, z_scale=sc, prior_std=pr.online_prior_std,
                               noise_std=noise, forgetting=float(np.exp(-self.period
                                                                         / pr.online_forget_time)),
-                              prior_mean=prior_mean, gate=pr.online_gate).reset()
+                              prior_mean=prior_mean if pr.online_prior == "offline" else None,
+                              coef_prior=self._projected_prior(mu, sc, prior_mean)
+                              if pr.online_prior == "projected" else None,
+                              gate=pr.online_gate).reset()
+
+    def _projected_prior(self, mu, sc, prior_mean) -> np.ndarray:
+        """W_0 (3, 9): least-squares fit of the offline mean (as the OCP would compile it) on
+        [1, standardised features] at the offline GP's active points of every output (the
+        heading terms 0: the offline GP has no heading)."""
+        from usvopt.gp_online import N_BASIS
+
+        gp = self.gp
+        Zs = np.vstack([np.asarray(e.X_train_, dtype=float) for e in gp.estimators_])
+        Z6 = np.zeros((len(Zs), 6))
+        from usvopt.gp import feature_columns
+        cols = feature_columns(self._features)
+        Z6[:] = mu  # features the GP does not use sit at their centre
+        Z6[:, cols] = Zs * gp.x_scale_ + gp.x_mean_
+        Phi = np.column_stack([np.ones(len(Z6)), (Z6 - mu) / sc])
+        Y = prior_mean(Z6)
+        coef, *_ = np.linalg.lstsq(Phi, Y, rcond=None)
+        W0 = np.zeros((3, N_BASIS))
+        W0[:, :7] = coef.T
+        return W0
 
     def n_user_params(self) -> int:
         """The online weights W (3 x 9), or none offline."""

@@ -18,10 +18,11 @@ offline mean (Rasmussen & Williams 2006, sec. 2.1.2), updated in information for
 exponential forgetting of the data, not of the prior:
 
     J_n = lambda J_{n-1} + (1 - lambda) J_0 + phi_n phi_n^T / s^2,    J_0 = S0^-1,
-    b_n = lambda b_{n-1} + phi_n (y_n - mu_0(z_n)) / s^2,             w_n = J_n^-1 b_n,
+    b_n = lambda b_{n-1} + (1 - lambda) J_0 W_0 + phi_n (y_n - mu_0(z_n)) / s^2,
+    w_n = J_n^-1 b_n,   (J, b)_0 = (J_0, J_0 W_0),
 
 which equals, exactly, the batch posterior on the whole past with weights lambda^(n - i),
-J_n = J_0 + sum_i lambda^(n-i) phi_i phi_i^T / s^2 (the identity the tests check to 1e-8):
+J_n = J_0 + sum_i lambda^(n-i) phi_i phi_i^T / s^2, b_n = J_0 W_0 + sum_i lambda^(n-i) phi_i e_i / s^2 (the identity the tests check to 1e-8):
 so the prior bounds the covariance (no wind-up in a direction the data stop exciting) and the
 update costs O(7^3) per channel and a fixed 3 x 7 x 7 memory, whatever the run length.
 
@@ -148,6 +149,9 @@ class OnlineResidual(RegressorMixin, BaseEstimator):
     prior_mean : callable, optional
         ``prior_mean(Z (n, 8)) -> (n, 3)``, mu_0 (e.g. the offline GP's mean as the OCP
         compiles it); zero when None.
+    coef_prior : array (3, 9), optional
+        Prior mean of the weights W_0 (zero when None): the model starts from
+        mu_0 + W_0 phi (e.g. W_0 the affine projection of an offline model).
     gate : float
         Innovation gate of :meth:`partial_fit` [standard deviations] (a Kalman filter's
         validation gate): a sample whose target differs from the prediction by more than
@@ -174,13 +178,14 @@ class OnlineResidual(RegressorMixin, BaseEstimator):
                  prior_std: Sequence[float] = (1.0, 1.0, 1.0),
                  noise_std: Sequence[float] = (1.0, 1.0, 1.0), forgetting: float = 1.0,
                  prior_mean: Callable[[np.ndarray], np.ndarray] | None = None,
-                 gate: float = np.inf):
+                 coef_prior=None, gate: float = np.inf):
         self.z_mean = z_mean
         self.z_scale = z_scale
         self.prior_std = prior_std
         self.noise_std = noise_std
         self.forgetting = forgetting
         self.prior_mean = prior_mean
+        self.coef_prior = coef_prior
         self.gate = gate
 
     # ------------------------------------------------------------------ validation
@@ -212,6 +217,16 @@ class OnlineResidual(RegressorMixin, BaseEstimator):
         if not self._gate > 0:
             raise ValueError(f"OnlineResidual.gate must be a positive number; got {self.gate!r}")
         self._J0 = np.stack([np.eye(N_BASIS) / s**2 for s in self._s0])
+        if self.coef_prior is None:
+            self._w0 = np.zeros((3, N_BASIS))
+        else:
+            w0 = np.asarray(self.coef_prior, dtype=float)
+            if w0.shape != (3, N_BASIS) or not np.all(np.isfinite(w0)):
+                raise ValueError(f"OnlineResidual.coef_prior must be a finite (3, {N_BASIS}) "
+                                 f"array or None; got shape {w0.shape}")
+            self._w0 = w0.copy()
+        # J_0 W_0, the information vector of the prior (kept by the forgetting).
+        self._b0 = np.einsum("cij,cj->ci", self._J0, self._w0)
         self._w_noise = 1.0 / self._sn**2
 
     @staticmethod
@@ -245,11 +260,11 @@ class OnlineResidual(RegressorMixin, BaseEstimator):
         return np.asarray(self.prior_mean(Z), dtype=float).reshape(len(Z), 3)
 
     def reset(self) -> "OnlineResidual":
-        """Forget every sample: the posterior is the prior (W = 0, J = J_0)."""
+        """Forget every sample: the posterior is the prior (W = W_0, J = J_0)."""
         self._setup()
         self.info_ = self._J0.copy()
-        self._b = np.zeros((3, N_BASIS))
-        self.coef_ = np.zeros((3, N_BASIS))
+        self._b = self._b0.copy()
+        self.coef_ = self._w0.copy()
         self.cov_ = np.linalg.inv(self.info_)
         self.n_updates_ = 0
         self.n_rejected_ = 0
@@ -275,7 +290,7 @@ class OnlineResidual(RegressorMixin, BaseEstimator):
         G = np.einsum("i,ij,ik->jk", wts, Phi, Phi)
         for c in range(3):
             self.info_[c] = self._J0[c] + G * self._w_noise[c]
-            self._b[c] = (wts * E[:, c]) @ Phi * self._w_noise[c]
+            self._b[c] = self._b0[c] + (wts * E[:, c]) @ Phi * self._w_noise[c]
         self.n_updates_ = n
         self._solve()
         return self
@@ -307,7 +322,7 @@ class OnlineResidual(RegressorMixin, BaseEstimator):
             outer = np.outer(phi, phi)
             for c in range(3):
                 self.info_[c] = lam * self.info_[c] + (1.0 - lam) * J0[c] + outer * wn[c]
-                self._b[c] = lam * self._b[c] + phi * (e[c] * wn[c])
+                self._b[c] = lam * self._b[c] + (1.0 - lam) * self._b0[c] + phi * (e[c] * wn[c])
         self.n_updates_ += n_used
         self._solve()
         return self

@@ -257,7 +257,10 @@ class TrackingOCP:
     slack_l1, slack_l2 : float
         Exact (L1) and quadratic penalty weights on the clearance slacks [1/m, 1/m^2].
     dynamics : callable, optional
-        ``f(x, u) -> x_next`` on SX; :func:`nominal_dynamics` when None.
+        ``f(x, u) -> x_next`` on SX; :func:`nominal_dynamics` when None. A hook with a
+        keyword ``p`` is called ``f(x, u, p=p_user)``: its model depends on the user
+        parameters (set before each solve, no rebuild), and ``F``/``F_stage`` take them as a
+        third input.
     n_sub : int
         RK4 sub-steps per stage of the default dynamics.
     n_user_params : int

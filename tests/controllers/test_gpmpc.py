@@ -180,14 +180,14 @@ def _short_table5(duration=3.0):
 def test_online_weights_enter_the_prediction_model_as_parameters():
     """F(x, u, p) - F(x, u, 0) = [0, 0, 0, h W phi(z)]: the weights are NLP parameters."""
     ctrl = G.GPMPC(MODEL, 0.01, n_obstacles=0, horizon=3)
-    assert ctrl.ocp.dynamics_params and ctrl.ocp.n_user == 21
+    assert ctrl.ocp.dynamics_params and ctrl.ocp.n_user == 27
     rng = np.random.default_rng(3)
-    W = 0.05 * rng.normal(size=(3, 7))
+    W = 0.05 * rng.normal(size=(3, 9))
     for _ in range(3):
         x = np.r_[rng.normal(size=3), 0.3 + 0.05 * rng.normal(), 0.1 * rng.normal(size=2)]
         u = rng.uniform(-1, 1, 3)
-        d = np.asarray(ctrl.ocp.F(x, u, W.ravel()) - ctrl.ocp.F(x, u, np.zeros(21))).ravel()
-        phi = ctrl.learner.basis(np.r_[x[3:6], u][None])[0]
+        d = np.asarray(ctrl.ocp.F(x, u, W.ravel()) - ctrl.ocp.F(x, u, np.zeros(27))).ravel()
+        phi = ctrl.learner.basis(np.r_[x[3:6], u, np.cos(x[2]), np.sin(x[2])][None])[0]
         np.testing.assert_allclose(d, np.r_[0, 0, 0, 0.1 * W @ phi], atol=1e-12)
 
 
@@ -215,9 +215,11 @@ def test_online_learning_reaches_the_solver_without_a_rebuild(monkeypatch):
     for got, want in seen:
         np.testing.assert_array_equal(got, want)
     W = np.array([g for g, _ in seen])
-    assert np.all(W[0] == 0.0)  # the prior before any sample
+    np.testing.assert_array_equal(W[0], ctrl.learner._w0.ravel())  # the prior, before any sample
     assert len({w.tobytes() for w in W}) > len(W) // 2  # updated step after step
-    assert ctrl.learner.n_updates_ == len(res.t_ctrl) - ctrl.params.online_window
+    lr = ctrl.learner
+    assert lr.n_updates_ + lr.n_rejected_ == len(res.t_ctrl) - ctrl.params.online_window
+    assert res.telemetry["gp_online_rejected"][-1] == lr.n_rejected_
 
 
 def test_online_reset_clears_and_runs_repeat_bit_for_bit():
@@ -225,9 +227,10 @@ def test_online_reset_clears_and_runs_repeat_bit_for_bit():
     ctrl = controllers.make("gpmpc", MODEL, sc.dt)
     trial = sc.draw(1001, 1)
     r1 = simulate(sc, ctrl, trial=trial)
-    assert np.any(ctrl.learner.coef_ != 0.0)
+    w0 = ctrl.learner._w0.copy()
+    assert np.any(ctrl.learner.coef_ != w0)
     ctrl.reset(seed=0)
-    assert np.all(ctrl.learner.coef_ == 0.0) and ctrl.learner.n_updates_ == 0
+    assert np.all(ctrl.learner.coef_ == w0) and ctrl.learner.n_updates_ == 0
     np.testing.assert_array_equal(ctrl.learner.info_, ctrl.learner._J0)
     r2 = simulate(sc, ctrl, trial=trial)
     np.testing.assert_array_equal(r1.x, r2.x)
@@ -241,3 +244,26 @@ def test_offline_choice_has_no_user_parameters():
     ctrl = G.GPMPC(MODEL, 0.01, n_obstacles=0, horizon=3, online=False)
     assert not ctrl.ocp.dynamics_params and ctrl.ocp.n_user == 0
     assert not hasattr(ctrl, "learner")
+
+
+def test_online_prior_is_the_offline_mean_projected_or_exact():
+    """"projected": W_0 phi is the least-squares affine fit of the offline mean at its active
+    points; "offline": the OCP's residual at W = 0 is the offline mean itself."""
+    proj = G.GPMPC(MODEL, 0.01, gp_model="set-a", n_obstacles=0, horizon=3)
+    exact = G.GPMPC(MODEL, 0.01, gp_model="set-a", n_obstacles=0, horizon=3,
+                    online_prior="offline")
+    rng = np.random.default_rng(4)
+    x = np.r_[rng.normal(size=3), 0.3, 0.02, 0.05]
+    u = np.array([0.5, 0.3, 0.1])
+    z = np.r_[x[3:6], u, np.cos(x[2]), np.sin(x[2])][None]
+    nom = np.asarray(proj.ocp.F(x, u, np.zeros(27))).ravel()[3:6]  # W = 0: the nominal step
+    mu = exact.learner.prior_mean(z)[0]
+    got = np.asarray(proj.ocp.F(x, u, proj.learner.parameters())).ravel()[3:6]
+    np.testing.assert_allclose(got - nom, 0.1 * proj.learner.predict(z)[0], atol=1e-12)
+    off = np.asarray(exact.ocp.F(x, u, np.zeros(27))).ravel()[3:6]
+    np.testing.assert_allclose(off - nom, 0.1 * mu, atol=1e-12)
+    # Where the offline mean varies (set-a), the projection is not zero.
+    assert np.abs(proj.learner._w0).max() > 0 and np.all(proj.learner._w0[:, 7:] == 0)
+    np.testing.assert_allclose(exact.learner.predict(z)[0], mu, atol=1e-14)
+    with pytest.raises(ValueError, match=r"GPMPCParams.online_prior must be one of"):
+        G.GPMPC(MODEL, 0.01, online_prior="nope")

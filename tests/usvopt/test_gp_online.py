@@ -28,12 +28,23 @@ def test_recursive_update_equals_the_batch_posterior(forgetting, with_prior_mean
     Z, W, rng = _data()
     prior = (lambda X: np.column_stack([np.sin(X[:, 0]), X[:, 1] ** 2, 0.1 * X[:, 3]])) \
         if with_prior_mean else None
-    est = _est(forgetting=forgetting, prior_mean=prior)
+    w0 = 0.01 * rng.normal(size=(3, N_BASIS)) if with_prior_mean else None
+    est = _est(forgetting=forgetting, prior_mean=prior, coef_prior=w0)
     Y = est.basis(Z) @ W.T + 0.05 * rng.normal(size=(len(Z), 3))
-    rec = _est(forgetting=forgetting, prior_mean=prior)
+    rec = _est(forgetting=forgetting, prior_mean=prior, coef_prior=w0)
     for i in range(0, len(Z), 7):  # uneven chunks: one sample at a time inside
         rec.partial_fit(Z[i:i + 7], Y[i:i + 7])
-    batch = _est(forgetting=forgetting, prior_mean=prior).fit(Z, Y)
+    batch = _est(forgetting=forgetting, prior_mean=prior, coef_prior=w0).fit(Z, Y)
+    # The batch posterior by its formula: J = J_0 + sum_i l^(n-1-i) phi phi^T / s^2,
+    # b = J_0 W_0 + sum_i l^(n-1-i) phi e / s^2.
+    Phi = est.basis(Z)
+    E = Y - (prior(Z) if prior else 0.0)
+    lw = forgetting ** np.arange(len(Z) - 1, -1, -1)
+    for c in range(3):
+        s0, sn = est.prior_std[c], est.noise_std[c]
+        J = np.eye(N_BASIS) / s0**2 + (Phi * lw[:, None]).T @ Phi / sn**2
+        b = (0 if w0 is None else w0[c] / s0**2) + (lw * E[:, c]) @ Phi / sn**2
+        np.testing.assert_allclose(batch.coef_[c], np.linalg.solve(J, b), atol=1e-10)
     np.testing.assert_allclose(rec.coef_, batch.coef_, rtol=0, atol=1e-8)
     np.testing.assert_allclose(rec.cov_, batch.cov_, rtol=1e-8, atol=1e-12)
     m1, s1 = rec.predict(Z[:20], return_std=True)
