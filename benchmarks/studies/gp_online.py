@@ -17,8 +17,9 @@ is compared, after ``--skip`` seconds, with the true one-step residual r_true an
 oracle's learnable part (:mod:`benchmarks.studies.gp_oracle`): reduction = 1 - MS(r_true -
 prediction) / MS(r_true), the oracle's with r_learn in place of the prediction.
 
-Writes ``summary.md``, ``summary.json``, ``config.json`` and ``online_residual.png`` (trial 0)
-into ``--out`` (default ``results/gpmpc/online``).
+Writes ``summary.md``, ``summary.json`` and ``config.json`` into ``--out`` (default
+``results/gpmpc/online``) and the plot of trial 0 to ``--plot`` (default
+``results/gpmpc/online_residual.png``).
 """
 
 from __future__ import annotations
@@ -113,6 +114,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--gpmpc", type=str, default="{}",
                     help="JSON of gpmpc parameters beyond its defaults (default {})")
     ap.add_argument("--out", type=Path, default=Path("results/gpmpc/online"))
+    ap.add_argument("--plot", type=Path, default=Path("results/gpmpc/online_residual.png"),
+                    help="learned-vs-true residual plot of trial 0")
     return ap
 
 
@@ -164,8 +167,8 @@ def main(argv: list[str] | None = None) -> int:
         parts.append(part)
         reps.append(rep)
         if i == 0:
-            args.out.mkdir(parents=True, exist_ok=True)
-            _plot(args.out / "online_residual.png", part, rep, args.skip,
+            args.plot.parent.mkdir(parents=True, exist_ok=True)
+            _plot(args.plot, part, rep, args.skip,
                   f"{SCENARIO}, TUNE_SEED trial 0: one-step velocity residual, learned in the "
                   f"run vs true (gpmpc online, shaded: +-2 sd)")
     sel = [p["t"] >= args.skip for p in parts]
