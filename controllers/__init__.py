@@ -30,11 +30,17 @@ REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "gpmpc": "controllers.gpmpc:GPMPC",
     "rl": "controllers.rl:RL",
     "rl-apf": "controllers.apf_wrap:RLAPF",
+    "ctpd-cbf": "controllers.cbf_wrap:CTPDCBF",
+    "aptsmc-cbf": "controllers.cbf_wrap:APTSMCCBF",
+    "asmc-cbf": "controllers.cbf_wrap:ASMCCBF",
+    "nftsmc-cbf": "controllers.cbf_wrap:NFTSMCCBF",
+    "fsmc-cbf": "controllers.cbf_wrap:FSMCCBF",
 })
 
 
 #: Table 5 rows in the article's order: registry name -> the article's method name.
-#: ``nmpc-rti`` is our extra row beyond the article's table.
+#: ``nmpc-rti`` and the ``*-cbf`` rows (the trackers behind the CBF safety filter,
+#: :mod:`controllers.cbf_wrap`) are our extra rows beyond the article's table.
 TABLE5_ROWS: MappingProxyType[str, str] = MappingProxyType({
     "asmc-apf": "ASMC",
     "nftsmc-apf": "NFTSMC",
@@ -44,6 +50,10 @@ TABLE5_ROWS: MappingProxyType[str, str] = MappingProxyType({
     "rl-apf": "RL-based",
     "aptsmc-apf": "APTSMC-APF",
     "nmpc-rti": "NMPC-RTI",
+    "asmc-cbf": "ASMC-CBF",
+    "nftsmc-cbf": "NFTSMC-CBF",
+    "fsmc-cbf": "FSMC-CBF",
+    "aptsmc-cbf": "APTSMC-CBF",
 })
 
 

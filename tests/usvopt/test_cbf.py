@@ -1,0 +1,202 @@
+"""The CBF safety filter: the QP, the safe-command identity, passing sides, barrier invariance.
+
+The closed loops run the nominal CyberShip II model (RK4, the plant's tau limits applied) under
+a plain heading-and-speed autopilot that steers straight at its goal; every encounter collides
+without the filter and keeps a non-negative clearance with it.
+"""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from usvopt import encounters
+from usvopt.cbf import QP_INFEASIBLE, QP_OK, CBFFilter, CBFParams, authority, solve_qp
+from usvopt.model import VesselModel
+from usvopt.obstacles import ObstacleSnapshot
+
+MODEL = VesselModel()
+TAU_MAX = MODEL.tau_max
+DT = 0.05
+
+
+# ---------------------------------------------------------------------- the QP
+def _scipy_qp(tau0, G, c, w, lo, hi):
+    cons = [{"type": "ineq", "fun": (lambda t, g=g, ci=ci: np.dot(g, t) - ci)} for g, ci in zip(G, c)]
+    res = minimize(lambda t: np.sum(w * (t - tau0) ** 2), np.clip(tau0, lo, hi), method="SLSQP",
+                   bounds=list(zip(lo, hi)), constraints=cons, options={"ftol": 1e-12, "maxiter": 500})
+    return res
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_qp_matches_scipy(k):
+    rng = np.random.default_rng(k)
+    lo, hi = -TAU_MAX, TAU_MAX
+    w = 1.0 / TAU_MAX**2
+    checked = 0
+    for _ in range(60):
+        tau0 = rng.normal(scale=3.0, size=3)
+        G = rng.normal(size=(k, 3))
+        # Offsets that some box point meets (feasible by construction).
+        t_in = rng.uniform(lo, hi)
+        c = G @ t_in - rng.uniform(0.0, 0.5, size=k)
+        tau, status = solve_qp(tau0, G.tolist(), c.tolist(), w.tolist(), lo.tolist(), hi.tolist(),
+                               max_sweeps=500)
+        if status != QP_OK:
+            continue
+        ref = _scipy_qp(tau0, G, c, w, lo, hi)
+        assert np.all(G @ tau >= c - 1e-7) and np.all(tau >= lo - 1e-12) and np.all(tau <= hi + 1e-12)
+        if ref.success:
+            assert np.sum(w * (np.array(tau) - tau0) ** 2) <= ref.fun + 1e-5
+            checked += 1
+    assert checked >= 30
+
+
+def test_qp_detects_infeasibility():
+    lo, hi = [-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]
+    _, status = solve_qp([0.0, 0.0, 0.0], [[1.0, 0.0, 0.0]], [1.5], [1.0, 1.0, 1.0], lo, hi)
+    assert status == QP_INFEASIBLE
+    tau, status = solve_qp([0.0, 0.0, 0.0], [[1.0, 1.0, 0.0]], [1.5], [1.0, 1.0, 1.0], lo, hi)
+    assert status == QP_OK and tau == pytest.approx([0.75, 0.75, 0.0])
+
+
+def test_authority_is_derived_from_mass_and_limits():
+    a_u, a_v = authority(MODEL, TAU_MAX)
+    assert a_u == pytest.approx(TAU_MAX[0] / MODEL.M_num[0, 0])
+    assert 0.035 < a_v < 0.05 and 0.07 < a_u < 0.085
+    a_u2, _ = authority(MODEL, 2 * TAU_MAX)
+    assert a_u2 == pytest.approx(2 * a_u)
+
+
+# ---------------------------------------------------------------------- the filter, one step
+def _snap(*obs):
+    p = np.array([o[0] for o in obs], dtype=float).reshape(-1, 2)
+    v = np.array([o[1] for o in obs], dtype=float).reshape(-1, 2)
+    r = np.array([o[2] for o in obs], dtype=float)
+    return ObstacleSnapshot(p, v, r)
+
+
+def test_safe_command_is_returned_unchanged():
+    f = CBFFilter(CBFParams(), MODEL)
+    x = np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0])
+    tau = np.array([5.0, -0.3, 0.2])  # beyond the box: the plant saturates it, still safe
+    far = _snap(((30.0, 0.0), (0.0, 0.0), 0.2))
+    out, info = f.filter(tau, x, np.array([0.3, 0.0]), far, TAU_MAX)
+    assert out is tau and info["cbf_active"] == 0.0
+    beside = _snap(((0.0, 3.5), (0.0, 0.0), 0.2))  # detected, abeam, receding-neutral: safe
+    out, info = f.filter(tau, x, np.array([0.3, 0.0]), beside, TAU_MAX)
+    assert out is tau and info["cbf_n_barriers"] == 1.0 and info["cbf_active"] == 0.0
+
+
+def test_unsafe_command_is_braked_within_the_box():
+    f = CBFFilter(CBFParams(side_offset=0.0), MODEL)
+    x = np.array([0.0, 0.0, 0.0, 0.4, 0.0, 0.0])
+    ahead = _snap(((2.2, 0.0), (0.0, 0.0), 0.2))
+    out, info = f.filter(np.array([2.0, 0.0, 0.0]), x, np.array([0.4, 0.0]), ahead, TAU_MAX)
+    assert info["cbf_active"] == 1.0
+    assert np.all(np.abs(out) <= TAU_MAX + 1e-12)
+    assert out[0] < 0.0  # it brakes
+
+
+# ---------------------------------------------------------------------- passing sides
+def test_passing_side_colreg_tie_breaks():
+    # USV at the origin heading north (x) at 0.3 m/s; obstacles on collision courses.
+    kw = dict(tie_band=1.5)
+    head_on = encounters.passing_side(-8.0, 0.0, 0.3, 0.0, -0.2, 0.0, **kw)
+    assert head_on.code == encounters.HEAD_ON and (head_on.ex, head_on.ey) == pytest.approx((0, -1))
+    # From starboard (east, +y), heading west: meets the USV at (8, 0) after 26.7 s.
+    t = 8.0 / 0.3
+    stb = encounters.passing_side(-8.0, -0.2 * t, 0.3, 0.0, 0.0, -0.2, **kw)
+    assert stb.code == encounters.PASS_ASTERN and (stb.ex, stb.ey) == pytest.approx((0, -1))
+    port = encounters.passing_side(-8.0, 0.2 * t, 0.3, 0.0, 0.0, 0.2, **kw)
+    assert port.code == encounters.STAND_ON and (port.ex, port.ey) == (0.0, 0.0)
+    over = encounters.passing_side(-4.0, 0.0, 0.3, 0.0, 0.1, 0.0, **kw)
+    assert over.code == encounters.OVERTAKING
+    static = encounters.passing_side(-5.0, 0.0, 0.3, 0.0, 0.0, 0.0, **kw)
+    assert static.code == encounters.STATIC and (static.ex, static.ey) == pytest.approx((0, -1))
+    # A static obstacle just left of the path: keep the near side (pass it on its right).
+    near = encounters.passing_side(-5.0, 0.3, 0.3, 0.0, 0.0, 0.0, **kw)
+    assert near.code == encounters.KEEP_SIDE and near.ey == pytest.approx(-1.0)
+
+
+def test_passing_side_crossing_geometry_decides_ahead_or_astern():
+    kw = dict(tie_band=1.0)
+    # Boat from starboard that reaches the USV's track long after the USV: cross ahead.
+    late = encounters.passing_side(-3.0, -6.0, 0.3, 0.0, 0.0, -0.2, **kw)
+    assert late.code == encounters.CROSS_AHEAD
+    early = encounters.passing_side(-6.0, -1.0, 0.3, 0.0, 0.0, -0.2, **kw)
+    assert early.code == encounters.PASS_ASTERN
+
+
+# ---------------------------------------------------------------------- closed loops
+class Loop:
+    """Nominal plant (RK4, tau clipped to the limits) under a go-to-goal autopilot."""
+
+    def __init__(self, goal, speed=0.3):
+        self.step_fn = MODEL.rk4_step(DT)
+        self.goal = np.asarray(goal, dtype=float)
+        self.speed = speed
+
+    def autopilot(self, x):
+        dx, dy = self.goal - x[:2]
+        psi_d = math.atan2(dy, dx)
+        e = math.atan2(math.sin(psi_d - x[2]), math.cos(psi_d - x[2]))
+        return np.array([40.0 * (self.speed - x[3]) + 1.0, -20.0 * x[4], 6.0 * e - 8.0 * x[5]])
+
+    def run(self, x0, obstacles, filt=None, T=60.0):
+        """obstacles: list of (p0, v, r). Returns the smallest clearance and the sides seen."""
+        x = np.asarray(x0, dtype=float)
+        worst, sides = math.inf, []
+        for k in range(int(T / DT)):
+            t = k * DT
+            snap = _snap(*[(np.add(p0, np.multiply(v, t)), v, r) for p0, v, r in obstacles])
+            cl = np.hypot(*(x[:2] - snap.p).T) - snap.radius - 0.65
+            worst = min(worst, float(cl.min()))
+            tau = self.autopilot(x)
+            if filt is not None:
+                c, s = math.cos(x[2]), math.sin(x[2])
+                v_int = self.speed * (self.goal - x[:2]) / max(np.linalg.norm(self.goal - x[:2]), 1e-9)
+                tau, _ = filt.filter(tau, x, v_int, snap, TAU_MAX)
+                sides.append(dict(filt.sides()))
+            tau = np.clip(tau, -TAU_MAX, TAU_MAX)
+            x = np.asarray(self.step_fn(x, tau, np.zeros(3), np.zeros(2))).ravel()
+        return worst, sides
+
+
+ENCOUNTERS = {
+    # USV from the origin north (x) at 0.3 m/s to (20, 0).
+    "head-on": [((16.0, 0.0), (-0.2, 0.0), 0.5)],
+    "crossing-from-starboard": [((9.0, 6.0), (0.0, -0.2), 0.5)],
+    "crossing-from-port": [((9.0, -6.0), (0.0, 0.2), 0.5)],
+    "overtaking": [((4.0, 0.0), (0.1, 0.0), 0.5)],
+    "static-marker": [((8.0, 0.05), (0.0, 0.0), 0.1)],
+    "two-at-once": [((8.0, 0.3), (0.0, 0.0), 0.15), ((12.0, -6.0), (0.0, 0.25), 0.5)],
+}
+
+
+@pytest.mark.parametrize("name", sorted(ENCOUNTERS))
+def test_barrier_keeps_clearance_where_the_autopilot_collides(name):
+    loop = Loop(goal=(20.0, 0.0))
+    x0 = [0.0, 0.0, 0.0, 0.3, 0.0, 0.0]
+    obs = ENCOUNTERS[name]
+    bare, _ = loop.run(x0, obs, None)
+    assert bare < 0.0, f"{name}: the encounter must collide without the filter"
+    prm = CBFParams(margin=0.5)
+    safe, sides = loop.run(x0, obs, CBFFilter(prm, MODEL))
+    assert safe >= 0.0, f"{name}: clearance {safe:.3f} m with the filter"
+    # The passing side of every encounter is held: never flips while it lasts.
+    seen = {}
+    for s in sides:
+        for i, (ex, ey, b, code) in s.items():
+            seen.setdefault(i, set()).add((round(ex, 12), round(ey, 12), round(b, 12), code))
+    assert all(len(v) == 1 for v in seen.values()), seen
+
+
+def test_bad_parameters():
+    with pytest.raises(ValueError, match="brake_fraction"):
+        CBFParams(brake_fraction=1.5)
+    with pytest.raises(ValueError, match="barrier"):
+        CBFParams(barrier="ellipse")
+    with pytest.raises(ValueError, match="CBFFilter.params"):
+        CBFFilter({"margin": 0.5})

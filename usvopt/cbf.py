@@ -1,0 +1,517 @@
+"""Control-barrier-function (CBF) safety filter on the commanded force (beyond the article).
+
+The filter sits between any tracking controller and the plant: it returns the force closest
+to the tracker's (weighted least squares) that keeps every barrier below invariant, within
+the actuator box, and it returns the tracker's command itself, unchanged, whenever that one
+is already safe.
+
+Why the force and not the reference acceleration
+------------------------------------------------
+The limits that make avoidance hard on CyberShip II are force limits (|X| <= 2 N, |Y| <=
+1.5 N): a filter on tau sees them exactly (the box of the QP) and its barrier condition is
+affine in tau with the nominal model's M^-1, so the guarantee does not depend on how well a
+particular tracker follows a modified reference (sliding-mode laws with boundary layers and
+adaptive gains do not follow it within the braking margins). A filter on the reference
+acceleration would leave the tracker's error as an unmodelled term of the barrier.
+
+Barrier (braking-distance CBF, one per threat)
+----------------------------------------------
+For an obstacle disc centred at p_o (velocity v_o, held constant), extended for its passing
+side (below) to the disc of radius D centred at c = p_o + b e, with D = r_o + r_usv + margin
++ b, the USV at p with NED velocity p_dot, let rel = p - c, d = |rel|, n = rel / d,
+v_rel = p_dot - v_o, sigma = n . v_rel (range rate), s = max(0, -sigma) (closing speed)::
+
+    h = d - D - s^2 / (2 a_b)
+
+the clearance left after braking the closing speed at a_b [m/s^2]. With p_ddot = R(psi)
+(B tau + f(nu) + r [-v, u]), B = [M^-1]_(1:2, :), f the nominal model's drift (the first two
+rows of -M^-1 (C(nu) nu + D(nu) nu), Fossen eq. 6.3), the condition h_dot >= -alpha h is,
+wherever s > 0, the affine constraint on tau::
+
+    n . p_ddot >= a_req = (a_b / s) (-alpha h - sigma) - (|v_rel|^2 - sigma^2) / d
+
+(the last term: the range acceleration that the tangential motion brings for free). At h = 0
+it asks for a_req = a_b - (tangential term), which the thrusters can give whenever a_b is
+below their authority along n: a_b = ``brake_fraction`` (|n_u| a_u + |n_v| a_v), with n_u,
+n_v the components of n on the body axes and a_u, a_v the surge and sway authorities
+[M^-1]_ii tau_max_i (:func:`authority`, from the model's M and the plant's tau_max;
+CyberShip II, Set B: about 0.078 m/s^2 in surge, 0.044 m/s^2 in sway), the rest of the
+authority left for the drift and the unmeasured disturbance. a_b is evaluated at the
+current heading; its variation with the heading is slow next to the braking and is
+neglected in h_dot. Where s = 0 (receding) h's derivative does not depend on tau; the
+closing speed is floored at ``s_floor`` in the constraint so it stays a (never binding away
+from contact) constraint on tau. A state inside every such set (h >= 0 for all barriers)
+stays inside while the QP is feasible: clearance >= margin.
+
+Passing side fixed per encounter
+--------------------------------
+When an obstacle first enters the detection range its side is decided by
+:func:`usvopt.encounters.passing_side` (CPA geometry, COLREG rules 13-17 as the tie-break)
+and its disc is extended by b <= ``side_offset`` towards the side not to be used, b chosen at
+that instant so that the USV starts outside the extended disc. The decision (e, b) is held
+until the obstacle leaves the range by ``release`` (hysteresis), so the side never flips
+within an encounter. The extended disc contains the real one: the barrier is still a
+guarantee on the real clearance; only the direction of the least correction changes (a
+crossing vessel is passed astern instead of being outrun ahead of its bow).
+
+Solution (tiny QP, closed form per constraint)
+----------------------------------------------
+min (tau - tau0)^T W (tau - tau0) s.t. g_k . tau >= c_k (k <= ``max_barriers``),
+tau_min <= tau <= tau_max, W = diag(1 / tau_max^2) (each channel relative to its authority).
+For a fixed multiplier vector lambda the box-constrained minimiser is the clip
+tau(lambda) = clip(tau0 + W^-1 G^T lambda); each constraint's multiplier is found exactly on
+the piecewise-linear, non-decreasing map lambda_k -> g_k . tau(lambda) (sorted breakpoints),
+and the constraints are cycled (Hildreth's dual coordinate ascent) to convergence: for one
+constraint, the common case, this is the exact solution in one pass. If a constraint cannot
+be met inside the box, or the cycle does not converge, the filter falls back to the command
+that brakes hardest against the most critical barrier (bang-bang along its gradient), and
+reports ``cbf_fallback`` = 1.
+
+Deadlock
+--------
+A CBF-QP has equilibria on the barrier where the tracker's force points at the obstacle's
+centre (Reis, Aguiar & Tabuada 2021): here the reference path runs through the extended disc,
+so the tracker's lateral correction cancels the slide around it and the USV stalls. While
+the tracker's command violates a barrier (only then: a safe command is never changed) the
+QP's target gets at least ``circulation`` of tangential acceleration around the most
+critical barrier, towards its passing side, before the projection; the constraints are
+unchanged, so the guarantee is too.
+
+References
+----------
+Reis, Aguiar & Tabuada (2021), Control barrier function-based quadratic programs introduce
+undesirable asymptotically stable equilibria, IEEE Control Systems Letters 5(2).
+Ames, Xu, Grizzle & Tabuada (2017), Control barrier function based quadratic programs for
+safety critical systems, IEEE TAC 62(8). Fossen (2021), Handbook of Marine Craft
+Hydrodynamics and Motion Control, 2nd ed., eq. 6.3 (the model). Hildreth (1957), A quadratic
+programming procedure, Naval Research Logistics Quarterly 4 (dual coordinate ascent).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+import casadi as ca
+import numpy as np
+
+from ._validation import check_choice, check_int, check_range
+from .encounters import ENCOUNTER_NAMES, passing_side, path_miss
+from .fastcall import FastFunction
+from .model import VesselModel
+from .obstacles import ObstacleSnapshot
+
+__all__ = ["CBFParams", "CBFFilter", "authority", "solve_qp", "QP_OK", "QP_INFEASIBLE"]
+
+#: Results of :func:`solve_qp`.
+QP_OK, QP_INFEASIBLE = 0, 1
+
+
+@dataclass(frozen=True, kw_only=True)
+class CBFParams:
+    """Parameters of the CBF safety filter.
+
+    Attributes
+    ----------
+    barrier : {"cone", "braking"}
+        The barrier of each threat (module docstring): the collision cone (the relative
+        velocity points outside the cone the extended disc subtends), or the braking
+        distance (the clearance left after braking the closing speed at a_b).
+    margin : float
+        Clearance the barriers keep (centre distance minus both radii) [m]; at least the
+        scenario's d_safe, plus a buffer for what the filter does not model (waves, current,
+        sensor noise).
+    usv_radius : float
+        Radius of the disc bounding the USV [m].
+    alpha : float
+        Class-K gain of h_dot >= -alpha h [1/s].
+    brake_fraction : float
+        Fraction of the smallest axis authority the barrier counts on for braking, in (0, 1).
+    detect : float
+        Clearance within which an obstacle gets a barrier [m].
+    release : float
+        Hysteresis of the detection [m]: an encounter ends when the clearance exceeds
+        detect + release, and only then may its passing side be decided again.
+    max_barriers : int
+        Barriers in the QP: the most critical (smallest h) of the detected obstacles.
+    side_offset : float
+        Largest extension b of an obstacle's disc towards the side not to be passed [m];
+        0 disables the passing side (a plain braking barrier).
+    tie_band : float
+        Predicted miss distance (centre to centre) below which COLREG decides the side [m].
+    s_floor : float
+        Closing-speed floor of the constraint where the obstacle recedes [m/s] (braking) and
+        relative-speed floor (cone).
+    q_floor : float
+        Floor of the cone's tangent length sqrt(d^2 - D^2), relative to D (inside the disc).
+    v_dynamic : float
+        Speed from which an obstacle counts as moving [m/s].
+    circulation : float
+        Tangential acceleration [m/s^2] the QP's target asks for around the most critical
+        barrier while the tracker's command violates it (0 disables it); see the module
+        docstring, "Deadlock".
+    yaw_weight : float
+        Relative weight of changing the yaw moment in the QP (W_33 = yaw_weight /
+        tau_max_3^2); large keeps the tracker's heading control.
+    max_sweeps : int
+        Sweeps of the dual coordinate ascent before the fallback.
+    max_obstacles : int
+        Obstacle slots with a passing-side memory.
+    """
+
+    barrier: str = "cone"
+    margin: float = 0.6
+    usv_radius: float = 0.65
+    alpha: float = 0.4
+    brake_fraction: float = 0.6
+    detect: float = 6.0
+    release: float = 1.0
+    max_barriers: int = 3
+    side_offset: float = 0.8
+    tie_band: float = 1.5
+    s_floor: float = 0.01
+    q_floor: float = 0.05
+    circulation: float = 0.03
+    v_dynamic: float = 0.02
+    yaw_weight: float = 10.0
+    max_sweeps: int = 30
+    max_obstacles: int = 16
+
+    def __post_init__(self):
+        pos = dict(low=0.0, low_open=True)
+        check_range(self, "margin", low=0.0)
+        check_range(self, "usv_radius", low=0.0)
+        check_range(self, "alpha", **pos, high=10.0)
+        check_range(self, "brake_fraction", low=0.0, high=1.0, low_open=True, high_open=True)
+        check_range(self, "detect", **pos)
+        check_range(self, "release", low=0.0)
+        check_int(self, "max_barriers", low=1, high=8)
+        check_range(self, "side_offset", low=0.0)
+        check_range(self, "tie_band", low=0.0)
+        check_choice(self, "barrier", ("cone", "braking"))
+        check_range(self, "s_floor", **pos)
+        check_range(self, "q_floor", **pos, high=1.0)
+        check_range(self, "circulation", low=0.0)
+        check_range(self, "v_dynamic", low=0.0)
+        check_range(self, "yaw_weight", **pos)
+        check_int(self, "max_sweeps", low=1, high=1000)
+        check_int(self, "max_obstacles", low=1, high=256)
+
+
+def authority(model: VesselModel, tau_max: np.ndarray) -> tuple[float, float]:
+    """Surge and sway acceleration authority [m/s^2]: [M^-1]_ii tau_max_i, i = surge, sway.
+
+    The acceleration each axis's own thrust gives at rest, through the inverse of the
+    model's inertia matrix (added mass included); the yaw moment is left to the tracker's
+    heading control, so its coupling into sway is not counted.
+    """
+    Minv = model.Minv_num
+    tm = np.asarray(tau_max, dtype=float)
+    return float(abs(Minv[0, 0]) * tm[0]), float(abs(Minv[1, 1]) * tm[1])
+
+
+def _solve_one(base, g, c, winv, lo, hi):
+    """Smallest lambda >= 0 with g . clip(base + lambda winv g, lo, hi) >= c, or None.
+
+    The map is non-decreasing and piecewise linear in lambda; walk its breakpoints in order.
+    """
+    def value(lam):
+        return sum(g[j] * min(max(base[j] + lam * winv[j] * g[j], lo[j]), hi[j]) for j in range(3))
+
+    v0 = value(0.0)
+    if v0 >= c:
+        return 0.0
+    bps = []
+    for j in range(3):
+        sj = winv[j] * g[j]
+        if sj > 0.0:
+            bps += [(lo[j] - base[j]) / sj, (hi[j] - base[j]) / sj]
+        elif sj < 0.0:
+            bps += [(hi[j] - base[j]) / sj, (lo[j] - base[j]) / sj]
+    bps = sorted(b for b in bps if b > 0.0)
+    lam0, val0 = 0.0, v0
+    for b in bps:
+        vb = value(b)
+        if vb >= c:
+            # Linear on [lam0, b]: interpolate (exact).
+            return lam0 + (c - val0) * (b - lam0) / (vb - val0) if vb > val0 else b
+        lam0, val0 = b, vb
+    return None  # even the box corner along g cannot meet c
+
+
+def solve_qp(tau0, G, c, w, lo, hi, max_sweeps: int = 30, tol: float = 1e-9):
+    """min sum_j w_j (tau_j - tau0_j)^2 s.t. G tau >= c, lo <= tau <= hi (3 variables).
+
+    Hildreth's dual coordinate ascent with each coordinate solved exactly (module docstring).
+
+    Parameters
+    ----------
+    tau0 : sequence of 3 float
+        Unconstrained target (need not lie in the box).
+    G : sequence of k rows of 3 float
+    c : sequence of k float
+    w : sequence of 3 float
+        Positive weights.
+    lo, hi : sequence of 3 float
+        The box.
+    max_sweeps : int
+    tol : float
+        Constraint tolerance of the convergence test.
+
+    Returns
+    -------
+    tau : list of 3 float
+    status : int
+        :data:`QP_OK` or :data:`QP_INFEASIBLE` (then ``tau`` is the last iterate).
+    """
+    k = len(c)
+    winv = [1.0 / w[j] for j in range(3)]
+    lam = [0.0] * k
+    shift = [0.0, 0.0, 0.0]  # W^-1 G^T lambda
+    for _ in range(max_sweeps):
+        for i in range(k):
+            gi = G[i]
+            base = [tau0[j] + shift[j] - lam[i] * winv[j] * gi[j] for j in range(3)]
+            li = _solve_one(base, gi, c[i], winv, lo, hi)
+            if li is None:
+                tau = [min(max(tau0[j] + shift[j], lo[j]), hi[j]) for j in range(3)]
+                return tau, QP_INFEASIBLE
+            for j in range(3):
+                shift[j] = base[j] - tau0[j] + li * winv[j] * gi[j]
+            lam[i] = li
+        tau = [min(max(tau0[j] + shift[j], lo[j]), hi[j]) for j in range(3)]
+        # KKT: primal feasible, and every constraint with a multiplier is active.
+        slack = [sum(G[i][j] * tau[j] for j in range(3)) - c[i] for i in range(k)]
+        if all(sl >= -tol and (lam[i] == 0.0 or sl <= 1e3 * tol) for i, sl in enumerate(slack)):
+            return tau, QP_OK
+    return tau, QP_INFEASIBLE
+
+
+class CBFFilter:
+    """The safety filter: barriers, passing sides, QP, fallback (module docstring).
+
+    Parameters
+    ----------
+    params : CBFParams
+    model : VesselModel
+        Nominal model (M^-1 and the drift of the barrier condition).
+    """
+
+    def __init__(self, params: CBFParams | None = None, model: VesselModel | None = None):
+        self.params = prm = params if params is not None else CBFParams()
+        if not isinstance(prm, CBFParams):
+            raise ValueError(f"CBFFilter.params must be a CBFParams; got {type(prm).__name__}")
+        self.model = model if model is not None else VesselModel()
+        nu = ca.SX.sym("nu", 3)
+        acc = self.model.nu_dot_expr(nu, ca.SX.zeros(3), ca.SX.zeros(3))
+        # Body-frame translational drift plus the rotation term r [-v, u] (p_ddot = R (...)).
+        drift = ca.vertcat(acc[0] - nu[2] * nu[1], acc[1] + nu[2] * nu[0])
+        self._drift = FastFunction(ca.Function("cbf_drift", [nu], [drift], ["nu"], ["f"]))
+        self._B = [[float(v) for v in row] for row in self.model.Minv_num[:2, :]]
+        self._M = (float(self.model.M_num[0, 0]), float(self.model.M_num[1, 1]))
+        self._tau_max = None
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every encounter (passing sides) and the last telemetry."""
+        N = self.params.max_obstacles
+        self._engaged = np.zeros(N, dtype=bool)
+        self._side = np.zeros((N, 2))
+        self._offset = np.zeros(N)
+        self._code = np.zeros(N)
+
+    def get_params(self) -> dict:
+        """The parameters as a JSON-able dict."""
+        return asdict(self.params)
+
+    def _limits(self, tau_max: np.ndarray) -> None:
+        tm = np.asarray(tau_max, dtype=float)
+        if not np.all(np.isfinite(tm)):
+            tm = np.where(np.isfinite(tm), tm, self.model.tau_max)
+        self._tau_max = tm
+        self._lo = [-float(v) for v in tm]
+        self._hi = [float(v) for v in tm]
+        self._w = [1.0 / float(tm[0]) ** 2, 1.0 / float(tm[1]) ** 2,
+                   self.params.yaw_weight / float(tm[2]) ** 2]
+        a_u, a_v = authority(self.model, tm)
+        self._a_u, self._a_v, self._frac = a_u, a_v, self.params.brake_fraction
+        self.a_brake = self.params.brake_fraction * min(a_u, a_v)
+        self._tm_key = tuple(np.asarray(tau_max, dtype=float))
+
+    def sides(self) -> dict[int, tuple[float, float, float, str]]:
+        """Current encounters: slot -> (e_x, e_y, b [m], encounter name)."""
+        return {int(i): (float(self._side[i, 0]), float(self._side[i, 1]), float(self._offset[i]),
+                         ENCOUNTER_NAMES[int(self._code[i])])
+                for i in np.nonzero(self._engaged)[0]}
+
+    def filter(self, tau: np.ndarray, x: np.ndarray, v_intent: np.ndarray,
+               obstacles: ObstacleSnapshot, tau_max: np.ndarray,
+               path: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
+               ) -> tuple[np.ndarray, dict]:
+        """The safe force closest to ``tau``, and telemetry.
+
+        Parameters
+        ----------
+        tau : ndarray (3,)
+            The tracker's command [N, N, N m].
+        x : ndarray (6,)
+            Measured state [x, y, psi, u, v, r].
+        v_intent : ndarray (2,)
+            The USV's intended NED velocity [m/s] (the nominal reference velocity), for the
+            passing-side decisions.
+        obstacles : ObstacleSnapshot
+        tau_max : ndarray (3,)
+            The plant's limits (inf: the model's are used).
+        path : callable, optional
+            ``path() -> (tau_s (k,), p (k, 2))``: the USV's intended positions at look-ahead
+            times from 0 [s, m] (its reference path), called only when an encounter starts;
+            its closest approach to the obstacle gives the miss vector of the side decision
+            (:func:`usvopt.encounters.path_miss`). None: the straight line along v_intent.
+
+        Returns
+        -------
+        tau_safe : ndarray (3,)
+            ``tau`` itself when it is safe, else the QP's (or the fallback's) force.
+        info : dict
+            ``cbf_active`` (1 when the command was changed), ``cbf_fallback`` (1 when the QP
+            was infeasible and the braking fallback was applied), ``cbf_n_barriers``,
+            ``cbf_h_min`` [m] (smallest barrier value, inf with none), ``cbf_dtau`` [N]
+            (|tau_safe - sat(tau)|), ``cbf_side`` (encounter code of the most critical
+            barrier, -1 with none).
+        """
+        prm = self.params
+        if self._tau_max is None or tuple(np.asarray(tau_max, dtype=float)) != self._tm_key:
+            self._limits(tau_max)
+        n = len(obstacles)
+        info = {"cbf_active": 0.0, "cbf_fallback": 0.0, "cbf_n_barriers": 0.0,
+                "cbf_h_min": math.inf, "cbf_dtau": 0.0, "cbf_side": -1.0}
+        if n == 0:
+            return tau, info
+        if n > prm.max_obstacles:
+            raise ValueError(f"CBFFilter: {n} obstacles exceed CBFParams.max_obstacles = "
+                             f"{prm.max_obstacles}; raise it")
+        px, py = float(x[0]), float(x[1])
+        rel = np.array([px, py]) - obstacles.p
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        clear = dist - obstacles.radius - prm.usv_radius
+        near = clear <= prm.detect
+        # Encounters end beyond detect + release (hysteresis of the side decision).
+        self._engaged[:n] &= clear <= prm.detect + prm.release
+        idx = np.nonzero(near)[0]
+        if len(idx) == 0:
+            return tau, info
+        c, s = math.cos(x[2]), math.sin(x[2])
+        u, v, r = float(x[3]), float(x[4]), float(x[5])
+        vx, vy = c * u - s * v, s * u + c * v
+        f = self._drift(np.array([u, v, r]))
+        fu, fv = float(f[0]), float(f[1])
+        ab = self.a_brake
+        B = self._B
+        rows = []
+        pred = None
+        for i in idx:
+            i = int(i)
+            ox, oy = float(obstacles.p[i, 0]), float(obstacles.p[i, 1])
+            vox, voy = float(obstacles.v[i, 0]), float(obstacles.v[i, 1])
+            D0 = float(obstacles.radius[i]) + prm.usv_radius + prm.margin
+            if not self._engaged[i]:
+                miss = None
+                if path is not None:
+                    if pred is None:
+                        pred = path()
+                    miss, _ = path_miss(pred[1], obstacles.p[i], obstacles.v[i], pred[0])
+                self._engage(i, px - ox, py - oy, float(v_intent[0]), float(v_intent[1]),
+                             vox, voy, D0, miss)
+            b = float(self._offset[i])
+            cx, cy = ox + b * self._side[i, 0], oy + b * self._side[i, 1]
+            rx, ry = px - cx, py - cy
+            d = math.hypot(rx, ry)
+            if d < 1e-9:
+                continue
+            nx, ny = rx / d, ry / d
+            wx, wy = vx - vox, vy - voy
+            sig = nx * wx + ny * wy
+            Dv = D0 + b
+            if prm.barrier == "braking":
+                # n . p_ddot = m . (B tau + f), m = R^T n (n in the body frame).
+                mx, my = c * nx + s * ny, -s * nx + c * ny
+                # Braking authority along n at this heading (surge and sway shares).
+                ab = self._frac * (abs(mx) * self._a_u + abs(my) * self._a_v)
+                sc = max(-sig, 0.0)
+                h = d - Dv - sc * sc / (2.0 * ab)
+                sf = max(sc, prm.s_floor)
+                tang = (wx * wx + wy * wy - sig * sig) / d
+                a_req = (ab / sf) * (-prm.alpha * h - sig) - tang
+            else:
+                # Collision cone: h = (rel . v_rel + |v_rel| q) / d, q = sqrt(d^2 - Dv^2):
+                # >= 0 iff the relative velocity points outside the cone the disc subtends.
+                w = max(math.hypot(wx, wy), prm.s_floor)
+                q = math.sqrt(max(d * d - Dv * Dv, (prm.q_floor * Dv) ** 2))
+                h = sig + w * q / d
+                # h_dot = (n + (q / (w d)) v_rel) . a + (w^2 + w d sig / q - h d sig) / d ... (d h d)
+                gx, gy = nx + q / (w * d) * wx, ny + q / (w * d) * wy
+                hd0 = (w * w + w * d * sig / q) / d - h * sig / d
+                a_req = -prm.alpha * h - hd0
+                mx, my = c * gx + s * gy, -s * gx + c * gy
+            g = [mx * B[0][j] + my * B[1][j] for j in range(3)]
+            # Body-frame tangent towards the passing side (away from the extension e; for a
+            # stand-on encounter, the side the relative motion already turns to).
+            tx, ty = -ny, nx
+            ex, ey = self._side[i, 0], self._side[i, 1]
+            pref = -(tx * ex + ty * ey) if (ex or ey) else (tx * wx + ty * wy)
+            if pref < 0.0:
+                tx, ty = -tx, -ty
+            rows.append((h, g, a_req - (mx * fu + my * fv), i, c * tx + s * ty, -s * tx + c * ty))
+        if not rows:
+            return tau, info
+        rows.sort(key=lambda t: t[0])
+        rows = rows[:prm.max_barriers]
+        info["cbf_n_barriers"] = float(len(rows))
+        info["cbf_h_min"] = rows[0][0]
+        info["cbf_side"] = float(self._code[rows[0][3]])
+        lo, hi = self._lo, self._hi
+        t0 = [float(tau[0]), float(tau[1]), float(tau[2])]
+        sat = [min(max(t0[j], lo[j]), hi[j]) for j in range(3)]
+        if all(sum(g[j] * sat[j] for j in range(3)) >= cc for _, g, cc, *_ in rows):
+            return tau, info
+        G = [rw[1] for rw in rows]
+        cs = [rw[2] for rw in rows]
+        target = sat
+        if prm.circulation > 0.0:
+            # Deadlock: raise the tangential acceleration of the target around the most
+            # critical barrier to at least `circulation`, towards its passing side.
+            tbx, tby = rows[0][4], rows[0][5]
+            Bm = self._B
+            a_t = sum((tbx * Bm[0][j] + tby * Bm[1][j]) * sat[j] for j in range(3))
+            if a_t < prm.circulation:
+                da = prm.circulation - a_t
+                M = self._M
+                target = [min(max(sat[0] + M[0] * tbx * da, lo[0]), hi[0]),
+                          min(max(sat[1] + M[1] * tby * da, lo[1]), hi[1]), sat[2]]
+        out, status = solve_qp(target, G, cs, self._w, lo, hi, prm.max_sweeps)
+        if status != QP_OK:
+            # Brake hardest against the most critical barrier (bang-bang along its gradient).
+            g = G[0]
+            out = [hi[j] if g[j] > 1e-12 else (lo[j] if g[j] < -1e-12 else sat[j]) for j in range(3)]
+            info["cbf_fallback"] = 1.0
+        info["cbf_active"] = 1.0
+        info["cbf_dtau"] = math.sqrt(sum((out[j] - sat[j]) ** 2 for j in range(3)))
+        return np.array(out), info
+
+    def _engage(self, i, px, py, vx, vy, vox, voy, D0, miss) -> None:
+        """Decide obstacle i's passing side and the extension b of its disc (held)."""
+        prm = self.params
+        side = passing_side(px, py, vx, vy, vox, voy, tie_band=prm.tie_band,
+                            v_dynamic=prm.v_dynamic, miss=miss)
+        b = 0.0
+        if prm.side_offset > 0.0 and (side.ex or side.ey):
+            # Largest b with the USV outside the extended disc: |p - b e| >= D0 + b, i.e.
+            # b <= (|p|^2 - D0^2) / (2 (p . e + D0)); half of it keeps h > 0 at the start.
+            den = 2.0 * (px * side.ex + py * side.ey + D0)
+            lim = (px * px + py * py - D0 * D0) / den if den > 0.0 else prm.side_offset
+            b = min(prm.side_offset, max(0.5 * lim, 0.0))
+        self._engaged[i] = True
+        self._side[i] = (side.ex, side.ey)
+        self._offset[i] = b
+        self._code[i] = side.code
