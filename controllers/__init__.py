@@ -30,6 +30,11 @@ REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "gpmpc": "controllers.gpmpc:GPMPC",
     "rl": "controllers.rl:RL",
     "rl-apf": "controllers.apf_wrap:RLAPF",
+    "aptsmc-apf-side": "controllers.apf_wrap:APTSMCAPFSide",
+    "asmc-apf-side": "controllers.apf_wrap:ASMCAPFSide",
+    "nftsmc-apf-side": "controllers.apf_wrap:NFTSMCAPFSide",
+    "fsmc-apf-side": "controllers.apf_wrap:FSMCAPFSide",
+    "rl-apf-side": "controllers.apf_wrap:RLAPFSide",
     "ctpd-cbf": "controllers.cbf_wrap:CTPDCBF",
     "aptsmc-cbf": "controllers.cbf_wrap:APTSMCCBF",
     "asmc-cbf": "controllers.cbf_wrap:ASMCCBF",
@@ -39,8 +44,9 @@ REGISTRY: MappingProxyType[str, str] = MappingProxyType({
 
 
 #: Table 5 rows in the article's order: registry name -> the article's method name.
-#: ``nmpc-rti`` and the ``*-cbf`` rows (the trackers behind the CBF safety filter,
-#: :mod:`controllers.cbf_wrap`) are our extra rows beyond the article's table.
+#: ``nmpc-rti``, the ``*-cbf`` rows (the APF rows behind the CBF safety filter,
+#: :mod:`controllers.cbf_wrap`) and the ``*-apf-side`` rows (the APF layer with its passing
+#: side, :attr:`usvopt.apf.APFParams.passing`) are our extra rows beyond the article's table.
 TABLE5_ROWS: MappingProxyType[str, str] = MappingProxyType({
     "asmc-apf": "ASMC",
     "nftsmc-apf": "NFTSMC",
@@ -54,6 +60,10 @@ TABLE5_ROWS: MappingProxyType[str, str] = MappingProxyType({
     "nftsmc-cbf": "NFTSMC-CBF",
     "fsmc-cbf": "FSMC-CBF",
     "aptsmc-cbf": "APTSMC-CBF",
+    "asmc-apf-side": "ASMC-APF-side",
+    "nftsmc-apf-side": "NFTSMC-APF-side",
+    "fsmc-apf-side": "FSMC-APF-side",
+    "aptsmc-apf-side": "APTSMC-APF-side",
 })
 
 

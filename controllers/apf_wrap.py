@@ -13,7 +13,9 @@ construction, so this module imports before the trackers' own modules exist.
 
 The layer runs at the inner controller's period (``period_steps`` is the tracker's). A user's
 tracker gets the layer the same way: subclass :class:`APFWrapper` with
-``tracker_name = "my_module:MyController"``.
+``tracker_name = "my_module:MyController"``. The ``<tracker>-apf-side`` rows are the same
+layer with its passing-side option (``apf_defaults = {"passing": "colreg"}``,
+:attr:`usvopt.apf.APFParams.passing`); the plain rows keep the article's layer.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from .base import build_params
 
 __all__ = [
     "APFWrapper", "CTPDAPF", "APTSMCAPF", "ASMCAPF", "NFTSMCAPF", "FSMCAPF", "RLAPF",
+    "APTSMCAPFSide", "ASMCAPFSide", "NFTSMCAPFSide", "FSMCAPFSide", "RLAPFSide",
 ]
 
 
@@ -57,6 +60,8 @@ class APFWrapper:
 
     #: Registry name or ``"module:Class"`` of the tracker; set by each subclass.
     tracker_name: ClassVar[str | None] = None
+    #: APFParams fields a subclass sets by default (the user's ``apf`` dict overrides them).
+    apf_defaults: ClassVar[dict] = {}
 
     def __init__(self, model: VesselModel, dt: float, *, tracker: dict | None = None,
                  apf: dict | None = None):
@@ -70,14 +75,15 @@ class APFWrapper:
                 raise ValueError(f"{owner}.{arg} must be a dict of parameters; got {val!r}")
         self.inner = resolve(self.tracker_name)(model, dt, **(tracker or {}))
         self.period_steps = int(self.inner.period_steps)
-        self.apf_params = build_params(APFParams, f"{owner} (apf)", dict(apf or {}))
+        self.apf_params = build_params(APFParams, f"{owner} (apf)",
+                                       {**self.apf_defaults, **(apf or {})})
         self.layer = APFLayer(self.apf_params, dt * self.period_steps)
         self.dt = dt
 
     @property
     def name(self) -> str:
-        """``<tracker>-apf`` (the registry name of the subclasses)."""
-        return f"{self.tracker_name}-apf"
+        """``<tracker>-apf`` or ``<tracker>-apf-side`` (the registry name of the subclasses)."""
+        return f"{self.tracker_name}-apf" + ("-side" if self.apf_params.passing == "colreg" else "")
 
     def reset(self, *, seed: int | None = None) -> None:
         """Reset the tracker and the layer (zero correction, every obstacle inactive)."""
@@ -95,9 +101,9 @@ class APFWrapper:
         return Command(cmd.tau, info)
 
     def get_params(self) -> dict[str, Any]:
-        """``{"tracker": <the tracker's get_params()>, "apf": <APFParams as a dict>}``."""
+        """``{"tracker": <the tracker's get_params()>, "apf": <APFParams.as_dict()>}``."""
         inner = self.inner.get_params() if callable(getattr(self.inner, "get_params", None)) else {}
-        return {"tracker": inner, "apf": dataclasses.asdict(self.apf_params)}
+        return {"tracker": inner, "apf": self.apf_params.as_dict()}
 
 
 class CTPDAPF(APFWrapper):
@@ -134,3 +140,38 @@ class RLAPF(APFWrapper):
     """The RL tracking policy behind the APF layer (``rl-apf``, Table 5's RL-based row)."""
 
     tracker_name = "rl"
+
+
+class APTSMCAPFSide(APFWrapper):
+    """APTSMC behind the APF layer with its passing side (``aptsmc-apf-side``)."""
+
+    tracker_name = "aptsmc"
+    apf_defaults = {"passing": "colreg"}
+
+
+class ASMCAPFSide(APFWrapper):
+    """ASMC behind the APF layer with its passing side (``asmc-apf-side``)."""
+
+    tracker_name = "asmc"
+    apf_defaults = {"passing": "colreg"}
+
+
+class NFTSMCAPFSide(APFWrapper):
+    """NFTSMC behind the APF layer with its passing side (``nftsmc-apf-side``)."""
+
+    tracker_name = "nftsmc"
+    apf_defaults = {"passing": "colreg"}
+
+
+class FSMCAPFSide(APFWrapper):
+    """FSMC behind the APF layer with its passing side (``fsmc-apf-side``)."""
+
+    tracker_name = "fsmc"
+    apf_defaults = {"passing": "colreg"}
+
+
+class RLAPFSide(APFWrapper):
+    """The RL policy behind the APF layer with its passing side (``rl-apf-side``)."""
+
+    tracker_name = "rl"
+    apf_defaults = {"passing": "colreg"}

@@ -102,6 +102,7 @@ from scipy.linalg import expm
 from ._validation import check_choice, check_int, check_range
 from .angles import wrap
 from .fastcall import FastFunction
+from .encounters import ENCOUNTER_NAMES, STAND_ON, extension, passing_side
 from .obstacles import ObstacleSnapshot
 
 __all__ = [
@@ -195,6 +196,22 @@ class APFParams:
         reference point and velocity (independent of the tracker's error).
     max_obstacles : int
         Obstacles the compiled function takes (padded and masked beyond those present).
+    passing : {"none", "colreg"}
+        ``"none"`` (default): the article's layer as above. ``"colreg"`` (our addition): a
+        passing side per threat (module docstring, "Passing side"); the fields below apply
+        only then, and are left out of :meth:`as_dict` otherwise, so a plain layer's
+        parameters (and their hash) are those of the layer without the option.
+    side_offset : float
+        Largest extension b of a threat's disc towards the side not to be passed [m].
+    side_tie_band : float
+        Predicted miss distance (centre to centre) below which COLREG decides the side [m].
+    side_release : float
+        An encounter ends (its side may be decided again) once its clearance exceeds
+        rho_detect + side_release [m] (hysteresis).
+    brake_gain : float
+        Fraction of v_max of the along-track braking command added while no side is safe
+        (two active threats extended towards each other's passing side, or a stand-on
+        threat closing inside the margin) [-].
     """
 
     gamma: float = 1.0
@@ -226,6 +243,11 @@ class APFParams:
     heading_omega: float = 0.7
     evaluate_at: str = "reference"
     max_obstacles: int = 16
+    passing: str = "none"
+    side_offset: float = 0.8
+    side_tie_band: float = 1.5
+    side_release: float = 1.0
+    brake_gain: float = 0.5
 
     def __post_init__(self):
         pos = dict(low=0.0, low_open=True)
@@ -258,6 +280,24 @@ class APFParams:
         check_range(self, "heading_omega", **pos)
         check_choice(self, "evaluate_at", ("usv", "reference"))
         check_int(self, "max_obstacles", low=1, high=256)
+        check_choice(self, "passing", ("none", "colreg"))
+        check_range(self, "side_offset", low=0.0)
+        check_range(self, "side_tie_band", low=0.0)
+        check_range(self, "side_release", low=0.0)
+        check_range(self, "brake_gain", low=0.0, high=1.0)
+
+    def as_dict(self) -> dict:
+        """The parameters as a JSON-able dict; without the passing-side fields when
+        ``passing = "none"`` (the plain layer's dict, as before the option existed)."""
+        d = asdict(self)
+        if self.passing == "none":
+            for k in _PASSING_FIELDS:
+                d.pop(k)
+        return d
+
+
+#: The fields of the passing-side option (:attr:`APFParams.passing`).
+_PASSING_FIELDS = ("passing", "side_offset", "side_tie_band", "side_release", "brake_gain")
 
 
 # ---------------------------------------------------------------------- expressions
@@ -271,7 +311,7 @@ def _soft_rho(rho, rho_min):
     return ca.if_else(rho >= rho_min, rho, rho_min * ca.exp((rho - rho_min) / rho_min))
 
 
-def potential_expr(q, v, p_t, P, V, r, R, on, n_b, prm: APFParams):
+def potential_expr(q, v, p_t, P, V, r, R, on, n_b, prm: APFParams, off=None, ext=None):
     """Total potential U(q) [m^2] and the per-obstacle psi (1 x N), as SX expressions.
 
     With ``prm.starboard_bias`` b > 0 each obstacle acts as the virtual disc of radius r + b
@@ -297,6 +337,10 @@ def potential_expr(q, v, p_t, P, V, r, R, on, n_b, prm: APFParams):
     n_b : SX (2,)
         Unit left normal of the nominal path direction (used by the starboard bias).
     prm : APFParams
+    off, ext : SX (2, N) and (1, N), optional
+        Per-obstacle extensions of the passing side (``passing = "colreg"``), the vector
+        b_i e_i and its length b_i: obstacle i acts as the disc of radius r_i + b_i centred
+        at P_i + b_i e_i, replacing the starboard bias. None: the plain layer.
     """
     U = 0.5 * prm.k_a * ca.sumsqr(q - p_t)
     n = P.shape[1]
@@ -306,9 +350,13 @@ def potential_expr(q, v, p_t, P, V, r, R, on, n_b, prm: APFParams):
         v_rel = v - V[:, i]
         # Look-ahead: the relative position look_ahead seconds ahead at constant relative
         # velocity (0: the article's potential of the current relative position).
-        eta_rel = q - (P[:, i] + b * n_b) + prm.look_ahead * v_rel
+        if off is None:
+            eta_rel = q - (P[:, i] + b * n_b) + prm.look_ahead * v_rel
+        else:
+            eta_rel = q - (P[:, i] + off[:, i]) + prm.look_ahead * v_rel
         dist = _norm(eta_rel)
-        rho = _soft_rho(dist - r[i] - b - prm.usv_radius - prm.inflation, prm.rho_min)
+        grow = b if off is None else ext[i]
+        rho = _soft_rho(dist - r[i] - grow - prm.usv_radius - prm.inflation, prm.rho_min)
         psi = ca.exp(-prm.gamma * ca.dot(eta_rel, v_rel) / (dist * _norm(v_rel) + prm.eps))
         moving = _norm(V[:, i]) >= prm.v_dynamic
         base = (1.0 / rho - 1.0 / R[i]) ** 2
@@ -432,7 +480,8 @@ class APFLayer:
                                   ["rho", "tcpa", "dcpa", "theta"])
         self.step_function = self._build_step(N)
         self._step = FastFunction(self.step_function)
-        self._u = np.zeros(17 + 7 * N)
+        self._colreg = prm.passing == "colreg"
+        self._u = np.zeros(17 + 7 * N + (3 * N + 1 if self._colreg else 0))
         self._n_last = -1
         self.reset()
 
@@ -446,7 +495,8 @@ class APFLayer:
         column).
         """
         prm = self.params
-        u = ca.SX.sym("u", 17 + 7 * N)
+        colreg = prm.passing == "colreg"
+        u = ca.SX.sym("u", 17 + 7 * N + (3 * N + 1 if colreg else 0))
         p, v, p_d, v_d = u[0:2], u[2:4], u[4:6], u[6:8]  # USV measured, nominal reference (NED)
         z = u[8:17]
         o = 17
@@ -480,7 +530,14 @@ class APFLayer:
         # The field: the same expressions as self.potential, differentiated by AD.
         qs = ca.SX.sym("qs", 2)
         n_b = ca.vertcat(-v_d[1], v_d[0]) / _norm(v_d)
-        U, psi = potential_expr(qs, vq, p_t, P, V, r, R, on, n_b, prm)
+        if colreg:
+            oc = 17 + 7 * N
+            off = ca.reshape(u[oc:oc + 2 * N], 2, N)
+            ext = u[oc + 2 * N:oc + 3 * N].T
+            brake = u[oc + 3 * N]
+            U, psi = potential_expr(qs, vq, p_t, P, V, r, R, on, n_b, prm, off, ext)
+        else:
+            U, psi = potential_expr(qs, vq, p_t, P, V, r, R, on, n_b, prm)
         F = ca.substitute(-ca.gradient(U, qs), qs, q)
         psi = ca.substitute(psi, qs, q)
         active = ca.mmax(mode) > 0.5
@@ -493,6 +550,9 @@ class APFLayer:
         # P is positive definite, so the correction still descends U.
         t_hat = v_d / _norm(v_d)
         F_p = F - (1.0 - prm.along_track_gain) * ca.dot(F, t_hat) * t_hat
+        if colreg:
+            # No side safe: brake along the nominal path as well.
+            F_p = F_p - brake * prm.brake_gain * prm.v_max * prm.tau_apf * t_hat
         w = ca.if_else(active, sat(F_p / prm.tau_apf), sat(-delta / prm.recovery_time))
         if prm.heading == "course":
             v_c = v_d + v_f
@@ -511,6 +571,11 @@ class APFLayer:
         u[:] = 0.0
         self._n_last = -1  # repack (and re-pad) on the next step
         self._engaged = False
+        N = self.params.max_obstacles
+        self._side_on = np.zeros(N, dtype=bool)
+        self._side = np.zeros((N, 2))
+        self._side_b = np.zeros(N)
+        self._side_code = np.zeros(N)
 
     @property
     def state(self) -> np.ndarray:
@@ -524,8 +589,57 @@ class APFLayer:
         return self._u[17:17 + N].copy()
 
     def get_params(self) -> dict:
-        """The parameters as a JSON-able dict."""
-        return asdict(self.params)
+        """The parameters as a JSON-able dict (:meth:`APFParams.as_dict`)."""
+        return self.params.as_dict()
+
+    def sides(self) -> dict[int, tuple[float, float, float, str]]:
+        """Current encounters of the passing-side option: slot -> (e_x, e_y, b [m], name)."""
+        return {int(i): (float(self._side[i, 0]), float(self._side[i, 1]),
+                         float(self._side_b[i]), ENCOUNTER_NAMES[int(self._side_code[i])])
+                for i in np.nonzero(self._side_on)[0]}
+
+    def _decide_sides(self, x, eta_d_dot, obstacles: ObstacleSnapshot, n: int) -> float:
+        """Passing sides (held per encounter) and the braking flag; writes them into u."""
+        prm = self.params
+        N = prm.max_obstacles
+        rel = x[:2] - obstacles.p
+        D0 = obstacles.radius + prm.usv_radius + prm.inflation
+        clear = np.hypot(rel[:, 0], rel[:, 1]) - D0
+        on = self._side_on
+        on[:n] &= clear <= prm.rho_detect + prm.side_release
+        on[n:] = False
+        for i in np.nonzero((clear <= prm.rho_detect) & ~on[:n])[0]:
+            side = passing_side(float(rel[i, 0]), float(rel[i, 1]), float(eta_d_dot[0]),
+                                float(eta_d_dot[1]), float(obstacles.v[i, 0]),
+                                float(obstacles.v[i, 1]), tie_band=prm.side_tie_band,
+                                v_dynamic=prm.v_dynamic)
+            on[i] = True
+            self._side[i] = (side.ex, side.ey)
+            self._side_b[i] = extension(float(rel[i, 0]), float(rel[i, 1]), side.ex, side.ey,
+                                        float(D0[i]), prm.side_offset)
+            self._side_code[i] = side.code
+        # No side safe: two close threats extended towards each other (boxed in between), or
+        # a stand-on threat closing inside the influence radius.
+        close = np.nonzero(on[:n] & (clear <= prm.rho0_pred))[0]
+        brake = 0.0
+        ext = [i for i in close if self._side_b[i] > 0.0]
+        for a in range(len(ext)):
+            for b in range(a + 1, len(ext)):
+                if float(self._side[ext[a]] @ self._side[ext[b]]) < -0.5:
+                    brake = 1.0
+        for i in close:
+            if self._side_code[i] == STAND_ON and clear[i] <= prm.rho0:
+                v_rel = np.array([x[3] * math.cos(x[2]) - x[4] * math.sin(x[2]),
+                                  x[3] * math.sin(x[2]) + x[4] * math.cos(x[2])]) - obstacles.v[i]
+                if float(rel[i] @ v_rel) < 0.0:
+                    brake = 1.0
+        oc = 17 + 7 * N
+        u = self._u
+        off = self._side * (self._side_b * on)[:, None]
+        u[oc:oc + 2 * N] = off.ravel()
+        u[oc + 2 * N:oc + 3 * N] = self._side_b * on
+        u[oc + 3 * N] = brake
+        return brake
 
     def step(self, x: np.ndarray, eta_d: np.ndarray, eta_d_dot: np.ndarray,
              eta_d_ddot: np.ndarray, obstacles: ObstacleSnapshot) -> APFOutput:
@@ -577,6 +691,8 @@ class APFLayer:
         eta_ddot = np.array([eta_d_ddot[0] + z[4], eta_d_ddot[1] + z[5], eta_d_ddot[2] + z[8]])
         corr_norm = math.hypot(z[0], z[1])
         corr_speed = math.hypot(z[2], z[3])
+        if self._colreg:
+            brake = self._decide_sides(x, eta_d_dot, obstacles, n)
         y = self._step(u)
         o = 9
         mode = y[o:o + n]
@@ -608,6 +724,9 @@ class APFLayer:
         for i, (kt, km) in enumerate(self._keys):
             info[kt] = float(theta[i])
             info[km] = float(mode[i])
+        if self._colreg:
+            info["apf_brake"] = brake
+            info["apf_n_sides"] = float(np.count_nonzero(self._side_on[:n] & (self._side_b[:n] > 0)))
         u[8:17] = y[0:9]
         u[17:17 + N] = y[9:9 + N]
         return APFOutput(eta, eta_dot, eta_ddot, info)

@@ -97,7 +97,7 @@ import casadi as ca
 import numpy as np
 
 from ._validation import check_choice, check_int, check_range
-from .encounters import ENCOUNTER_NAMES, passing_side, path_miss
+from .encounters import ENCOUNTER_NAMES, extension, passing_side, path_miss
 from .fastcall import FastFunction
 from .model import VesselModel
 from .obstacles import ObstacleSnapshot
@@ -504,13 +504,7 @@ class CBFFilter:
         prm = self.params
         side = passing_side(px, py, vx, vy, vox, voy, tie_band=prm.tie_band,
                             v_dynamic=prm.v_dynamic, miss=miss)
-        b = 0.0
-        if prm.side_offset > 0.0 and (side.ex or side.ey):
-            # Largest b with the USV outside the extended disc: |p - b e| >= D0 + b, i.e.
-            # b <= (|p|^2 - D0^2) / (2 (p . e + D0)); half of it keeps h > 0 at the start.
-            den = 2.0 * (px * side.ex + py * side.ey + D0)
-            lim = (px * px + py * py - D0 * D0) / den if den > 0.0 else prm.side_offset
-            b = min(prm.side_offset, max(0.5 * lim, 0.0))
+        b = extension(px, py, side.ex, side.ey, D0, prm.side_offset)
         self._engaged[i] = True
         self._side[i] = (side.ex, side.ey)
         self._offset[i] = b

@@ -58,7 +58,7 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = [
-    "Side", "passing_side", "path_miss", "ENCOUNTER_NAMES", "STAND_ON", "CROSS_AHEAD", "PASS_ASTERN",
+    "Side", "passing_side", "path_miss", "extension", "ENCOUNTER_NAMES", "STAND_ON", "CROSS_AHEAD", "PASS_ASTERN",
     "HEAD_ON", "OVERTAKING", "STATIC", "KEEP_SIDE",
 ]
 
@@ -188,3 +188,18 @@ def path_miss(p_path: np.ndarray, p_o: np.ndarray, v_o: np.ndarray, tau: np.ndar
     rel = p_path - (p_o[None, :] + tau[:, None] * v_o[None, :])
     j = int(np.argmin(rel[:, 0] ** 2 + rel[:, 1] ** 2))
     return rel[j], j
+
+
+def extension(px: float, py: float, ex: float, ey: float, D: float, b_max: float) -> float:
+    """The extension b of a disc of radius D towards e that keeps the USV outside it [m].
+
+    The extended disc (radius D + b, centre p_o + b e) leaves p = p_usv - p_o outside while
+    |p - b e| >= D + b, i.e. b <= (|p|^2 - D^2) / (2 (p . e + D)); half of that bound, capped
+    at ``b_max``, leaves room at the start of the encounter. 0 for e = 0 (stand on) or a USV
+    already inside the disc.
+    """
+    if b_max <= 0.0 or (ex == 0.0 and ey == 0.0):
+        return 0.0
+    den = 2.0 * (px * ex + py * ey + D)
+    lim = (px * px + py * py - D * D) / den if den > 0.0 else b_max
+    return min(b_max, max(0.5 * lim, 0.0))
