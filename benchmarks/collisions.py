@@ -6,7 +6,12 @@ recorded controller parameters (the run's trials are deterministic, so this is t
 trial), and reports per collision: the obstacle, its speed, the time, the USV's error to
 the nominal path, and the avoidance layer's state at that moment (correction norm, velocity
 command against its saturation ``v_max``, active obstacles) plus how long the command had
-been saturated. Writes ``DIR/collisions.md`` and ``DIR/collisions.json``.
+been saturated. Above that, a summary of every avoidance row of the run (the ``*-apf``,
+``*-apf-side`` and ``*-cbf`` rows: trials, collisions, safety-violation rate, e_RMS, the
+controller's time per call) and, with ``--layer-time K``, the avoidance layer's own time per
+step (the APF layer's step and the CBF filter, timed with time.perf_counter inside the same
+controller calls as the whole controller's time) over the first K trials of each row,
+re-simulated. Writes ``DIR/collisions.md`` and ``DIR/collisions.json``.
 """
 
 from __future__ import annotations
@@ -29,7 +34,81 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dir", default="results/table5", help="a Table 5 output folder")
     p.add_argument("--controllers", default=None,
                    help="comma-separated names (default: every controller with a collision)")
+    p.add_argument("--layer-time", type=int, default=0, metavar="K",
+                   help="re-simulate the first K trials of each avoidance row and time its "
+                        "layers (default 0: no timing)")
     return p
+
+
+def _is_avoidance(name: str) -> bool:
+    return "-apf" in name or name.endswith("-cbf")
+
+
+def summary(path: Path) -> list[dict]:
+    """Per avoidance row (controller, params hash) of ``trials.jsonl``: trials, collisions,
+    violation rate [%], mean e_RMS [m], mean d_min [m], mean time per call [ms]."""
+    groups: dict[tuple, list] = {}
+    for line in path.read_text().splitlines():
+        rec = json.loads(line)
+        if rec["status"] == "ok" and _is_avoidance(rec["controller"]):
+            groups.setdefault((rec["controller"], rec["params_hash"]), []).append(rec["metrics"])
+    rows = []
+    for (name, h), ms in sorted(groups.items()):
+        rows.append({"controller": name, "params_hash": h, "trials": len(ms),
+                     "collisions": int(sum(m["collision"] for m in ms)),
+                     "violation_pct": 100.0 * sum(m["violation"] for m in ms) / len(ms),
+                     "e_rms": float(np.mean([m["e_rms"] for m in ms])),
+                     "dmin": float(np.mean([m["dmin"] for m in ms])),
+                     "compute_ms_mean": float(np.mean([m["compute_ms_mean"] for m in ms]))})
+    return rows
+
+
+def _apf_params(params: dict) -> dict | None:
+    """The APF layer's parameters in a (possibly nested) wrapper's parameter dict."""
+    while isinstance(params, dict):
+        if "apf" in params:
+            return params["apf"]
+        params = params.get("tracker")
+    return None
+
+
+def _timed(obj, attr: str, acc: list) -> None:
+    """Wrap obj.attr so that each call's wall time [s] is appended to acc."""
+    import time
+
+    fn = getattr(obj, attr)
+
+    def wrapped(*a, **k):
+        t0 = time.perf_counter()
+        out = fn(*a, **k)
+        acc.append(time.perf_counter() - t0)
+        return out
+
+    setattr(obj, attr, wrapped)
+
+
+def layer_time(rec: dict) -> dict:
+    """Re-simulate one trial and time its avoidance layers per controller call [ms]."""
+    import controllers
+    from usvopt import scenarios
+    from usvopt.model import VesselModel
+    from usvopt.simulate import simulate
+
+    sc = scenarios.make(rec["scenario"])
+    ctrl = controllers.make(rec["controller"], VesselModel(), sc.dt, **rec["params"])
+    total, apf, cbf = [], [], []
+    node = ctrl
+    while node is not None:
+        if hasattr(node, "filter") and hasattr(node.filter, "filter"):
+            _timed(node.filter, "filter", cbf)
+        if hasattr(node, "layer"):
+            _timed(node.layer, "step", apf)
+        node = getattr(node, "inner", None)
+    _timed(ctrl, "step", total)
+    simulate(sc, ctrl, seed=rec["seed"], index=rec["index"])
+    n = max(len(total), 1)
+    return {"controller_ms": 1e3 * sum(total) / n, "apf_ms": 1e3 * sum(apf) / n,
+            "cbf_ms": 1e3 * sum(cbf) / n, "calls": len(total)}
 
 
 def collided_trials(path: Path, names: set[str] | None = None) -> list[dict]:
@@ -66,7 +145,7 @@ def analyse(rec: dict) -> dict:
            "obstacle_speed": float(np.linalg.norm(ob.v[j, k])), "t": float(r.t[k]),
            "clearance": float(d[j, k]), "error_to_path": float(r.position_error[k])}
     if "apf_cmd_norm" in tel:
-        v_max = float(rec["params"]["apf"]["v_max"])
+        v_max = float(_apf_params(rec["params"])["v_max"])
         sat = tel["apf_cmd_norm"][: kc + 1] >= v_max * (1 - 1e-6)
         run = 0
         while run <= kc and sat[kc - run]:
@@ -75,6 +154,9 @@ def analyse(rec: dict) -> dict:
                     "command_norm": float(tel["apf_cmd_norm"][kc]), "v_max": v_max,
                     "command_saturated_for_s": float(run * (r.t_ctrl[1] - r.t_ctrl[0])),
                     "active_obstacles": int(tel["apf_n_active"][kc])})
+    if "cbf_active" in tel:
+        row.update({"cbf_active": float(tel["cbf_active"][kc]),
+                    "cbf_fallback_steps": int(np.sum(tel["cbf_fallback"]))})
     return row
 
 
@@ -86,13 +168,53 @@ def main(argv: list[str] | None = None) -> int:
     if not path.is_file():
         parser.exit(2, f"collisions: no trials.jsonl in {out}\n")
     names = None if args.controllers is None else {n.strip() for n in args.controllers.split(",")}
+    if args.layer_time < 0:
+        parser.exit(2, f"collisions: --layer-time must be >= 0; got {args.layer_time}\n")
     rows = [analyse(rec) for rec in collided_trials(path, names)]
     cols = ["controller", "index", "obstacle", "obstacle_speed", "t", "clearance", "error_to_path",
-            "correction_norm", "command_norm", "command_saturated_for_s", "active_obstacles"]
+            "correction_norm", "command_norm", "command_saturated_for_s", "active_obstacles",
+            "cbf_active", "cbf_fallback_steps"]
     info = provenance.collect("benchmarks.collisions", argv)
-    L = ["# Collided trials of the Table 5 run, re-simulated", "",
+    summ = summary(path)
+    if args.layer_time:
+        firsts: dict[tuple, list] = {}
+        for line in path.read_text().splitlines():
+            rec = json.loads(line)
+            key = (rec["controller"], rec["params_hash"])
+            if rec["status"] == "ok" and _is_avoidance(rec["controller"]) and \
+                    rec["index"] < args.layer_time:
+                firsts.setdefault(key, []).append(rec)
+        for s in summ:
+            ts = [layer_time(r) for r in firsts.get((s["controller"], s["params_hash"]), [])]
+            if ts:
+                for k in ("controller_ms", "apf_ms", "cbf_ms"):
+                    s[k] = float(np.mean([t[k] for t in ts]))
+                s["timed_trials"] = len(ts)
+    scols = ["controller", "params_hash", "trials", "collisions", "violation_pct", "e_rms", "dmin",
+             "compute_ms_mean"] + (["controller_ms", "apf_ms", "cbf_ms", "timed_trials"]
+                                   if args.layer_time else [])
+
+    def fmt(r, c):
+        v = r.get(c, "")
+        if isinstance(v, float):
+            return f"{v:.4f}" if "ms" in c else f"{v:.3f}"
+        return str(v)
+
+    L = ["# Avoidance rows and collided trials of the Table 5 run", "",
          f"Command: `{info['command']}` (git {provenance.git_label(info['git'])}) on "
-         f"`{path}`. Clearance: centre distance minus both radii [m], at its minimum; error: to "
+         f"`{path}`.", "",
+         "## Avoidance rows", "",
+         "Per row (controller, parameter hash) of the run: trials, collisions (clearance < 0), "
+         "safety violation (d_min < d_safe) [%], mean e_RMS [m], mean d_min [m], the "
+         "controller's mean time per call [ms] from the records"
+         + ("; then, re-simulated over the first trials (timed_trials), the whole controller "
+            "call, the APF layer's step and the CBF filter per call [ms], timed inside the same "
+            "calls (load-dependent: compare within a row)." if args.layer_time else "."), "",
+         "| " + " | ".join(scols) + " |", "|" + "---|" * len(scols)]
+    for r in summ:
+        L.append("| " + " | ".join(fmt(r, c) for c in scols) + " |")
+    L += ["", "## Collided trials", "",
+          "Clearance: centre distance minus both radii [m], at its minimum; error: to "
          "the nominal path [m]; correction: |delta| of the avoidance layer [m]; command: its "
          "velocity command [m/s] (saturation v_max), and for how long it had been saturated "
          "before the collision [s].", "",
@@ -103,7 +225,8 @@ def main(argv: list[str] | None = None) -> int:
     if not rows:
         L.append("\nNo trial collided.")
     (out / "collisions.md").write_text("\n".join(L) + "\n")
-    (out / "collisions.json").write_text(json.dumps({**info, "rows": rows}, indent=2) + "\n")
+    (out / "collisions.json").write_text(json.dumps({**info, "summary": summ, "rows": rows},
+                                                    indent=2) + "\n")
     print("\n".join(L))
     return 0
 

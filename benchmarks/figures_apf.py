@@ -13,12 +13,15 @@ Runs are simulated once into ``<runs>/<name>.npz`` (``SimResult.save``) with a `
 sidecar (the run's key: scenario id and fingerprint, controller and its full parameters, seed,
 index; and its provenance); a figure function only loads them (``SimResult.load``). A run is
 re-simulated when missing, when its key changed, or with ``--rerun``. ``--tracker`` chooses the
-tracker behind the layer (``ctpd`` now; ``aptsmc`` for the article's APTSMC-APF)::
+tracker behind the layer (``ctpd`` now; ``aptsmc`` for the article's APTSMC-APF), or a whole
+avoidance row by its registry name (``aptsmc-apf-side``: the layer with its passing side;
+``aptsmc-cbf``: the APF row behind the CBF safety filter)::
 
     python -m benchmarks.figures_apf                       # everything, ctpd-apf
     python -m benchmarks.figures_apf --tracker aptsmc      # the article's controller
     python -m benchmarks.figures_apf --only fig10,fig11 --rerun
     python -m benchmarks.figures_apf --cost                # the layer's per-step cost
+    python -m benchmarks.figures_apf --tracker aptsmc-cbf --only fig10,fig11 --out results/figures/cbf
 
 Writes ``<out>/<id>.png``, ``<out>/README_apf.md`` (captions with the measured numbers),
 ``<out>/apf_numbers.json`` and ``<out>/config_apf.json``.
@@ -40,7 +43,7 @@ from benchmarks import seeds
 
 __all__ = [
     "FIGURES", "Made", "layout", "fig10", "fig11", "apf_gamma", "ensure_runs", "gamma_encounters",
-    "layer_cost", "main", "build_parser",
+    "layer_cost", "main", "build_parser", "row_name",
 ]
 
 SNAPSHOTS = (40.0, 60.0, 90.0, 120.0)
@@ -121,12 +124,30 @@ def gamma_encounters():
     return out
 
 
+def row_name(tracker: str) -> str:
+    """The registry name of the avoidance row: ``<tracker>-apf``, or ``tracker`` itself when
+    it already names a row (``aptsmc-apf-side``, ``aptsmc-cbf``)."""
+    return tracker if "-" in tracker else f"{tracker}-apf"
+
+
+def _make(name: str, model, dt: float, apf: dict):
+    """The row's controller with APF parameter overrides (inside the CBF wrapper's tracker
+    for a ``*-cbf`` row)."""
+    import controllers
+
+    if not apf:
+        return controllers.make(name, model, dt)
+    if name.endswith("-cbf"):
+        return controllers.make(name, model, dt, tracker={"apf": apf})
+    return controllers.make(name, model, dt, apf=apf)
+
+
 def _run_specs(tracker: str, seed: int, index: int) -> dict[str, dict]:
     """name -> what to run (kind fleet / single / trials)."""
     from usvopt.apf import APFParams
 
     g0 = APFParams().gamma
-    ctrl = f"{tracker}-apf"
+    ctrl = row_name(tracker)
     specs = {f"apf_fleet_{tracker}": dict(kind="fleet", scenario="sports-boundary-2usv-v1",
                                           controller=ctrl, apf={}, seed=seed, index=index)}
     for case in gamma_encounters():
@@ -147,7 +168,7 @@ def _key(spec: dict) -> dict:
 
     sc = (gamma_encounters()[spec["scenario"]] if spec["kind"] == "encounter"
           else scenarios.make(spec["scenario"]))
-    ctrl = controllers.make(spec["controller"], VesselModel(), sc.dt, apf=spec["apf"])
+    ctrl = _make(spec["controller"], VesselModel(), sc.dt, spec["apf"])
     return {**spec, "fingerprint": sc.fingerprint(), "params": ctrl.get_params()}
 
 
@@ -180,18 +201,18 @@ def ensure_runs(runs_dir: Path, tracker: str = "ctpd", *, seed: int = seeds.EVAL
             extra = {}
             if spec["kind"] == "fleet":
                 sc = scenarios.make(spec["scenario"])
-                ctrls = [controllers.make(spec["controller"], m, sc.dt, apf=spec["apf"])
+                ctrls = [_make(spec["controller"], m, sc.dt, spec["apf"])
                          for _ in range(sc.n_vessels)]
                 for f, r in zip(files, simulate_fleet(sc, ctrls, spec["seed"], index=spec["index"])):
                     r.save(f)
             elif spec["kind"] == "encounter":
                 sc = gamma_encounters()[spec["scenario"]]
-                simulate(sc, controllers.make(spec["controller"], m, sc.dt, apf=spec["apf"])).save(files[0])
+                simulate(sc, _make(spec["controller"], m, sc.dt, spec["apf"])).save(files[0])
             else:
                 sc = scenarios.make(spec["scenario"])
                 rows = []
                 for i in range(spec["index"]):
-                    r = simulate(sc, controllers.make(spec["controller"], m, sc.dt, apf=spec["apf"]),
+                    r = simulate(sc, _make(spec["controller"], m, sc.dt, spec["apf"]),
                                  seed=spec["seed"], index=i)
                     rows.append({"index": i, "status": r.status, **metrics.evaluate(r, sc)})
                 extra = {"trials": rows}
@@ -351,7 +372,7 @@ def fig10(out_dir: Path, runs: dict, tracker: str) -> Made:
     ev = [metrics.evaluate(r, sc.vessel(j)) for j, r in enumerate(res)]
     mutual = float(np.hypot(*(res[0].obstacles.p[-1] - res[0].x[:, :2]).T).min()
                    - 2 * sc.usv_radius)
-    fig.suptitle(f"{tracker}-apf on sports-boundary-2usv-v1 (seed {res[0].seed}, trial "
+    fig.suptitle(f"{row_name(tracker)} on sports-boundary-2usv-v1 (seed {res[0].seed}, trial "
                  f"{res[0].index}): d_min USV1 {ev[0]['dmin']:.2f} m, USV2 {ev[1]['dmin']:.2f} m, "
                  f"between them {mutual:.2f} m (d_safe {sc.d_safe:g} m)")
     path = Path(out_dir) / "fig10.png"
@@ -369,7 +390,7 @@ def fig10(out_dir: Path, runs: dict, tracker: str) -> Made:
                      + (" (a collision)" if d[i, k] < 0 else
                         " (below d_safe)" if d[i, k] < sc.d_safe else ""))
     nums["closest"] = worst
-    caption = (f"Two USVs with {tracker}-apf, snapshots at t = 40, 60, 90, 120 s (solid: path so "
+    caption = (f"Two USVs with {row_name(tracker)}, snapshots at t = 40, 60, 90, 120 s (solid: path so "
                f"far; dashed: nominal references; dashed rings: bounding discs). Measured: closest "
                f"approach {'; '.join(worst)}; between the USVs {mutual:.2f} m; e_max "
                f"{ev[0]['e_max']:.2f} / {ev[1]['e_max']:.2f} m.")
@@ -438,7 +459,7 @@ def fig11(out_dir: Path, runs: dict, tracker: str) -> Made:
     fig.savefig(path, dpi=110)
     dmin = [float(_clearance(r, sc.vessel(j).usv_radius).min()) for j, r in enumerate(res)]
     below = [float(np.mean(_clearance(r, sc.vessel(j).usv_radius) < sc.d_safe)) for j, r in enumerate(res)]
-    caption = (f"{tracker}-apf, both USVs. Minimum distance d(t) stays above d_safe = {sc.d_safe:g} m "
+    caption = (f"{row_name(tracker)}, both USVs. Minimum distance d(t) stays above d_safe = {sc.d_safe:g} m "
                f"except for a fraction {below[0]:.3f} (USV1) / {below[1]:.3f} (USV2) of the time; "
                f"min {dmin[0]:.2f} / {dmin[1]:.2f} m. The inset shows the error to the nominal "
                f"path: it grows while the layer is active and returns once the threat is gone.")
@@ -519,7 +540,7 @@ def apf_gamma(out_dir: Path, runs: dict, tracker: str) -> Made:
                        "violations": int(np.nansum(arr["violation"])),
                        "collisions": int(np.nansum(arr["collision"]))}
     nums["sports_boundary_trials"] = {"seed": seeds.TUNE_SEED, **summ}
-    fig.suptitle(f"{tracker}-apf: velocity-modulated vs classical APF. Over {GAMMA_TRIALS} trials "
+    fig.suptitle(f"{row_name(tracker)}: velocity-modulated vs classical APF. Over {GAMMA_TRIALS} trials "
                  f"of sports-boundary-v1 (TUNE_SEED): d_min mean {summ['modulated']['dmin_mean']:.2f} "
                  f"vs {summ['classical']['dmin_mean']:.2f} m, e_max mean "
                  f"{summ['modulated']['e_max_mean']:.2f} vs {summ['classical']['e_max_mean']:.2f} m",
@@ -600,7 +621,7 @@ def check_trials(tracker: str, n: int, seed: int = seeds.APF_CHECK_SEED) -> dict
     m = VesselModel()
     rows = []
     for i in range(n):
-        r = simulate(sc, controllers.make(f"{tracker}-apf", m, sc.dt), seed=seed, index=i)
+        r = simulate(sc, controllers.make(row_name(tracker), m, sc.dt), seed=seed, index=i)
         ev = metrics.evaluate(r, sc)
         rows.append({"index": i, "status": r.status, **{k: ev[k] for k in (
             "dmin", "violation", "collision", "e_rms", "e_max", "ts", "compute_ms_mean")}})
@@ -669,10 +690,10 @@ def main(argv: list[str] | None = None) -> int:
     bad = [i for i in ids if i not in known]
     if bad:
         parser.exit(2, f"figures_apf: unknown figure {bad[0]!r}; known: {', '.join(known)}\n")
-    name = f"{args.tracker}-apf"
-    if name not in controllers.REGISTRY:
-        parser.exit(2, f"figures_apf: {name!r} is not registered; registered: "
-                       f"{', '.join(n for n in controllers.names() if n.endswith('-apf'))}\n")
+    name = row_name(args.tracker)
+    if name not in controllers.REGISTRY or not ("-apf" in name or name.endswith("-cbf")):
+        parser.exit(2, f"figures_apf: {name!r} is not registered as an avoidance row; registered: "
+                       f"{', '.join(n for n in controllers.names() if '-apf' in n or n.endswith('-cbf'))}\n")
     if args.seed < 0 or args.index < 0 or args.check < 0:
         parser.exit(2, "figures_apf: --seed, --index and --check must be >= 0\n")
     out = Path(args.out)
@@ -732,7 +753,7 @@ def _write_readme(path: Path, numbers: dict) -> None:
             continue
         if fid == "check":
             c = entry["numbers"]
-            L += [f"## Held-out check ({c['tracker']}-apf)", "",
+            L += [f"## Held-out check ({row_name(c['tracker'])})", "",
                   f"{c['n']} trials of sports-boundary-v1 ({c['fingerprint']}) with seed "
                   f"{c['seed']} (APF_CHECK_SEED; the layer's defaults were chosen on TUNE_SEED): "
                   f"d_min {c['dmin_mean']:.2f} +- {c['dmin_std']:.2f} m (min {c['dmin_min']:.2f}), "
@@ -741,7 +762,7 @@ def _write_readme(path: Path, numbers: dict) -> None:
                   f"T_s {c['ts_mean']:.2f} s, {c['compute_ms_mean']:.3f} ms per control step "
                   f"(tracker + layer; loaded machine).", ""]
             continue
-        who = f" ({entry['tracker']}-apf)" if entry.get("tracker") else ""
+        who = f" ({row_name(entry['tracker'])})" if entry.get("tracker") else ""
         L += [f"## {fid}{who}", "", f"![{fid}]({fid}.png)", "", entry["caption"], ""]
     path.write_text("\n".join(L) + "\n")
 

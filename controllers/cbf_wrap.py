@@ -1,5 +1,11 @@
 """The CBF safety filter in front of any tracking controller (beyond the article).
 
+The registered ``<tracker>-cbf`` rows put the filter in front of the APF rows
+(``<tracker>-apf``: the article's layer corrects the reference, the tracker follows it, the
+filter guards the force), so that they compare with those rows: the reference correction
+avoids the deadlocks a filter alone has when the reference runs through an obstacle, and the
+filter keeps the clearance the layer alone does not guarantee.
+
 :class:`CBFWrapper` builds the inner tracker from the registry by name, lets it compute its
 force on the unchanged :class:`~usvopt.interface.Observation`, and passes that force through
 :class:`usvopt.cbf.CBFFilter`, which returns it unchanged when it is safe and otherwise the
@@ -109,7 +115,7 @@ class CBFWrapper:
 class CTPDCBF(CBFWrapper):
     """Computed-torque PD behind the CBF filter (``ctpd-cbf``)."""
 
-    tracker_name = "ctpd"
+    tracker_name = "ctpd-apf"
 
 
 class APTSMCCBF(CBFWrapper):

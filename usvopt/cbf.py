@@ -160,19 +160,19 @@ class CBFParams:
         Obstacle slots with a passing-side memory.
     """
 
-    barrier: str = "cone"
-    margin: float = 0.6
+    barrier: str = "braking"
+    margin: float = 0.55
     usv_radius: float = 0.65
     alpha: float = 0.4
-    brake_fraction: float = 0.6
-    detect: float = 6.0
+    brake_fraction: float = 0.7
+    detect: float = 3.0
     release: float = 1.0
     max_barriers: int = 3
-    side_offset: float = 0.8
+    side_offset: float = 0.0
     tie_band: float = 1.5
     s_floor: float = 0.01
     q_floor: float = 0.05
-    circulation: float = 0.03
+    circulation: float = 0.0
     v_dynamic: float = 0.02
     yaw_weight: float = 10.0
     max_sweeps: int = 30

@@ -347,3 +347,74 @@ def test_bad_layer_arguments():
         APFLayer(APFParams(), 0.0)
     with pytest.raises(ValueError, match=r"APFLayer.params must be an APFParams"):
         APFLayer({"gamma": 1.0}, 0.01)
+
+
+# ---------------------------------------------------------------------- passing-side option
+def _golden_run(**kw):
+    """A straight 0.3 m/s run past a buoy near the line and a boat crossing from starboard;
+    the sha256 of every output (corrected reference and telemetry) of 3000 steps."""
+    import hashlib
+
+    layer = APFLayer(APFParams(max_obstacles=4, **kw), 0.01)
+    h = hashlib.sha256()
+    P0 = np.array([[6.0, 0.4], [9.0, -4.0]])
+    V = np.array([[0.0, 0.0], [0.0, 0.25]])
+    r = np.array([0.15, 0.5])
+    sides = []
+    for k in range(3000):
+        t = k * 0.01
+        x = np.array([0.3 * t, 0.0, 0.0, 0.3, 0.0, 0.0])
+        out = layer.step(x, np.array([0.3 * t, 0.0, 0.0]), np.array([0.3, 0.0, 0.0]), np.zeros(3),
+                         ObstacleSnapshot(P0 + V * t, V, r))
+        for a in (out.eta_d, out.eta_d_dot, out.eta_d_ddot):
+            h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+        h.update(np.array([out.info[k] for k in sorted(out.info)]).tobytes())
+        sides.append(layer.sides())
+    return h.hexdigest()[:16], sides, layer
+
+
+def test_plain_layer_is_bit_identical_to_before_the_passing_option():
+    """The digest was recorded with the layer before the option existed (commit 5083aa1)."""
+    digest, sides, layer = _golden_run()
+    assert digest == "4ecbb18bb466e671"
+    assert all(s == {} for s in sides)
+    assert "passing" not in layer.get_params() and "side_offset" not in layer.get_params()
+    d = APFParams(max_obstacles=4).as_dict()
+    assert set(dataclasses.asdict(APFParams())) - set(d) == {
+        "passing", "side_offset", "side_tie_band", "side_release", "brake_gain"}
+
+
+def test_plain_rows_keep_their_parameter_hashes():
+    import controllers
+    from benchmarks.runner import params_hash
+    from usvopt.model import VesselModel
+
+    m = VesselModel()
+    # The hashes of results/table5/trials.jsonl's records.
+    assert params_hash(controllers.make("aptsmc-apf", m, 0.01).get_params()) == "f41d71f80418e3b7"
+    assert params_hash(controllers.make("asmc-apf", m, 0.01).get_params()) == "4314b9a2253d97d1"
+    side = controllers.make("aptsmc-apf-side", m, 0.01)
+    assert side.get_params()["apf"]["passing"] == "colreg" and side.name == "aptsmc-apf-side"
+
+
+def test_passing_side_is_decided_once_per_encounter_and_changes_the_correction():
+    digest, sides, layer = _golden_run(passing="colreg")
+    assert digest != "4ecbb18bb466e671"
+    seen = {}
+    for s in sides:
+        for i, val in s.items():
+            seen.setdefault(i, []).append(val)
+    assert set(seen) == {0, 1}
+    for i, vals in seen.items():
+        # Held while the encounter lasts: one decision, never flipped.
+        assert all(v == vals[0] for v in vals), i
+    # The buoy 0.4 m to starboard (+y) of the line is passed on the near (port) side: its
+    # disc is extended to starboard.
+    assert seen[0][0][1] > 0.9 and seen[0][0][3] == "keep-side"
+
+
+def test_passing_option_bad_values():
+    with pytest.raises(ValueError, match="passing"):
+        APFParams(passing="left")
+    with pytest.raises(ValueError, match="brake_gain"):
+        APFParams(passing="colreg", brake_gain=2.0)

@@ -78,7 +78,7 @@ def _snap(*obs):
 
 
 def test_safe_command_is_returned_unchanged():
-    f = CBFFilter(CBFParams(), MODEL)
+    f = CBFFilter(CBFParams(detect=6.0), MODEL)
     x = np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0])
     tau = np.array([5.0, -0.3, 0.2])  # beyond the box: the plant saturates it, still safe
     far = _snap(((30.0, 0.0), (0.0, 0.0), 0.2))
@@ -175,14 +175,15 @@ ENCOUNTERS = {
 }
 
 
+@pytest.mark.parametrize("side_offset", [0.0, 0.8])
 @pytest.mark.parametrize("name", sorted(ENCOUNTERS))
-def test_barrier_keeps_clearance_where_the_autopilot_collides(name):
+def test_barrier_keeps_clearance_where_the_autopilot_collides(name, side_offset):
     loop = Loop(goal=(20.0, 0.0))
     x0 = [0.0, 0.0, 0.0, 0.3, 0.0, 0.0]
     obs = ENCOUNTERS[name]
     bare, _ = loop.run(x0, obs, None)
     assert bare < 0.0, f"{name}: the encounter must collide without the filter"
-    prm = CBFParams(margin=0.5)
+    prm = CBFParams(margin=0.5, side_offset=side_offset, detect=6.0 if side_offset else 3.0)
     safe, sides = loop.run(x0, obs, CBFFilter(prm, MODEL))
     assert safe >= 0.0, f"{name}: clearance {safe:.3f} m with the filter"
     # The passing side of every encounter is held: never flips while it lasts.
