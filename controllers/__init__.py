@@ -44,9 +44,10 @@ REGISTRY: MappingProxyType[str, str] = MappingProxyType({
 
 
 #: Table 5 rows in the article's order: registry name -> the article's method name.
-#: ``nmpc-rti``, the ``*-cbf`` rows (the APF rows behind the CBF safety filter,
-#: :mod:`controllers.cbf_wrap`) and the ``*-apf-side`` rows (the APF layer with its passing
-#: side, :attr:`usvopt.apf.APFParams.passing`) are our extra rows beyond the article's table.
+#: ``nmpc-rti`` and the ``*-cbf`` rows (the APF rows behind the CBF safety filter,
+#: :mod:`controllers.cbf_wrap`) are our extra rows beyond the article's table. The
+#: ``*-apf-side`` controllers (the layer with its passing side) are registered but not rows
+#: yet: they have no Table 5 records.
 TABLE5_ROWS: MappingProxyType[str, str] = MappingProxyType({
     "asmc-apf": "ASMC",
     "nftsmc-apf": "NFTSMC",
@@ -60,10 +61,6 @@ TABLE5_ROWS: MappingProxyType[str, str] = MappingProxyType({
     "nftsmc-cbf": "NFTSMC-CBF",
     "fsmc-cbf": "FSMC-CBF",
     "aptsmc-cbf": "APTSMC-CBF",
-    "asmc-apf-side": "ASMC-APF-side",
-    "nftsmc-apf-side": "NFTSMC-APF-side",
-    "fsmc-apf-side": "FSMC-APF-side",
-    "aptsmc-apf-side": "APTSMC-APF-side",
 })
 
 

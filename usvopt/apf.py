@@ -60,6 +60,24 @@ Event-triggered decision logic (per obstacle, every control step)
 * saturation: the velocity command is saturated in norm, |w| <= v_max (the article's bounded
   correction of Remark 2).
 
+Passing side (option ``passing = "colreg"``, ours; ``"none"`` is the article's layer)
+------------------------------------------------------------------------------------
+Without a notion of passing side the repulsion of a vessel crossing at a speed close to the
+USV's own herds the USV ahead of it (results/table5/collisions.md). With the option, each
+threat gets a side when its clearance first falls to rho0_pred, decided by
+:func:`usvopt.encounters.passing_side` from the CPA geometry of the measured relative position
+and the nominal reference velocity (cross ahead / pass astern / keep the near side; COLREG
+rules 13-17 as the tie-break, documented there), and held until the clearance exceeds
+rho_detect + side_release (hysteresis: the side never flips within an encounter). The
+threat's disc is extended by b <= side_offset towards the side not to be used
+(:func:`usvopt.encounters.extension`), which replaces the starboard bias in the same
+potentials: the repulsion then pushes the correction to the chosen side. Where no side is
+safe (two close threats extended towards each other, or a stand-on threat closing inside
+rho0) a braking term, brake_gain v_max along -t (the nominal path direction), is added to
+the velocity command before the saturation. Everything else (potentials, psi(v_rel), the
+decision logic, the filters) is the plain layer's, and ``passing = "none"`` builds exactly
+the plain layer's function (same outputs bit for bit, same parameter dict).
+
 Correction dynamics (why eta_d_ddot exists and is continuous)
 -------------------------------------------------------------
 The article integrates v_APF directly (eta_d,corr = eta_d + int v_APF dt), which makes the
@@ -206,8 +224,9 @@ class APFParams:
     side_tie_band : float
         Predicted miss distance (centre to centre) below which COLREG decides the side [m].
     side_release : float
-        An encounter ends (its side may be decided again) once its clearance exceeds
-        rho_detect + side_release [m] (hysteresis).
+        A side is decided when the threat's clearance first falls to rho0_pred; the encounter
+        ends (its side may be decided again) once its clearance exceeds rho_detect +
+        side_release [m] (hysteresis).
     brake_gain : float
         Fraction of v_max of the along-track braking command added while no side is safe
         (two active threats extended towards each other's passing side, or a stand-on
@@ -608,7 +627,10 @@ class APFLayer:
         on = self._side_on
         on[:n] &= clear <= prm.rho_detect + prm.side_release
         on[n:] = False
-        for i in np.nonzero((clear <= prm.rho_detect) & ~on[:n])[0]:
+        # Decide when the threat is close enough for the straight-line CPA to mean something
+        # on a curved patrol (the predicted activation's influence radius), hold until
+        # rho_detect + side_release.
+        for i in np.nonzero((clear <= prm.rho0_pred) & ~on[:n])[0]:
             side = passing_side(float(rel[i, 0]), float(rel[i, 1]), float(eta_d_dot[0]),
                                 float(eta_d_dot[1]), float(obstacles.v[i, 0]),
                                 float(obstacles.v[i, 1]), tie_band=prm.side_tie_band,
