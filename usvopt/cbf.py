@@ -137,7 +137,11 @@ class CBFParams:
         Barriers in the QP: the most critical (smallest h) of the detected obstacles.
     side_offset : float
         Largest extension b of an obstacle's disc towards the side not to be passed [m];
-        0 disables the passing side (a plain braking barrier).
+        0 (the default) keeps the decision and its telemetry but does not extend the disc.
+        The defaults of this class were chosen on TUNE_SEED trials of sports-boundary-v1
+        behind the APF rows; there, an extension made the QP infeasible more often and
+        slowed the USV more than it helped (it is the APF layer's correction that picks the
+        side in the registered rows).
     tie_band : float
         Predicted miss distance (centre to centre) below which COLREG decides the side [m].
     s_floor : float

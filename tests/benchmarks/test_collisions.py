@@ -22,3 +22,26 @@ def test_missing_folder_exits_2(tmp_path, capsys):
     with pytest.raises(SystemExit) as e:
         collisions.main(["--dir", str(tmp_path / "none")])
     assert e.value.code == 2 and "no trials.jsonl" in capsys.readouterr().err
+
+
+def test_summary_counts_avoidance_rows_only(tmp_path):
+    def rec(name, coll, viol, e, h="h1"):
+        return {"controller": name, "params_hash": h, "status": "ok",
+                "metrics": {"collision": coll, "violation": viol, "e_rms": e, "dmin": 0.5,
+                            "compute_ms_mean": 0.05}}
+
+    recs = [rec("aptsmc-apf", 1.0, 1.0, 1.0), rec("aptsmc-apf", 0.0, 0.0, 2.0),
+            rec("aptsmc-cbf", 0.0, 0.0, 1.5), rec("nmpc", 1.0, 1.0, 0.3),
+            {"controller": "asmc-cbf", "params_hash": "h", "status": "failed: x", "metrics": {}}]
+    p = tmp_path / "trials.jsonl"
+    p.write_text("\n".join(json.dumps(r) for r in recs) + "\n")
+    rows = {r["controller"]: r for r in collisions.summary(p)}
+    assert set(rows) == {"aptsmc-apf", "aptsmc-cbf"}
+    a = rows["aptsmc-apf"]
+    assert (a["trials"], a["collisions"], a["violation_pct"], a["e_rms"]) == (2, 1, 50.0, 1.5)
+
+
+def test_apf_params_found_inside_a_cbf_wrapper():
+    assert collisions._apf_params({"tracker": {"tracker": {}, "apf": {"v_max": 0.2}}, "cbf": {}}) \
+        == {"v_max": 0.2}
+    assert collisions._apf_params({"tracker": {"k": 1}}) is None
