@@ -53,7 +53,7 @@ def test_make_and_get_params_round_trip():
     p = ctrl.get_params()
     assert set(p) == {"tracker", "apf"}
     assert p["tracker"]["omega_n"] == [1.0, 1.0, 1.2] and p["apf"]["gamma"] == 2.0
-    assert p["apf"] == dataclasses.asdict(dataclasses.replace(APFParams(), gamma=2.0))
+    assert p["apf"] == dataclasses.replace(APFParams(), gamma=2.0).as_dict()
     assert ctrl.period_steps == 2 and ctrl.layer.period == pytest.approx(0.02)
     again = controllers.make("ctpd-apf", m, 0.01, **p)
     assert again.get_params() == p
