@@ -34,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dir", default="results/table5", help="a Table 5 output folder")
     p.add_argument("--controllers", default=None,
                    help="comma-separated names (default: every controller with a collision)")
+    p.add_argument("--out", default=None,
+                   help="where to write collisions.md/json (default: the --dir folder)")
     p.add_argument("--layer-time", type=int, default=0, metavar="K",
                    help="re-simulate the first K trials of each avoidance row and time its "
                         "layers (default 0: no timing)")
@@ -165,6 +167,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     out = Path(args.dir)
     path = out / "trials.jsonl"
+    dest = Path(args.out) if args.out else out
     if not path.is_file():
         parser.exit(2, f"collisions: no trials.jsonl in {out}\n")
     names = None if args.controllers is None else {n.strip() for n in args.controllers.split(",")}
@@ -224,8 +227,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{r[c]:.2f}" if isinstance(r.get(c), float) else str(r.get(c, "")) for c in cols) + " |")
     if not rows:
         L.append("\nNo trial collided.")
-    (out / "collisions.md").write_text("\n".join(L) + "\n")
-    (out / "collisions.json").write_text(json.dumps({**info, "summary": summ, "rows": rows},
+    dest.mkdir(parents=True, exist_ok=True)
+    (dest / "collisions.md").write_text("\n".join(L) + "\n")
+    (dest / "collisions.json").write_text(json.dumps({**info, "summary": summ, "rows": rows},
                                                     indent=2) + "\n")
     print("\n".join(L))
     return 0
