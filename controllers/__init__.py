@@ -30,6 +30,16 @@ REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "gpmpc": "controllers.gpmpc:GPMPC",
     "rl": "controllers.rl:RL",
     "rl-apf": "controllers.apf_wrap:RLAPF",
+    "aptsmc-apf-side": "controllers.apf_wrap:APTSMCAPFSide",
+    "asmc-apf-side": "controllers.apf_wrap:ASMCAPFSide",
+    "nftsmc-apf-side": "controllers.apf_wrap:NFTSMCAPFSide",
+    "fsmc-apf-side": "controllers.apf_wrap:FSMCAPFSide",
+    "rl-apf-side": "controllers.apf_wrap:RLAPFSide",
+    "ctpd-cbf": "controllers.cbf_wrap:CTPDCBF",
+    "aptsmc-cbf": "controllers.cbf_wrap:APTSMCCBF",
+    "asmc-cbf": "controllers.cbf_wrap:ASMCCBF",
+    "nftsmc-cbf": "controllers.cbf_wrap:NFTSMCCBF",
+    "fsmc-cbf": "controllers.cbf_wrap:FSMCCBF",
 })
 
 

@@ -21,6 +21,13 @@ TABLE5_ROWS: MappingProxyType[str, str] = MappingProxyType({
     "rl-apf": "RL-based",
     "aptsmc-apf": "APTSMC-APF",
     "nmpc-rti": "NMPC-RTI",
+    # Beyond the article: the APF rows behind the CBF safety filter (controllers/cbf_wrap.py).
+    # The *-apf-side controllers (the layer with a passing side) are registered but not rows:
+    # they have no Table 5 records yet (results/table5/cbf/README.md).
+    "asmc-cbf": "ASMC-CBF",
+    "nftsmc-cbf": "NFTSMC-CBF",
+    "fsmc-cbf": "FSMC-CBF",
+    "aptsmc-cbf": "APTSMC-CBF",
 })
 
 
