@@ -386,7 +386,7 @@ def test_plain_layer_is_bit_identical_to_before_the_passing_option():
 
 def test_plain_rows_keep_their_parameter_hashes():
     import controllers
-    from benchmarks.runner import params_hash
+    from benchmarks.harness.runner import params_hash
     from usvopt.model import VesselModel
 
     m = VesselModel()
