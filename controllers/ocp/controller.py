@@ -24,6 +24,7 @@ from usvopt.interface import Command, Observation
 from usvopt.metrics import APF_ACTIVE_KEY
 
 from ..base import BaseController
+from .codegen import check_compile_option
 from .obstacles import obstacle_parameters, select_obstacle_slots
 from .problem import (
     ABS_SMOOTHING, NU, TrackingOCP, _ReferenceTable, input_cost, input_rate_cost, tracking_cost,
@@ -113,8 +114,17 @@ class MPCParams:
     qp_tol : float
         HPIPM's exit tolerance on complementarity (``res_m_max``; the other QP solvers keep
         their own settings); see :class:`RTISolver`.
-    compile : bool
-        Compile the solver to C once into the on-disk cache (:func:`compile_cached`).
+    compile : {"auto", True, False}
+        Run the solver's callbacks compiled to C (once per machine and code, into the on-disk
+        cache: :func:`~controllers.ocp.codegen.compile_cached`) or in CasADi's VM. ``"auto"``
+        (default): compiled wherever a C compiler is found and the build succeeds, the VM
+        otherwise, which is what a deployment would run; ``True``: compiled or a
+        :class:`~controllers.ocp.codegen.CompileError` at construction; ``False``: the VM.
+        Compilation happens in the constructor, never in :meth:`MPCController.step`; which
+        mode ran, why, and the construction time are :attr:`MPCController.build_info`, and
+        the per-step telemetry ``compiled`` (1 compiled, 0 VM). The two modes evaluate the
+        same expressions; the closed loops agree within the tolerance that
+        tests/controllers/test_compile_cache.py states.
     warm_start : bool
         Start each solve from the shifted previous solution (False: a cold start every step,
         for ablations).
@@ -143,7 +153,7 @@ class MPCParams:
     qp_solver: str = "hpipm"
     qp_max_iter: int = 50
     qp_tol: float = 1e-4
-    compile: bool = False
+    compile: bool | str = "auto"
     warm_start: bool = True
 
     def __post_init__(self):
@@ -183,9 +193,10 @@ class MPCParams:
         check_range(self, "qp_tol", low=0.0, high=1.0, low_open=True)
         check_choice(self, "qp_solver", QP_SOLVERS)
         check_int(self, "qp_max_iter", low=1)
-        for name in ("compile", "warm_start"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"MPCParams.{name} must be True or False; got {getattr(self, name)!r}")
+        check_compile_option(type(self).__name__, self.compile)
+        if not isinstance(self.warm_start, bool):
+            raise ValueError(f"{type(self).__name__}.warm_start must be True or False; got "
+                             f"{self.warm_start!r}")
 
 
 class MPCController(BaseController):
@@ -208,7 +219,8 @@ class MPCController(BaseController):
     raises. Telemetry keys: ``solver_ok``, ``solver_status`` (:data:`STATUS_CODES`),
     ``iterations``, ``fallback``, ``fallbacks`` (cumulative since reset), ``cost``,
     ``slack_max`` [m], ``clearance_pred`` [m] (minimum predicted clearance over the plan,
-    beyond the required distance), ``solve_ms``, and ``apf_active``
+    beyond the required distance), ``solve_ms``, ``compiled`` (1 if the solver's callbacks
+    run compiled, 0 in CasADi's VM; :attr:`build_info` says why), and ``apf_active``
     (:data:`usvopt.metrics.APF_ACTIVE_KEY`: 1 while a clearance constraint is active in the
     plan, the NMPC's counterpart of an avoidance layer being active, so that the settling time
     T_s is measured before the first avoidance for every row alike).
@@ -218,10 +230,15 @@ class MPCController(BaseController):
     name = "mpc"
 
     def __init__(self, model, dt, **params):
+        t0 = time.perf_counter()
         super().__init__(model, dt, **params)
         pr = self.params
+        # Everything that compiles happens here, before the first step (a benchmark times
+        # construction apart from the trials: build_info["build_s"]).
         self.ocp = self.build_ocp()
         self.solver = self.build_solver(self.ocp)
+        mode = self.solver.compile_mode
+        self._compiled = float(mode.compiled)
         N = self.ocp.N
         self._tk = self.ocp.tk
         self._lbw, self._ubw = self.ocp.bounds(model.tau_max)
@@ -232,6 +249,11 @@ class MPCController(BaseController):
         self._r_extra = pr.d_safe + pr.usv_radius + pr.clearance_buffer
         self._F = FastFunction(self.ocp.F)
         self.reset()
+        #: How this controller was built: ``compile`` ("compiled" or "vm"), ``compile_reason``
+        #: (why, e.g. the fallback's error), ``build_s`` (construction time [s], compilation
+        #: or loading the cached library included).
+        self.build_info = {"compile": mode.mode, "compile_reason": mode.reason,
+                           "build_s": time.perf_counter() - t0}
 
     # ------------------------------------------------------------------ hooks
     def costs(self) -> list:
@@ -467,6 +489,7 @@ class MPCController(BaseController):
             "solver_ok": float(res.ok), "solver_status": float(res.status),
             "iterations": float(res.iterations), "fallback": float(not res.ok),
             "fallbacks": float(self._fallbacks), "cost": res.cost, "solve_ms": solve_ms,
+            "compiled": self._compiled,
             "slack_max": _NAN, "clearance_pred": _NAN, APF_ACTIVE_KEY: 0.0,
         }
         if self._w is not None and o.K:

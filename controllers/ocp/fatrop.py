@@ -5,7 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .codegen import compile_cached
+from .codegen import resolve_compile
 from .problem import TrackingOCP
 from .solverbase import STATUS_CODES, SolveResult, _BufferedSolver, _SolverBase
 
@@ -37,8 +37,9 @@ class FatropSolver(_SolverBase):
         fatrop's ``tolerance``.
     mu_init : float
         Initial barrier parameter.
-    compile : bool
-        Generate C for the NLP callbacks and compile once into the cache.
+    compile : bool or "auto"
+        Generate C for the NLP callbacks and compile once into the cache; as
+        :class:`IpoptSolver`'s (``compile_mode`` says which ran).
     options : dict, optional
         Extra fatrop options.
     """
@@ -51,7 +52,8 @@ class FatropSolver(_SolverBase):
         return True
 
     def __init__(self, ocp: TrackingOCP, *, max_iter: int = 50, tol: float = 1e-6,
-                 mu_init: float = 1e-2, compile: bool = False, options: dict | None = None):
+                 mu_init: float = 1e-2, compile: bool | str = False,
+                 options: dict | None = None):
         super().__init__(ocp)
         self._max_iter = int(max_iter)
         fopts = {"print_level": 0, "max_iter": int(max_iter), "tolerance": float(tol),
@@ -59,15 +61,16 @@ class FatropSolver(_SolverBase):
         fopts.update(options or {})
         opts = {"print_time": False, "error_on_fail": False, "calc_lam_p": False,
                 "structure_detection": "manual", **ocp.structure(), "fatrop": fopts}
-        if compile:
-            probe = ca.nlpsol("nlp_probe", "fatrop", ocp.nlp, {**opts, "expand": True})
-            so = compile_cached(lambda fn: probe.generate_dependencies(fn), "usvopt_fatrop")
+        so, self.compile_mode = resolve_compile(
+            compile, lambda fn: ca.nlpsol("nlp_probe", "fatrop", ocp.nlp, {**opts, "expand": True})
+            .generate_dependencies(fn), "usvopt_fatrop", owner=type(self).__name__)
+        if so is not None:
             # An external oracle is already expanded ("expand" would try to differentiate it).
             self.solver = ca.nlpsol("nlp", "fatrop", str(so), opts)
         else:
             self.solver = ca.nlpsol("nlp", "fatrop", ocp.nlp, {**opts, "expand": True})
         self._fast = _BufferedSolver(self.solver)
-        self.compiled = compile
+        self.compiled = self.compile_mode.compiled
 
     def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw) -> SolveResult:
         w, f, _g, lam_x, lam_g, _lp = self._fast(w0, p, lbw, ubw, self.ocp.lbg, self.ocp.ubg,

@@ -56,7 +56,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .codegen import compile_cached
+from .codegen import resolve_compile
 
 __all__ = ["HpipmOcpSolver", "hpipm_library", "HPIPM_STATUS"]
 
@@ -261,8 +261,10 @@ class HpipmOcpSolver:
         Jacobian at the symbolic point ``ocp.w`` (as :class:`RTISolver` builds them).
     qp_max_iter, qp_tol, mu0, mode : HPIPM's iteration cap, complementarity tolerance
         (``tol_comp`` = ``res_m_max``), initial barrier and mode.
-    compile : bool
-        Generate C for the block Function and compile it once into the cache.
+    compile : bool or "auto"
+        Generate C for the block Function and compile it once into the cache (True, False or
+        "auto", :func:`~controllers.ocp.codegen.resolve_compile`; ``compile_mode`` says
+        which ran).
     cost_scale : float
         HPIPM sees the cost times this (the multipliers come back divided by it). 0.5 is what
         CasADi's interface passes (H/2, g/2), so that ``qp_tol`` and ``mu0`` mean the same
@@ -300,7 +302,7 @@ class HpipmOcpSolver:
     """
 
     def __init__(self, ocp, H, grad, A, *, qp_max_iter: int = 50, qp_tol: float = 1e-4,
-                 mu0: float = 100.0, mode: str = "speed_abs", compile: bool = False,
+                 mu0: float = 100.0, mode: str = "speed_abs", compile: bool | str = False,
                  dual_eq: bool = False, cost_scale: float = 0.5, soft_slacks: bool = False,
                  eliminate_x0: bool = False, update_fact_exit: bool = False,
                  ric_alg: int | None = None, ipm: dict | None = None,
@@ -327,9 +329,8 @@ class HpipmOcpSolver:
         self._set_all_args = self._data_pointers()
         S = self._solution_layout()
         post_fn = self._post_function(S)
-        self.compiled = bool(compile)
-        if compile:
-            blocks_fn, post_fn = self._compiled(blocks_fn, post_fn)
+        blocks_fn, post_fn, self.compile_mode = self._compiled(blocks_fn, post_fn, compile)
+        self.compiled = self.compile_mode.compiled
         self._bind_buffers(blocks_fn, post_fn)
         self._mask_key = None
         self.status = -1
@@ -694,16 +695,20 @@ class HpipmOcpSolver:
         return S
 
     @staticmethod
-    def _compiled(blocks_fn: ca.Function, post_fn: ca.Function) -> tuple:
-        """Both Functions generated as one C file, compiled once into the cache, loaded."""
+    def _compiled(blocks_fn: ca.Function, post_fn: ca.Function, compile: bool | str) -> tuple:
+        """Both Functions generated as one C file, compiled once into the cache and loaded
+        (or kept in the VM, per ``compile``), and the :class:`CompileMode`."""
         def generate(name):
             cg = ca.CodeGenerator(name, {"with_header": False})
             cg.add(blocks_fn)
             cg.add(post_fn)
             cg.generate()
 
-        so = compile_cached(generate, "usvopt_hpipm_direct")
-        return ca.external("hpipm_blocks", str(so)), ca.external("hpipm_post", str(so))
+        so, mode = resolve_compile(compile, generate, "usvopt_hpipm_direct",
+                                   owner="HpipmOcpSolver")
+        if so is None:
+            return blocks_fn, post_fn, mode
+        return ca.external("hpipm_blocks", str(so)), ca.external("hpipm_post", str(so)), mode
 
     def _bind_buffers(self, blocks_fn: ca.Function, post_fn: ca.Function) -> None:
         """Bind both Functions to fixed numpy buffers: inputs w, p, lbw, ubw; the blocks write

@@ -5,7 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .codegen import compile_cached
+from .codegen import resolve_compile
 from .problem import TrackingOCP
 from .solverbase import STATUS_CODES, SolveResult, _BufferedSolver, _SolverBase
 
@@ -33,8 +33,11 @@ class IpoptSolver(_SolverBase):
         binding wall-time cap makes results depend on machine load).
     tol : float
         IPOPT's convergence tolerance.
-    compile : bool
-        Generate C for the NLP callbacks and compile once into the cache.
+    compile : bool or "auto"
+        Generate C for the NLP callbacks and compile once into the cache (True; a
+        :class:`~controllers.ocp.codegen.CompileError` if that fails), CasADi's VM (False),
+        or compiled where a C compiler is found and the VM otherwise ("auto"); which one ran
+        is ``compile_mode`` (:func:`~controllers.ocp.codegen.resolve_compile`).
     options : dict, optional
         Extra IPOPT options (``{"mu_init": ...}``), override the defaults.
     """
@@ -42,7 +45,7 @@ class IpoptSolver(_SolverBase):
     name = "ipopt"
 
     def __init__(self, ocp: TrackingOCP, *, max_iter: int = 50, max_wall_time: float = 1.0,
-                 tol: float = 1e-4, compile: bool = False, options: dict | None = None):
+                 tol: float = 1e-4, compile: bool | str = False, options: dict | None = None):
         super().__init__(ocp)
         ipopt = {
             "print_level": 0, "sb": "yes", "max_iter": int(max_iter),
@@ -71,14 +74,12 @@ class IpoptSolver(_SolverBase):
         ipopt.update(options or {})
         opts = {"ipopt": ipopt, "print_time": False, "error_on_fail": False,
                 "calc_lam_p": False}
-        if compile:
-            probe = ca.nlpsol("nlp_probe", "ipopt", ocp.nlp, opts)
-            so = compile_cached(lambda fn: probe.generate_dependencies(fn), "usvopt_ipopt")
-            self.solver = ca.nlpsol("nlp", "ipopt", str(so), opts)
-        else:
-            self.solver = ca.nlpsol("nlp", "ipopt", ocp.nlp, opts)
+        so, self.compile_mode = resolve_compile(
+            compile, lambda fn: ca.nlpsol("nlp_probe", "ipopt", ocp.nlp, opts)
+            .generate_dependencies(fn), "usvopt_ipopt", owner=type(self).__name__)
+        self.solver = ca.nlpsol("nlp", "ipopt", str(so) if so else ocp.nlp, opts)
         self._fast = _BufferedSolver(self.solver)
-        self.compiled = compile
+        self.compiled = self.compile_mode.compiled
 
     def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw) -> SolveResult:
         w, f, _g, lam_x, lam_g, _lp = self._fast(w0, p, lbw, ubw, self.ocp.lbg, self.ocp.ubg,

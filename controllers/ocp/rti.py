@@ -10,7 +10,7 @@ import numpy as np
 from usvopt._validation import check_choice
 from usvopt.fastcall import FastFunction
 
-from .codegen import compile_cached
+from .codegen import check_compile_option, resolve_compile
 from .hpipm_direct import HpipmOcpSolver
 from .problem import TrackingOCP
 from .solverbase import STATUS_CODES, SolveResult, _SolverBase
@@ -49,9 +49,10 @@ class RTISolver(_SolverBase):
     qp_tol : float
         HPIPM's exit tolerance on complementarity (``res_m_max``; qrqp and OSQP keep their
         own).
-    compile : bool
-        Generate the whole step (linearisation and QP solver; qrqp only) as C and compile
-        once into the cache.
+    compile : bool or "auto"
+        Generate the linearisation (with qrqp: the whole step, QP solver included; with
+        ``"hpipm-direct"``: its block Function) as C and compile once into the cache; True,
+        False or "auto" as :class:`IpoptSolver`'s (``compile_mode`` says which ran).
     qp_options : dict, optional
     """
 
@@ -69,7 +70,8 @@ class RTISolver(_SolverBase):
         return f"RTISolver with qp_solver={options.get('qp_solver', 'hpipm')!r}"
 
     def __init__(self, ocp: TrackingOCP, *, qp_solver: str = "hpipm", qp_max_iter: int = 50,
-                 qp_tol: float = 1e-4, compile: bool = False, qp_options: dict | None = None,
+                 qp_tol: float = 1e-4, compile: bool | str = False,
+                 qp_options: dict | None = None,
                  feas_tol: float = 1e-2, hess_reg: float = 1e-8):
         check_choice("RTISolver", "qp_solver", QP_SOLVERS, qp_solver)
         super().__init__(ocp, qp_solver=qp_solver)
@@ -85,7 +87,7 @@ class RTISolver(_SolverBase):
         self.feas_tol = feas_tol
         self.infeas = np.nan
         self._qp_solver = qp_solver
-        self.compiled = bool(compile)
+        check_compile_option(type(self).__name__, compile)
         if qp_solver == "hpipm-direct":
             # Same settings as the "hpipm" branch below (speed_abs, mu0 = 100, res_m_max =
             # qp_tol), overridable through qp_options (the keywords of HpipmOcpSolver:
@@ -93,6 +95,8 @@ class RTISolver(_SolverBase):
             dopts = {"mu0": 100.0, "mode": "speed_abs", **(qp_options or {})}
             self._direct = HpipmOcpSolver(ocp, H, grad, A, qp_max_iter=int(qp_max_iter),
                                           qp_tol=float(qp_tol), compile=compile, **dopts)
+            self.compile_mode = self._direct.compile_mode
+            self.compiled = self.compile_mode.compiled
             return
         self._direct = None
         lin = ca.Function("rti_lin", [w, P], [H, grad, ocp.g, A, ocp.f],
@@ -118,21 +122,21 @@ class RTISolver(_SolverBase):
         qopts.update(qp_options or {})
         self._qp_solver, self._qopts = qp_solver, qopts
         self._H_sp, self._A_sp = H.sparsity(), A.sparsity()
-        if compile and qp_solver == "qrqp":
+        if compile is not False and qp_solver == "qrqp":
             # qrqp generates C: the whole step (linearisation, QP, update) is one library.
             self._lin = lin
             fn = self._build_step()
-            so = compile_cached(lambda name: fn.generate(name, {"with_header": False}),
-                                "usvopt_rti")
-            self.step_fn = ca.external("usvopt_rti", str(so))
+            so, self.compile_mode = resolve_compile(
+                compile, lambda name: fn.generate(name, {"with_header": False}), "usvopt_rti")
+            self.step_fn = ca.external("usvopt_rti", str(so)) if so else fn
         else:
-            if compile:
-                # The linearisation compiled; the QP solver (a library) called from the step.
-                so = compile_cached(lambda name: lin.generate(name, {"with_header": False}),
-                                    "usvopt_rti_lin")
-                lin = ca.external("rti_lin", str(so))
-            self._lin = lin
+            # The linearisation compiled; the QP solver (a library) called from the step.
+            so, self.compile_mode = resolve_compile(
+                compile, lambda name: lin.generate(name, {"with_header": False}),
+                "usvopt_rti_lin")
+            self._lin = ca.external("rti_lin", str(so)) if so else lin
             self.step_fn = self._build_step()
+        self.compiled = self.compile_mode.compiled
         self._fast = FastFunction(self.step_fn)
 
     def _build_step(self) -> ca.Function:

@@ -10,6 +10,7 @@ import numpy as np
 
 from usvopt.fastcall import FastFunction
 
+from .codegen import CompileMode
 from .problem import TrackingOCP
 
 __all__ = ["SolveResult", "STATUS_CODES"]
@@ -55,6 +56,9 @@ class _SolverBase:
     """
 
     iterative = True
+    #: How the solver's callbacks run (the built-in solvers set it from their ``compile``
+    #: option; a solver without one runs in CasADi's VM as far as the controller can tell).
+    compile_mode = CompileMode("vm", "the solver has no compile option")
 
     @classmethod
     def needs_lifted_inputs(cls, **options) -> bool:

@@ -40,7 +40,7 @@ def _pair(ocp):
 def boundary():
     """10 s of sports-boundary-v1 (trial 0 of seed 1001) under hpipm-direct."""
     sc = scenarios.make("sports-boundary-v1", duration=10.0)
-    ctrl = NMPCRTI(MODEL, sc.dt, qp_solver="hpipm-direct")
+    ctrl = NMPCRTI(MODEL, sc.dt, qp_solver="hpipm-direct", compile=False)
     res, rec = record_solves(sc, ctrl, trial=sc.draw(1001, 0))
     return ctrl, res, rec
 
@@ -52,7 +52,7 @@ def buoy():
         "wave-v1", reference=WavePath(speed=0.3, amplitude=0.0), disturbance=None,
         duration=8.0, initial_error={"position": (-0.3, 0.4), "heading": 0.2},
         obstacles=ObstacleLayout(static=(StaticObstacle(position=(1.5, 0.05), radius=0.2),)))
-    ctrl = NMPCRTI(MODEL, sc.dt, qp_solver="hpipm-direct")
+    ctrl = NMPCRTI(MODEL, sc.dt, qp_solver="hpipm-direct", compile=False)
     res, rec = record_solves(sc, ctrl)
     return ctrl, res, rec
 
@@ -149,7 +149,7 @@ def test_gap_multipliers(boundary):
 
 def test_iteration_cap_failure_is_reported():
     sc = scenarios.make("sports-boundary-v1", duration=1.0)
-    ctrl = NMPCRTI(MODEL, sc.dt, qp_solver="hpipm-direct", qp_max_iter=1)
+    ctrl = NMPCRTI(MODEL, sc.dt, qp_solver="hpipm-direct", qp_max_iter=1, compile=False)
     res = simulate(sc, ctrl, trial=sc.draw(1001, 0))
     assert res.ok  # fallback, never raises
     assert np.any(res.telemetry["solver_status"] == O.STATUS_CODES["qp_fail"])
@@ -202,7 +202,8 @@ def test_haswell_build_solves_the_same_qps(boundary, buoy, haswell):
 
 def test_haswell_build_in_the_closed_loop(haswell):
     sc = scenarios.make("sports-boundary-v1", duration=10.0)
-    runs = [simulate(sc, NMPCRTI(MODEL, sc.dt, qp_solver="hpipm-direct", hpipm_lib=lib),
+    runs = [simulate(sc, NMPCRTI(MODEL, sc.dt, qp_solver="hpipm-direct", hpipm_lib=lib,
+                                 compile=False),
                      trial=sc.draw(1001, 0)) for lib in (None, haswell)]
     for res in runs:
         assert np.all(res.telemetry["solver_ok"] == 1.0)
@@ -250,7 +251,7 @@ from usvopt.simulate import simulate
 from controllers.nmpc import NMPCRTI
 sc = scenarios.make("sports-boundary-v1", duration=1.0)
 for kw in ({{}}, {{"qp_solver": "hpipm-direct", "hpipm_lib": {haswell!r}}}):
-    res = simulate(sc, NMPCRTI(VesselModel(), sc.dt, **kw), trial=sc.draw(1001, 0))
+    res = simulate(sc, NMPCRTI(VesselModel(), sc.dt, compile=False, **kw), trial=sc.draw(1001, 0))
     assert (res.telemetry["solver_ok"] == 1.0).all()
 print("ok")
 """

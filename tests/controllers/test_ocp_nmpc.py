@@ -180,7 +180,8 @@ def test_controller_keeps_an_obstacle_in_its_slot():
     buoys = tuple(StaticObstacle(position=(x, y), radius=0.2)
                   for x, y in ((0.6, 1.4), (1.2, -1.5), (1.8, 1.6), (2.4, -1.4)))
     sc = straight(8.0, ObstacleLayout(static=buoys))
-    ctrl = NMPCRTI(MODEL, sc.dt, n_obstacles=2)
+    # compile=False: another OCP than the rows' (K = 2), not worth a compile here.
+    ctrl = NMPCRTI(MODEL, sc.dt, n_obstacles=2, compile=False)
     seen = []
     solve = ctrl.solver.solve
 
@@ -222,7 +223,7 @@ def test_params_validated_and_clearance_from_scenario():
 def test_each_solver_declares_whether_it_needs_the_lifted_ocp(solver, qp_solver, lifted):
     cls = O.SOLVERS[solver]
     assert cls.needs_lifted_inputs(qp_solver=qp_solver) is lifted
-    ctrl = NMPC(MODEL, 0.01, horizon=3, solver=solver, qp_solver=qp_solver)
+    ctrl = NMPC(MODEL, 0.01, horizon=3, solver=solver, qp_solver=qp_solver, compile=False)
     # The controller's OCP is built as its solver class asks, and the solver is that class.
     assert ctrl.ocp.lifted is lifted and type(ctrl.solver) is cls
     if lifted:
@@ -397,7 +398,7 @@ def test_readme_plugin_example_conforms_and_runs(tmp_path, monkeypatch):
 def test_compiled_solvers_match_and_are_cached(tmp_path, monkeypatch, cls, kw, lib):
     monkeypatch.setenv("USVOPT_CACHE", str(tmp_path))
     sc = straight(3.0)
-    plain = simulate(sc, cls(MODEL, sc.dt, **kw))
+    plain = simulate(sc, cls(MODEL, sc.dt, compile=False, **kw))
     comp = cls(MODEL, sc.dt, compile=True, **kw)
     assert comp.solver.compiled
     libs = sorted(tmp_path.glob(f"{lib}_*.so"))
