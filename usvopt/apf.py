@@ -4,7 +4,7 @@ A reactive layer in front of any tracking controller: it corrects the reference 
 tracks, eta_d,corr = eta_d + [delta; psi_off], and returns the corrected reference with
 continuous first and second derivatives (the sliding-mode laws need eta_d_ddot).
 
-Potentials (DESIGN.md section 5; CasADi SX expressions, forces by AD)
+Potentials (usvopt/README.md §5; CasADi SX expressions, forces by AD)
 ---------------------------------------------------------------------
 With q the evaluation point and v its velocity (by default the corrected reference point
 p_d + delta and its velocity; ``evaluate_at = "usv"``: the USV's measured position and
@@ -29,8 +29,8 @@ counts as moving when its measured speed is at least ``v_dynamic``. Units: U [m^
 k_a [-], k_r and k_rd [m^4]; the velocity command is P F / tau_APF [m/s]. Additions of ours,
 each a parameter that switches off: the look-ahead T_la (``look_ahead``, 0 = off: the relative
 position T_la seconds ahead, at constant relative velocity, enters the repulsion; it is what
-lets this sluggish vessel start in time, see README); the anisotropic mobility P = I -
-(1 - g) t t^T (``along_track_gain`` g, 1 = off; t the nominal path direction: braking along a
+lets this sluggish vessel start in time, results/figures/README_apf.md); the anisotropic
+mobility P = I - (1 - g) t t^T (``along_track_gain`` g, 1 = off; t the nominal path direction: braking along a
 time-parametrised patrol is a lag to be made up later, so the layer prefers stepping aside;
 P is positive definite, so the correction still descends U); and the ``starboard_bias`` (0 =
 off: a virtual disc grown to the port side, COLREG-style passing; off by default, it did not
@@ -103,6 +103,7 @@ from ._validation import check_choice, check_int, check_range
 from .angles import wrap
 from .fastcall import FastFunction
 from .obstacles import ObstacleSnapshot
+from .scenarios import USV_RADIUS
 
 __all__ = [
     "APFParams", "APFLayer", "APFOutput", "potential_expr", "assessment_expr", "MODE_OFF",
@@ -163,7 +164,7 @@ class APFParams:
     v_dynamic : float
         Measured speed from which an obstacle is treated as moving (U_rep,dynamic) [m/s].
     usv_radius : float
-        Radius of the disc bounding the USV [m].
+        Radius of the disc bounding the USV [m]; default :data:`usvopt.scenarios.USV_RADIUS`.
     inflation : float
         Every obstacle is grown by this much [m] before the clearance rho is measured
         (obstacle inflation): rho = 0 is the boundary the layer keeps out of, e.g. the
@@ -215,7 +216,7 @@ class APFParams:
     horizon: float = 15.0
     threat_distance: float = 2.0
     v_dynamic: float = 0.02
-    usv_radius: float = 0.65
+    usv_radius: float = USV_RADIUS
     inflation: float = 0.5
     starboard_bias: float = 0.0
     look_ahead: float = 6.0
