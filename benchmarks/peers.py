@@ -3,7 +3,7 @@
     python -m benchmarks.peers                       # 2 trials of sports-boundary-v1
     python -m benchmarks.peers --trials 5 --out results/peers
     python -m benchmarks.peers --quick --out /tmp/p  # a 10 s smoke run
-    python -m benchmarks.peers --compile --fatrop    # compiled solvers, fatrop row too
+    python -m benchmarks.peers --compile --ipopt     # compiled solvers (or fail), IPOPT row too
     python -m benchmarks.peers --compile --hpipm-lib "$(python -m benchmarks.get_hpipm)"
                                                      # + RTI on HPIPM directly, two builds
     python -m benchmarks.peers --compile --acados "$(python -m benchmarks.get_hpipm --acados)"
@@ -24,6 +24,10 @@ same discrete map, costs, bounds, soft clearances, HPIPM options) with acados's 
 its own HPIPM build (:class:`AcadosRTIController`; acados 0.2.x from comma.ai's wheel, see
 :mod:`benchmarks.get_hpipm`). Its C is generated and compiled once per run (the build time is
 printed and stored in config.json), in a temporary folder.
+
+Our controllers run compiled where a C compiler is found (their default ``compile="auto"``),
+``--compile`` insists on it, ``--no-compile`` runs CasADi's VM; ``config.json`` records per
+row which mode ran, why, and the construction time (``build``), which no timed step contains.
 
 Reported per controller: per-step time (median, p95, max, from ``SimResult.compute_time``,
 timed around ``step`` only), its ratio to do-mpc's, the closed-loop cost (the OCP's stage cost
@@ -625,12 +629,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=float, default=None, help="trial length [s] (scenario's)")
     p.add_argument("--scenario", default="sports-boundary-v1")
     p.add_argument("--out", default="results/peers", help="output folder [results/peers]")
-    p.add_argument("--compile", action="store_true",
-                   help="use our compiled solvers (cached in $USVOPT_CACHE; the first build "
-                        "compiles, about a minute)")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument("--compile", action="store_true",
+                      help="our solvers compiled or an error (default: compiled where a C "
+                           "compiler is found, else CasADi's VM; cached in $USVOPT_CACHE, the "
+                           "first build compiles for minutes)")
+    mode.add_argument("--no-compile", action="store_true",
+                      help="our solvers in CasADi's VM")
     p.add_argument("--no-dompc", action="store_true", help="skip do-mpc (our variants only)")
     p.add_argument("--fatrop", action="store_true",
-                   help="also run nmpc with solver='fatrop' (row nmpc-fatrop)")
+                   help="also run nmpc with solver='fatrop' (row nmpc-fatrop; skipped when "
+                        "fatrop is nmpc's default)")
+    p.add_argument("--ipopt", action="store_true",
+                   help="also run nmpc with solver='ipopt' (row nmpc-ipopt; skipped when "
+                        "IPOPT is nmpc's default)")
     p.add_argument("--hpipm-lib", default=None, metavar="DIR",
                    help="also run nmpc-rti with qp_solver='hpipm-direct' on CasADi's HPIPM "
                         "(row nmpc-rti-direct) and on the HPIPM build in DIR (row "
@@ -671,14 +683,17 @@ def main(argv: list[str] | None = None) -> int:
 
     model = VesselModel()
     common = {"slack_l2": 0.0}
-    entries = [("nmpc", NMPC, {**common, "compile": args.compile})]
-    if args.fatrop:
-        entries.append(("nmpc-fatrop", NMPC, {**common, "compile": args.compile,
-                                               "solver": "fatrop"}))
-    entries.append(("nmpc-rti", NMPCRTI, {**common, "compile": args.compile}))
+    compile = True if args.compile else (False if args.no_compile else "auto")
+    ours = {**common, "compile": compile}
+    entries = [("nmpc", NMPC, ours)]
+    default_nlp = NMPCParams().solver
+    for flag, solver in ((args.fatrop, "fatrop"), (args.ipopt, "ipopt")):
+        if flag and solver != default_nlp:
+            entries.append((f"nmpc-{solver}", NMPC, {**ours, "solver": solver}))
+    entries.append(("nmpc-rti", NMPCRTI, ours))
     hpipm_build = None
     if args.hpipm_lib:
-        rti = {**common, "compile": args.compile, "qp_solver": "hpipm-direct"}
+        rti = {**ours, "qp_solver": "hpipm-direct"}
         entries.append(("nmpc-rti-direct", NMPCRTI, rti))
         entries.append(("nmpc-rti-avx2", NMPCRTI, {**rti, "hpipm_lib": args.hpipm_lib}))
         prov = Path(args.hpipm_lib) / "PROVENANCE.json"
@@ -765,6 +780,8 @@ def main(argv: list[str] | None = None) -> int:
             "iterations_p95": float(np.nanpercentile(np.concatenate(iters[name]), 95)),
             "iterations_max": float(np.nanmax(np.concatenate(iters[name]))),
             "qp_iterations_mean": float(np.mean([r["qp_iterations_mean"] for r in mine])),
+            # Our rows: "compiled" or "vm" (config.json "build" says why); peers: their own.
+            "compile": getattr(ctrls[name], "build_info", {}).get("compile", "own build"),
         }
     if "do-mpc" in summary:
         ref = summary["do-mpc"]
@@ -776,11 +793,11 @@ def main(argv: list[str] | None = None) -> int:
         wr = csv.DictWriter(fh, fieldnames=list(rows[0]))
         wr.writeheader()
         wr.writerows(rows)
-    lines = ["| controller | median ms | p95 ms | max ms | speed-up vs do-mpc (median) | iterations mean / p95 / max | glue ms | closed-loop cost | cost / do-mpc | e_rms [m] | d_min [m] | fallbacks |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = ["| controller | callbacks | median ms | p95 ms | max ms | speed-up vs do-mpc (median) | iterations mean / p95 / max | glue ms | closed-loop cost | cost / do-mpc | e_rms [m] | d_min [m] | fallbacks |",
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, s in summary.items():
         lines.append(
-            f"| {name} | {s['step_ms_median']:.2f} | {s['step_ms_p95']:.2f} | {s['step_ms_max']:.1f} | "
+            f"| {name} | {s['compile']} | {s['step_ms_median']:.2f} | {s['step_ms_p95']:.2f} | {s['step_ms_max']:.1f} | "
             f"{s.get('speedup_vs_dompc_median', float('nan')):.2f} | "
             f"{s['iterations_mean']:.2f} / {s['iterations_p95']:.0f} / {s['iterations_max']:.0f} | "
             f"{s['glue_ms_median']:.3f} | {s['cost_mean']:.4g} | "
@@ -794,6 +811,9 @@ def main(argv: list[str] | None = None) -> int:
         "params": {name: (ctrls[name].get_params() if hasattr(ctrls[name], "get_params") else dict(common))
                    for name in ctrls},
         "versions": _versions(), "git_revision": _git_revision(), "platform": platform.platform(),
+        # How each of our rows was built: compiled or the VM, why, construction time [s].
+        "build": {name: ctrls[name].build_info for name in ctrls
+                  if hasattr(ctrls[name], "build_info")},
         "hpipm_build": hpipm_build,
         "acados": acados_info,
         "note": "per-step times depend on machine load",
