@@ -8,9 +8,15 @@ Both are configurations of :class:`controllers.ocp.MPCController` over the same
 plant's limits. They differ only in the solver:
 
 ``nmpc``
-    IPOPT to convergence (iteration cap 50, wall-time safety net 1 s), warm-started primal and
-    dual from the previous solution shifted by one control period. ``solver="fatrop"`` solves
-    the same problem (with u_{k-1} lifted into the state) by fatrop instead.
+    fatrop (Vanroye et al. 2023, the structure-exploiting interior point for OCPs; u_{k-1}
+    lifted into the state so that the Hessian stays stage-wise) to convergence, iteration cap
+    50, warm-started from the previous solution shifted by one control period (primal only:
+    CasADi 3.8.2's fatrop interface takes no duals). ``solver="ipopt"`` solves the same
+    problem by IPOPT (warm-started primal and dual, wall-time safety net 1 s). Why fatrop:
+    on 6 TUNE_SEED trials (7,200 steps, results/peers/tune_seed/) it never came near its
+    cap (at most half of it), reached IPOPT's closed-loop cost to 4 digits, and its time per
+    step has a shorter tail than IPOPT's, whose p95 was 2.6-2.8x its median in the compiled
+    peers runs against the issue's 2x (results/peers/README.md).
 ``nmpc-rti``
     One Gauss-Newton SQP iteration per control step (Diehl et al. 2005), its QP solved by HPIPM
     (Riccati-based interior point over the stages, 50-iteration cap) on the lifted OCP. OSQP
@@ -44,13 +50,14 @@ __all__ = ["NMPC", "NMPCParams", "NMPCRTI", "NMPCRTIParams"]
 
 @dataclass(frozen=True, kw_only=True)
 class NMPCParams(MPCParams):
-    """Parameters of ``nmpc`` (see :class:`~controllers.ocp.MPCParams`); IPOPT."""
+    """Parameters of ``nmpc`` (see :class:`~controllers.ocp.MPCParams`); fatrop (the module
+    says why; ``solver="ipopt"`` for IPOPT)."""
 
-    solver: str = "ipopt"
+    solver: str = "fatrop"
 
 
 class NMPC(MPCController):
-    """Nonlinear MPC with obstacle constraints, solved by IPOPT each step."""
+    """Nonlinear MPC with obstacle constraints, solved to convergence by fatrop each step."""
 
     Params = NMPCParams
     name = "nmpc"

@@ -53,7 +53,8 @@ def default_clearance() -> tuple[float, float]:
 
 @dataclass(frozen=True, kw_only=True)
 class MPCParams:
-    """Parameters of an :class:`MPCController` (defaults: the ``nmpc`` row of Table 5).
+    """Parameters of an :class:`MPCController` (defaults: the ``nmpc`` row of Table 5, except
+    the solver: ``nmpc`` takes fatrop, :class:`controllers.nmpc.NMPCParams`).
 
     Attributes
     ----------
@@ -101,7 +102,7 @@ class MPCParams:
     max_iter : int
         Iteration cap of IPOPT / fatrop (the deterministic limit that binds).
     max_wall_time : float
-        Wall-time cap per solve [s] (safety net only; see :class:`IpoptSolver`).
+        Wall-time cap per solve [s] (safety net only, IPOPT's; see :class:`IpoptSolver`).
     nlp_tol : float
         Convergence tolerance of IPOPT (``tol``, the scaled NLP error) and fatrop
         (``tolerance``). 1e-4: the optimal cost barely moves and IPOPT is faster than at 1e-6

@@ -141,21 +141,17 @@ def test_compilation_happens_in_the_constructor_only(tmp_path, monkeypatch):
 
 
 # ---------------------------------------------------------------------------- same closed loop
-#: Largest force difference [N, N, N m] allowed between the compiled and the VM closed loop
-#: over a 10 s Table 5 trial. Both evaluate the same expression graph in double precision,
-#: but gcc's and CasADi's VM order some operations differently, so the callbacks differ in
-#: the last bits; IPOPT/fatrop stop at tol 1e-4 and HPIPM at 1e-4 complementarity, so a
-#: last-bit change can move the iterate by about the solvers' own tolerance, not more.
-#: 1e-3 N is 0.05 % of the smallest force limit (2 N), and far below the 0.3 N between
-#: RTI's and the converged NLP's first force (results/solver_replay/rti/). The measured
-#: deviations are in results/peers/README.md.
-TAU_TOL = 1e-3
-
-
+# Bit for bit: CasADi's C generator writes the VM's instruction sequence one-to-one, and gcc
+# at -O1 (no -ffast-math; no FMA contraction on baseline x86-64) keeps IEEE double semantics,
+# so the callbacks return the same bits and the solvers take the same path. Measured so for
+# IPOPT, fatrop and RTI on two 10 s TUNE_SEED trials each (results/peers/README.md,
+# "Compiled and VM"). A platform whose compiler contracts a*b+c into an FMA would break the
+# equality in the last bits; that would show here first.
 @pytest.mark.parametrize("cls,kw", [(NMPC, {}), (NMPCRTI, {})], ids=["nmpc", "nmpc-rti"])
 def test_compiled_closed_loop_matches_the_vm(cls, kw):
-    """The default rows (their libraries in the machine's cache once built) against CasADi's
-    VM on the first 10 s of a TUNE_SEED trial of the Table 5 scenario."""
+    """The default rows (their libraries in the machine's cache once built: the first run
+    compiles for minutes) against CasADi's VM on the first 10 s of a TUNE_SEED trial of the
+    Table 5 scenario: the same forces and states, bit for bit."""
     sc = scenarios.make("sports-boundary-v1", duration=10.0)
     trial = sc.draw(1001, 0)
     comp = cls(MODEL, sc.dt, **kw)
@@ -164,5 +160,49 @@ def test_compiled_closed_loop_matches_the_vm(cls, kw):
     vm = cls(MODEL, sc.dt, compile=False, **kw)
     a, b = simulate(sc, comp, trial=trial), simulate(sc, vm, trial=trial)
     assert a.ok and b.ok
-    assert np.abs(a.tau_cmd - b.tau_cmd).max() <= TAU_TOL
-    np.testing.assert_array_equal(a.telemetry["solver_ok"], b.telemetry["solver_ok"])
+    np.testing.assert_array_equal(a.tau_cmd, b.tau_cmd)
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.telemetry["iterations"], b.telemetry["iterations"])
+
+
+# ---------------------------------------------------------------------------- the harness
+def test_the_build_is_outside_every_timed_step_and_wall_s(tmp_path, monkeypatch):
+    """A worker's first trial builds the controller (here with a compile): the record carries
+    that as build_s, and neither wall_s nor any step's time contains it. A fake clock makes
+    this structural: every compiler run advances it by an hour, everything else by 1 us per
+    reading, so the hour shows up exactly where the compile was timed."""
+    import time
+
+    from benchmarks import runner
+
+    monkeypatch.setenv("USVOPT_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(runner, "_CONTROLLERS", {})
+    clock = {"t": 0.0, "compiles": 0}
+
+    def fake_clock():
+        clock["t"] += 1e-6
+        return clock["t"]
+
+    real_run = codegen.subprocess.run
+
+    def compiler_run(cmd, *args, **kwargs):
+        if "-shared" in cmd:  # a compile (other subprocesses, e.g. provenance's, pass)
+            clock["t"] += 3600.0
+            clock["compiles"] += 1
+        return real_run(cmd, *args, **kwargs)
+
+    monkeypatch.setattr(time, "perf_counter", fake_clock)
+    monkeypatch.setattr(codegen.subprocess, "run", compiler_run)
+    sc = scenarios.make("sports-boundary-v1", duration=1.0)
+    task = {"name": "nmpc-rti", "params": dict(SMALL), "hash": "test", "used": dict(SMALL),
+            "scenario": sc.id, "overrides": {"duration": 1.0}, "fingerprint": sc.fingerprint(),
+            "version": sc.version, "seed": 1001, "index": 0, "git": None}
+    first = runner.run_trial(task)
+    assert first["status"] == "ok" and clock["compiles"] == 1
+    assert first["build"]["compile"] == "compiled"
+    assert first["build_s"] >= 3600.0           # the compile is in the build time,
+    assert first["wall_s"] < 3600.0             # not in the trial's,
+    assert first["metrics"]["compute_ms_max"] < 3600e3  # nor in any step's
+    second = runner.run_trial({**task, "index": 1})
+    assert second["status"] == "ok" and clock["compiles"] == 1
+    assert "build_s" not in second and second["build"]["compile"] == "compiled"
