@@ -43,6 +43,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -681,6 +682,8 @@ def main(argv: list[str] | None = None) -> int:
             return 2
     from controllers.nmpc import NMPC, NMPCRTI, NMPCParams
 
+    revision = _git_revision()  # of the code this run imported (read before it runs)
+    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     model = VesselModel()
     common = {"slack_l2": 0.0}
     compile = True if args.compile else (False if args.no_compile else "auto")
@@ -810,7 +813,9 @@ def main(argv: list[str] | None = None) -> int:
         "scenario_fingerprint": sc.fingerprint(), "duration": sc.duration,
         "params": {name: (ctrls[name].get_params() if hasattr(ctrls[name], "get_params") else dict(common))
                    for name in ctrls},
-        "versions": _versions(), "git_revision": _git_revision(), "platform": platform.platform(),
+        "versions": _versions(), "git_revision": revision, "platform": platform.platform(),
+        "started_utc": started, "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "load_average_1_5_15_at_end": list(os.getloadavg()),
         # How each of our rows was built: compiled or the VM, why, construction time [s].
         "build": {name: ctrls[name].build_info for name in ctrls
                   if hasattr(ctrls[name], "build_info")},
