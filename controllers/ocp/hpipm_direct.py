@@ -1,6 +1,6 @@
 """A direct binding to HPIPM's OCP-QP solver, for RTI: the HPIPM inside CasADi's wheel, or
 another build of it (:func:`hpipm_library`; acados's, with AVX2/FMA BLASFEO kernels, faster
-per QP here: ``python -m benchmarks.get_hpipm``; results/peers/README.md).
+per QP here: ``python -m benchmarks.tools.get_hpipm``; results/peers/README.md).
 
 CasADi's ``conic("hpipm")`` rebuilds HPIPM's block matrices from the sparse QP and allocates
 HPIPM's structures and workspace on every call, and boxes every variable (infinite bounds
@@ -39,7 +39,7 @@ bound is active): lam_x = lam_ub - lam_lb on the boxes, lam_g = lam_ug - lam_lg 
 lam_g = -pi_k on the gap rows of stage k (0 unless ``dual_eq``), and the initial-state rows
 get the stage-0 state box multipliers (their Jacobian is the identity).
 
-Time (``python -m benchmarks.rti_qp_timing`` replays a trial's solve() calls through both,
+Time (``python -m benchmarks.studies.rti_qp_timing`` replays a trial's solve() calls through both,
 compiled, alternating; results/peers/README.md): somewhat faster per QP than
 ``qp_solver="hpipm"`` on the same HPIPM, within noise of it in the closed loop. Most of a
 step is HPIPM's own iterations, whose speed is the BLASFEO build's (CasADi's wheel has its
@@ -114,7 +114,7 @@ def _check_sonames(d: Path) -> None:
     if clash:
         raise ValueError(f"hpipm library {str(d)!r}: soname {', '.join(clash)} is also CasADi's "
                          f"(the loader would mix the two builds up); fetch it with python -m "
-                         f"benchmarks.get_hpipm, which renames them, or rename them with "
+                         f"benchmarks.tools.get_hpipm, which renames them, or rename them with "
                          f"patchelf --set-soname / --replace-needed")
     if not names["libblasfeo.so"][0] <= names["libhpipm.so"][1]:
         raise ValueError(f"hpipm library {str(d)!r}: its libhpipm.so does not link the "
@@ -142,7 +142,7 @@ def hpipm_library(library: str | None = None) -> C.CDLL:
     library : str, optional
         Folder of an HPIPM build (``libhpipm.so`` and the ``libblasfeo.so`` it links), such
         as the one built for x86-64 with AVX2/FMA kernels that ``python -m
-        benchmarks.get_hpipm`` extracts from acados's binaries. None: the HPIPM inside
+        benchmarks.tools.get_hpipm`` extracts from acados's binaries. None: the HPIPM inside
         CasADi's wheel (BLASFEO with its generic C kernels).
 
     The two ABIs in use are told apart by their symbols: acados's HPIPM sets soft-constraint

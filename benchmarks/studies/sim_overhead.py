@@ -1,4 +1,4 @@
-"""Simulator overhead of one closed-loop run: ``python -m benchmarks.sim_overhead``.
+"""Simulator overhead of one closed-loop run: ``python -m benchmarks.studies.sim_overhead``.
 
 Runs ``ctpd`` (the cheapest registered controller) closed loop on ``sports-boundary-v1``
 (EVAL_SEED trial 0, 120 s, all obstacles) at each requested control rate and reports the
@@ -14,7 +14,6 @@ one warm-up run and the median is reported. With ``--out DIR`` the table is writ
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time
@@ -22,13 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks import provenance, seeds
+from benchmarks.harness import provenance, seeds
 
 __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m benchmarks.sim_overhead",
+    p = argparse.ArgumentParser(prog="python -m benchmarks.studies.sim_overhead",
                                 description=__doc__.split("\n")[0])
     p.add_argument("--rates", default="20,100",
                    help="control rates [Hz], comma-separated, each a divisor of 100 (default 20,100)")
@@ -84,13 +83,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        info = provenance.collect("benchmarks.sim_overhead", argv)
+        info = provenance.collect("benchmarks.studies.sim_overhead", argv)
         config = {**info, "seed": {"EVAL_SEED": seeds.EVAL_SEED, "index": 0},
                   "scenario": {"id": sc.id, "version": sc.version, "fingerprint": sc.fingerprint(),
                                "duration": sc.duration},
                   "repeats": args.repeats, "load_average_at_start": list(load),
                   "measured": measured}
-        (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+        provenance.write_json(out / "config.json", provenance.finish(config))
         text = ["# Simulator overhead of one 120 s closed-loop run", "",
                 f"Command: `{info['command']}` (git {provenance.git_label(info['git'])}). "
                 f"`ctpd` on `{sc.id}` (all obstacles, disturbances and noise), EVAL_SEED trial 0, "

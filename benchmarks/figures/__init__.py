@@ -21,89 +21,21 @@ import argparse
 import hashlib
 import importlib
 import json
-import sys
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
 
-from benchmarks import seeds
-from benchmarks._smc_common import run_info, write_json
+from benchmarks.harness.provenance import collect, finish, git_revision, write_json
+
+from .spec import Drawn, FigureSpec, RunSpec
 
 __all__ = ["FIGURE_MODULES", "RunSpec", "FigureSpec", "Drawn", "registry", "load_runs", "main",
            "build_parser"]
 
 #: Modules whose ``FIGURES`` are collected, in order.
 FIGURE_MODULES: tuple[str, ...] = (
-    "benchmarks.figures_smc",
-    "benchmarks.figures_apf",
+    "benchmarks.figures.smc",
+    "benchmarks.figures.apf",
 )
-
-
-@dataclass(frozen=True)
-class RunSpec:
-    """One closed-loop run a figure needs.
-
-    Attributes
-    ----------
-    name : str
-        File stem in ``runs/`` (unique across figures; figures may share runs by name).
-    scenario : str
-        Registered scenario id.
-    overrides : dict
-        ``scenarios.make`` overrides (JSON-able, e.g. ``{"obstacles": None}``).
-    controller : str
-        Registered name or ``"module:Class"``.
-    params : dict
-        Controller parameters (defaults when empty).
-    seed, index : int
-        Trial identity (``EVAL_SEED`` trial 0 by default).
-    """
-
-    name: str
-    scenario: str
-    controller: str
-    overrides: dict = field(default_factory=dict)
-    params: dict = field(default_factory=dict)
-    seed: int = seeds.EVAL_SEED
-    index: int = 0
-
-    def build(self):
-        """(scenario, controller) for this run."""
-        import controllers
-        from usvopt import scenarios
-        from usvopt.model import VesselModel
-
-        sc = scenarios.make(self.scenario, **self.overrides)
-        return sc, controllers.make(self.controller, VesselModel(), sc.dt, **self.params)
-
-    def key(self) -> dict:
-        """Everything that determines the run (its cache key)."""
-        sc, ctrl = self.build()
-        get = getattr(ctrl, "get_params", None)
-        return {"scenario": self.scenario, "overrides": self.overrides,
-                "fingerprint": sc.fingerprint(), "controller": self.controller,
-                "params": get() if callable(get) else self.params, "seed": self.seed,
-                "index": self.index}
-
-
-@dataclass(frozen=True)
-class Drawn:
-    """What a figure's ``draw`` returns: the matplotlib Figure, its caption, its numbers."""
-
-    figure: Any
-    caption: str
-    numbers: dict = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class FigureSpec:
-    """A figure: id (file stem), title, the runs it needs, and ``draw(runs) -> Drawn``."""
-
-    id: str
-    title: str
-    runs: tuple[RunSpec, ...]
-    draw: Callable[[dict], Drawn]
 
 
 def registry() -> dict[str, FigureSpec]:
@@ -149,8 +81,6 @@ def load_runs(specs, run_dir: Path, *, rerun: bool = False, log=print) -> dict:
         res = simulate(sc, ctrl, seed=spec.seed, index=spec.index)
         log(f"  simulated {spec.name} ({res.status}, {time.perf_counter() - t0:.1f} s)")
         res.save(npz)
-        from benchmarks._smc_common import git_revision
-
         write_json(side, {"digest": digest, "key": key, "status": res.status,
                           "git_revision": git_revision()})
         out[spec.name] = SimResult.load(npz)
@@ -199,9 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     order = [f for f in reg if f in sections] + [f for f in sections if f not in reg]
     write_json(sections_path, {f: sections[f] for f in order})
     _write_readme(out / "README.md", {f: sections[f] for f in order})
-    cfg = {**run_info("benchmarks.figures", argv), "figures": ids,
+    cfg = {**collect("benchmarks.figures", argv), "figures": ids,
            "modules": list(FIGURE_MODULES), "wall_time_s": time.perf_counter() - t0}
-    write_json(out / "config.json", cfg)
+    write_json(out / "config.json", finish(cfg))
     print(f"wrote {len(ids)} figure(s) to {out} in {cfg['wall_time_s']:.0f} s")
     return 0
 
@@ -218,6 +148,3 @@ def _write_readme(path: Path, sections: dict) -> None:
         L += [f"## {fid}: {s['title']}", "", f"![{fid}]({fid}.png)", "", s["caption"], ""]
     path.write_text("\n".join(L) + "\n")
 
-
-if __name__ == "__main__":
-    sys.exit(main())
