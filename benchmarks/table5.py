@@ -97,6 +97,30 @@ def paper_table() -> dict[str, dict]:
 
 
 # ---------------------------------------------------------------------- markdown
+def build_md(specs: list[ControllerSpec], recs: dict) -> list[str]:
+    """One bullet: how each row that reports it ran its solver (compiled C or CasADi's VM,
+    and why), counted over its trials' records; [] when no row reports it."""
+    parts = []
+    for s in specs:
+        modes: dict[str, int] = {}
+        for r in recs[s.key]:
+            b = (r or {}).get("build") or {}
+            if "compile" in b:
+                label = b["compile"] + (f" ({b['compile_reason']})" if b["compile"] != "compiled"
+                                        else "")
+                modes[label] = modes.get(label, 0) + 1
+        if modes:
+            parts.append(f"{s.label} " + ", ".join(f"{k} in {v} trials"
+                                                    for k, v in sorted(modes.items())))
+    if not parts:
+        return []
+    return ["- Solver callbacks (the computation time is measured so): " + "; ".join(parts)
+            + ". `compiled`: C generated and compiled once per machine into the cache before "
+            "the first trial (the build time is `build_s` in `trials.jsonl` and `build` in "
+            "`config.json`, outside every timed call and every trial's `wall_s`); `vm`: "
+            "CasADi's virtual machine."]
+
+
 def table5_md(config: dict, specs: list[ControllerSpec], recs: dict, stats: dict,
               norm_label: str | None, paired: dict | None, ref: ControllerSpec, ref_note: str,
               dt: float) -> str:
@@ -161,6 +185,7 @@ def table5_md(config: dict, specs: list[ControllerSpec], recs: dict, stats: dict
         "- Control period: how often the controller is called (the simulator holds its command "
         "in between); the plant and sensors run at the scenario's base period "
         f"({dt * 1e3:g} ms).",
+        *build_md(specs, recs),
         "- Failed trials (solver failure, divergence, NaN, exception) are excluded from every "
         "mean and listed below.",
         "",

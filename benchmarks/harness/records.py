@@ -103,7 +103,9 @@ def make_config(module: str, argv, plan: RunPlan, sc, specs: list[ControllerSpec
         "controllers": [{"name": s.name, "label": s.label, "params_given": s.params,
                          "params": s.used, "params_hash": s.hash, "period_steps": s.period_steps,
                          "control_period_s": s.period_steps * sc.dt if s.period_steps else None,
-                         "build_error": s.build_error} for s in specs],
+                         "build_error": s.build_error,
+                         # How the main process built it (compile mode, why, build time [s]).
+                         "build": s.build} for s in specs],
         "provenance": provenance.collect(module, argv),
     }
     if extra:

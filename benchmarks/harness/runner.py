@@ -93,6 +93,10 @@ class ControllerSpec:
         Control period in base steps (None if the controller could not be built).
     build_error : str or None
         Why building failed in the main process; every trial is then recorded as failed.
+    build : dict or None
+        How the main process's instance was built, from the controller's ``build_info``
+        (MPC rows: ``compile`` "compiled" / "vm", ``compile_reason``, ``build_s``); None when
+        the controller reports nothing.
     """
 
     name: str
@@ -102,6 +106,7 @@ class ControllerSpec:
     hash: str
     period_steps: int | None = None
     build_error: str | None = None
+    build: dict | None = None
 
     @property
     def key(self) -> tuple[str, str]:
@@ -267,7 +272,15 @@ def prepare(name: str, params: dict | None = None, *, dt: float, label: str | No
     _CONTROLLERS.setdefault((name, phash, float(dt)), ctrl)
     period_steps = getattr(ctrl, "period_steps", None)
     return ControllerSpec(name=name, params=params, label=label, used=used, hash=phash,
-                          period_steps=int(period_steps) if period_steps is not None else None)
+                          period_steps=int(period_steps) if period_steps is not None else None,
+                          build=_build_info(ctrl))
+
+
+def _build_info(ctrl) -> dict | None:
+    """The controller's ``build_info`` (how it was built: compile mode, why, build time) as
+    JSON, or None."""
+    info = getattr(ctrl, "build_info", None)
+    return jsonable(dict(info)) if isinstance(info, dict) else None
 
 
 # ---------------------------------------------------------------------- one trial
@@ -313,7 +326,11 @@ def run_trial(task: dict) -> dict:
         The JSON-able record appended to ``trials.jsonl``: the key fields, ``status``
         (``"ok"`` or ``"failed: reason"``), ``metrics`` (:func:`usvopt.metrics.evaluate`; NaN
         as null), telemetry summary (mean and max of each key the controller reported, e.g.
-        solver iterations), the control period, steps run, wall time and the worker's CPU.
+        solver iterations), the control period, steps run, wall time and the worker's CPU;
+        ``build`` (the controller's ``build_info`` without its time: for the MPC rows whether
+        the solver ran compiled or in the VM, and why) and, on the trial whose call built the
+        controller in this process (a worker's first trial of it), ``build_s``: that build
+        time [s], which ``wall_s`` excludes (a first build may compile for minutes).
     """
     from usvopt.metrics import evaluate
     from usvopt.simulate import simulate
@@ -325,19 +342,29 @@ def run_trial(task: dict) -> dict:
         "seed": task["seed"], "index": task["index"],
     }
     status, metrics, telemetry, extra = "ok", None, {}, {}
+    build_s = 0.0
     try:
         sc = get_scenario(task["scenario"], task["overrides"])
+        fresh = (task["name"], task["hash"], float(sc.dt)) not in _CONTROLLERS
+        tb = time.perf_counter()
         try:
             ctrl = get_controller(task["name"], task["params"], task["hash"], sc.dt)
         except RuntimeError as exc:
             status = f"failed: construction raised {exc}"
         else:
+            if fresh:
+                build_s = time.perf_counter() - tb
+                extra["build_s"] = round(build_s, 4)
+            info = _build_info(ctrl)
+            if info is not None:
+                info.pop("build_s", None)  # the main process's; this worker's is build_s
+                extra["build"] = info
             result = simulate(sc, ctrl, task["seed"], index=task["index"])
             status = result.status
             telemetry = _telemetry_summary(result.telemetry)
-            extra = {"period_steps": int(result.period_steps),
-                     "control_period": float(result.period_steps * result.dt),
-                     "steps": int(len(result.t_ctrl)), "t_end": float(result.t[-1])}
+            extra.update({"period_steps": int(result.period_steps),
+                          "control_period": float(result.period_steps * result.dt),
+                          "steps": int(len(result.t_ctrl)), "t_end": float(result.t[-1])})
             try:
                 metrics = evaluate(result, sc)
             except Exception as exc:  # noqa: BLE001 - e.g. a run that failed at step 0
@@ -352,7 +379,8 @@ def run_trial(task: dict) -> dict:
     rec["params"] = task["used"]
     rec["git"] = task.get("git")
     rec["cpu"] = _cpu()
-    rec["wall_s"] = round(time.perf_counter() - t0, 4)
+    # The trial's own time: a controller built by this call is reported in build_s instead.
+    rec["wall_s"] = round(time.perf_counter() - t0 - build_s, 4)
     return rec
 
 

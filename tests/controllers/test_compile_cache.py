@@ -173,7 +173,7 @@ def test_the_build_is_outside_every_timed_step_and_wall_s(tmp_path, monkeypatch)
     reading, so the hour shows up exactly where the compile was timed."""
     import time
 
-    from benchmarks import runner
+    from benchmarks.harness import runner
 
     monkeypatch.setenv("USVOPT_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(runner, "_CONTROLLERS", {})
