@@ -110,7 +110,8 @@ def build_md(specs: list[ControllerSpec], recs: dict) -> list[str]:
                                         else "")
                 modes[label] = modes.get(label, 0) + 1
         if modes:
-            parts.append(f"{s.label} " + ", ".join(f"{k} in {v} trials"
+            n = sum(r is not None for r in recs[s.key])
+            parts.append(f"{s.label} " + ", ".join(f"{k} in {v} of {n} trials"
                                                     for k, v in sorted(modes.items())))
     if not parts:
         return []

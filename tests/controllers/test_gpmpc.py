@@ -29,7 +29,8 @@ def test_committed_models_load_with_their_provenance(name):
 
 
 def test_prediction_model_is_nominal_plus_h_times_gp_mean():
-    ctrl = G.GPMPC(MODEL, 0.01, gp_model="set-a", relevance_tol=0.0, n_obstacles=0, horizon=3)
+    ctrl = G.GPMPC(MODEL, 0.01, gp_model="set-a", relevance_tol=0.0, n_obstacles=0, horizon=3,
+                   compile=False)
     nominal = ca.Function("nom", *(lambda x, u: ([x, u], [nominal_dynamics(MODEL, 0.1)(x, u)]))(
         ca.SX.sym("x", 6), ca.SX.sym("u", 3)))
     rng = np.random.default_rng(0)
@@ -42,7 +43,7 @@ def test_prediction_model_is_nominal_plus_h_times_gp_mean():
 
 
 def test_default_pruned_mean_stays_close_to_the_exact_one():
-    ctrl = G.GPMPC(MODEL, 0.01, gp_model="set-a", n_obstacles=0, horizon=3)
+    ctrl = G.GPMPC(MODEL, 0.01, gp_model="set-a", n_obstacles=0, horizon=3, compile=False)
     gp = ctrl.gp
     rng = np.random.default_rng(1)
     Z = np.column_stack([0.3 + 0.03 * rng.normal(size=200), 0.05 * rng.normal(size=(200, 2)),
@@ -73,7 +74,7 @@ def test_bad_parameters_are_named():
 
 
 def test_get_params_pins_the_model():
-    ctrl = G.GPMPC(MODEL, 0.01, n_obstacles=0, horizon=3)
+    ctrl = G.GPMPC(MODEL, 0.01, n_obstacles=0, horizon=3, compile=False)
     p = ctrl.get_params()
     assert p["gp_model"] == "table5"
     assert p["gp_model_sha256"] == G.model_sha256(G.model_path("table5"))
@@ -89,7 +90,7 @@ def test_user_model_by_path(tmp_path):
         X, Y + 1e-3 * rng.normal(size=Y.shape), provenance={"h": 0.1, "n_sub": 1})
     gp.save(tmp_path / "mine")
     ctrl = controllers.make("gpmpc", MODEL, 0.01, gp_model=str(tmp_path / "mine.npz"),
-                            n_obstacles=0, horizon=4)
+                            n_obstacles=0, horizon=4, compile=False)
     assert ctrl.gp.n_active_.tolist() == [15, 15, 15]
     assert ctrl.get_params()["gp_model"].endswith("mine.npz")
 
@@ -109,8 +110,9 @@ def test_short_closed_loop_and_cautious_margins():
     keep the nmpc telemetry, and the cautious one tightens by a positive, capped margin that
     grows along the horizon."""
     sc = _static_obstacle_scenario(5.0)
-    plain = controllers.make("gpmpc", MODEL, sc.dt, gp_model="set-a")
-    careful = controllers.make("gpmpc", MODEL, sc.dt, gp_model="set-a", cautious=True,
+    plain = controllers.make("gpmpc", MODEL, sc.dt, gp_model="set-a", compile=False)
+    careful = controllers.make("gpmpc", MODEL, sc.dt, gp_model="set-a", compile=False,
+                               cautious=True,
                                cautious_beta=3.0, cautious_max=0.4)
     r0, r1 = simulate(sc, plain, 11), simulate(sc, careful, 11)
     assert r0.ok and r1.ok
@@ -142,7 +144,7 @@ def test_stage_map_holds_or_repeats_the_residual(hold):
     """A 0.3 s stage: residual held (one RK4 step over the stage + H mu at its start) or the
     learned 0.1 s transition applied three times."""
     ctrl = G.GPMPC(MODEL, 0.01, gp_model="set-a", relevance_tol=0.0, n_obstacles=0,
-                   residual_hold=hold)
+                   residual_hold=hold, compile=False)
     assert ctrl.get_params()["residual_hold"] is hold
     F3 = ctrl.ocp.F_stage[3]
     nominal3 = nominal_dynamics(MODEL, 0.1)
