@@ -143,11 +143,12 @@ def test_compilation_happens_in_the_constructor_only(tmp_path, monkeypatch):
 # ---------------------------------------------------------------------------- same closed loop
 # Bit for bit: CasADi's C generator writes the VM's instruction sequence one-to-one, and gcc
 # at -O1 (no -ffast-math; no FMA contraction on baseline x86-64) keeps IEEE double semantics,
-# so the callbacks return the same bits and the solvers take the same path. Measured so for
-# IPOPT, fatrop and RTI on two 10 s TUNE_SEED trials each (results/peers/README.md,
-# "Compiled and VM"). A platform whose compiler contracts a*b+c into an FMA would break the
-# equality in the last bits; that would show here first.
-@pytest.mark.parametrize("cls,kw", [(NMPC, {}), (NMPCRTI, {})], ids=["nmpc", "nmpc-rti"])
+# so the callbacks return the same bits and the solvers take the same path: the test below
+# checks it for fatrop (nmpc), IPOPT and RTI on a 10 s TUNE_SEED trial. A platform whose
+# compiler contracts a*b+c into an FMA would break the equality in the last bits; that would
+# show here first (and a tolerance of about the solvers' own, 1e-4, would then be honest).
+@pytest.mark.parametrize("cls,kw", [(NMPC, {}), (NMPC, {"solver": "ipopt"}), (NMPCRTI, {})],
+                         ids=["nmpc", "nmpc-ipopt", "nmpc-rti"])
 def test_compiled_closed_loop_matches_the_vm(cls, kw):
     """The default rows (their libraries in the machine's cache once built: the first run
     compiles for minutes) against CasADi's VM on the first 10 s of a TUNE_SEED trial of the
