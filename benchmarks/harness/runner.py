@@ -328,9 +328,10 @@ def run_trial(task: dict) -> dict:
         as null), telemetry summary (mean and max of each key the controller reported, e.g.
         solver iterations), the control period, steps run, wall time and the worker's CPU;
         ``build`` (the controller's ``build_info`` without its time: for the MPC rows whether
-        the solver ran compiled or in the VM, and why) and, on the trial whose call built the
-        controller in this process (a worker's first trial of it), ``build_s``: that build
-        time [s], which ``wall_s`` excludes (a first build may compile for minutes).
+        the solver ran compiled or in the VM, and why) and ``build_s``: the time [s] this call
+        spent building the controller, nonzero on the trial that built it in this process (a
+        worker's first trial of it, a first build may compile for minutes), 0 on the others;
+        ``wall_s`` excludes it.
     """
     from usvopt.metrics import evaluate
     from usvopt.simulate import simulate
@@ -354,7 +355,7 @@ def run_trial(task: dict) -> dict:
         else:
             if fresh:
                 build_s = time.perf_counter() - tb
-                extra["build_s"] = round(build_s, 4)
+            extra["build_s"] = round(build_s, 4)
             info = _build_info(ctrl)
             if info is not None:
                 info.pop("build_s", None)  # the main process's; this worker's is build_s

@@ -206,4 +206,4 @@ def test_the_build_is_outside_every_timed_step_and_wall_s(tmp_path, monkeypatch)
     assert first["metrics"]["compute_ms_max"] < 3600e3  # nor in any step's
     second = runner.run_trial({**task, "index": 1})
     assert second["status"] == "ok" and clock["compiles"] == 1
-    assert "build_s" not in second and second["build"]["compile"] == "compiled"
+    assert second["build_s"] == 0.0 and second["build"]["compile"] == "compiled"
