@@ -103,8 +103,12 @@ def load_model(name: str):
 
 @dataclass(frozen=True, kw_only=True)
 class GPMPCParams(MPCParams):
-    """Parameters of ``gpmpc``: those of ``nmpc`` (:class:`~controllers.ocp.MPCParams`,
-    IPOPT) plus the GP and the cautious option.
+    """Parameters of ``gpmpc``: those of ``nmpc`` (:class:`~controllers.ocp.MPCParams`, its
+    solver fatrop as :class:`controllers.nmpc.NMPCParams`'s) plus the GP and the cautious
+    option. fatrop takes the GP residual unchanged (it enters each stage's gap-closing rows,
+    so the stage structure is the same); on 3 TUNE_SEED trials it tracked as IPOPT did, with
+    no fallback and further from the iteration cap (results/peers/tune_seed/README.md,
+    "gpmpc"), so the two rows differ by the dynamics hook alone.
 
     Attributes
     ----------
@@ -138,7 +142,7 @@ class GPMPCParams(MPCParams):
         ``results/gpmpc``) and costs a fraction of it in the NLP's derivatives.
     """
 
-    solver: str = "ipopt"
+    solver: str = "fatrop"
     gp_model: str = "table5"
     gp_model_sha256: str | None = None
     relevance_tol: float = 1e-2

@@ -65,12 +65,13 @@ def record(kind: str, seed: int, trials: int, duration: float | None, compile: b
     over = {} if duration is None else {"duration": duration}
     sc = scenarios.make("sports-boundary-v1", **over)
     cls = NMPC if kind == "ipopt" else NMPCRTI
-    ctrl = cls(VesselModel(), sc.dt, slack_l2=0.0, compile=compile)
+    kw = {"solver": "ipopt"} if kind == "ipopt" else {}  # nmpc's default is fatrop now
+    ctrl = cls(VesselModel(), sc.dt, slack_l2=0.0, compile=compile, **kw)
     rec = []
     solve = ctrl.solver.solve
 
-    def spy(*args):
-        res = solve(*args)
+    def spy(*args, **kwargs):
+        res = solve(*args, **kwargs)
         rec.append((tuple(np.array(a, copy=True) for a in args), res))
         return res
 
@@ -151,7 +152,7 @@ def closed_loop(seed: int, trials: int, duration: float | None, compile: bool = 
     over = {} if duration is None else {"duration": duration}
     sc = scenarios.make("sports-boundary-v1", **over)
     model = VesselModel()
-    ctrls = {"nmpc": NMPC(model, sc.dt, slack_l2=0.0, compile=compile)}
+    ctrls = {"nmpc": NMPC(model, sc.dt, slack_l2=0.0, compile=compile, solver="ipopt")}
     ctrls.update({name: NMPCRTI(model, sc.dt, slack_l2=0.0, compile=compile, qp_tol=tol)
                   for name, tol in RTI_VARIANTS.items()})
     params = NMPCParams(slack_l2=0.0)

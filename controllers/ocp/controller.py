@@ -101,6 +101,14 @@ class MPCParams:
         IPOPT, fatrop (:class:`FatropSolver`, on the lifted OCP) or one SQP iteration.
     max_iter : int
         Iteration cap of IPOPT / fatrop (the deterministic limit that binds).
+    max_iter_cold : int
+        Their cap on a cold solve: one without a shifted warm start (the first step after
+        a reset, after the shifted plan ran out, or every step with ``warm_start=False``).
+        A cold start is far from the solution and may need several times the warm cap;
+        failing it would leave no plan to shift, so every next step would start cold again
+        (fatrop needed more than 50 iterations from a cold start in the GP-MPC test scenario
+        of tests/controllers/test_gpmpc.py).
+
     max_wall_time : float
         Wall-time cap per solve [s] (safety net only, IPOPT's; see :class:`IpoptSolver`).
     nlp_tol : float
@@ -149,6 +157,7 @@ class MPCParams:
     slack_l2: float = 1e2
     solver: str = "ipopt"
     max_iter: int = 50
+    max_iter_cold: int = 200
     max_wall_time: float = 1.0
     nlp_tol: float = 1e-4
     qp_solver: str = "hpipm"
@@ -189,6 +198,7 @@ class MPCParams:
         check_range(self, "slack_l2", low=0.0)
         check_choice(self, "solver", tuple(SOLVERS))
         check_int(self, "max_iter", low=1)
+        check_int(self, "max_iter_cold", low=1)
         check_range(self, "max_wall_time", low=0.0, low_open=True)
         check_range(self, "nlp_tol", low=0.0, high=1.0, low_open=True)
         check_range(self, "qp_tol", low=0.0, high=1.0, low_open=True)
@@ -311,8 +321,10 @@ class MPCController(BaseController):
             return {"qp_solver": pr.qp_solver, "qp_max_iter": pr.qp_max_iter,
                     "qp_tol": pr.qp_tol, "compile": pr.compile, "qp_options": None}
         if pr.solver == "fatrop":
-            return {"max_iter": pr.max_iter, "tol": pr.nlp_tol, "compile": pr.compile}
-        return {"max_iter": pr.max_iter, "max_wall_time": pr.max_wall_time,
+            return {"max_iter": pr.max_iter, "max_iter_cold": pr.max_iter_cold,
+                    "tol": pr.nlp_tol, "compile": pr.compile}
+        return {"max_iter": pr.max_iter, "max_iter_cold": pr.max_iter_cold,
+                "max_wall_time": pr.max_wall_time,
                 "tol": pr.nlp_tol, "compile": pr.compile}
 
     def build_solver(self, ocp: TrackingOCP):
@@ -371,7 +383,7 @@ class MPCController(BaseController):
         x, w0, lam_g0, lam_x0 = self._warm_start(obs)
         self._update_bounds(obs)
         slots, obs_par = self._pack_parameters(obs, x, w0, lam_g0, lam_x0)
-        res, solve_ms = self._solve(w0, lam_g0, lam_x0)
+        res, solve_ms = self._solve(w0, lam_g0, lam_x0, cold=self._base is None)
         self._accept(res, w0, lam_g0, lam_x0, slots, len(obs.obstacles))
         return Command(self._first_force(), self._telemetry(res, solve_ms, obs_par))
 
@@ -439,12 +451,14 @@ class MPCController(BaseController):
             p[sl["user"]] = self.user_params(obs)
         return slots, obs_par
 
-    def _solve(self, w0, lam_g0, lam_x0) -> tuple[SolveResult, float]:
-        """(result, solve time [ms]): the solver's call, timed alone; an exception or a
+    def _solve(self, w0, lam_g0, lam_x0, *, cold: bool = False) -> tuple[SolveResult, float]:
+        """(result, solve time [ms]): the solver's call, timed alone (a ``cold`` one, without a
+        shifted warm start, under the solver's cold cap where it has one); an exception or a
         non-finite plan is a failed solve."""
+        kw = {"cold": True} if cold and getattr(self.solver, "cold_start_cap", False) else {}
         t0 = time.perf_counter()
         try:
-            res = self.solver.solve(w0, lam_g0, lam_x0, self._p, self._lbw, self._ubw)
+            res = self.solver.solve(w0, lam_g0, lam_x0, self._p, self._lbw, self._ubw, **kw)
         except Exception:  # noqa: BLE001 - a solver exception is a failed solve, not a crash
             res = SolveResult(w0, lam_g0, lam_x0, False, STATUS_CODES["error"], 0, _NAN)
         solve_ms = (time.perf_counter() - t0) * 1e3

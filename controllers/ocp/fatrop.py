@@ -33,6 +33,8 @@ class FatropSolver(_SolverBase):
     ocp : TrackingOCP
         Built with ``lift_inputs=True``.
     max_iter : int
+    max_iter_cold : int, optional
+        Iteration cap of a cold solve (``solve(..., cold=True)``), as :class:`IpoptSolver`'s.
     tol : float
         fatrop's ``tolerance``.
     mu_init : float
@@ -51,7 +53,8 @@ class FatropSolver(_SolverBase):
         """Always: fatrop's Riccati recursion drops cross-stage Hessian blocks."""
         return True
 
-    def __init__(self, ocp: TrackingOCP, *, max_iter: int = 50, tol: float = 1e-6,
+    def __init__(self, ocp: TrackingOCP, *, max_iter: int = 50, max_iter_cold: int | None = None,
+                 tol: float = 1e-6,
                  mu_init: float = 1e-2, compile: bool | str = False,
                  options: dict | None = None):
         super().__init__(ocp)
@@ -71,12 +74,22 @@ class FatropSolver(_SolverBase):
             self.solver = ca.nlpsol("nlp", "fatrop", ocp.nlp, {**opts, "expand": True})
         self._fast = _BufferedSolver(self.solver)
         self.compiled = self.compile_mode.compiled
+        self._fast_cold, self._max_iter_cold = self._fast, self._max_iter
+        if max_iter_cold is not None and int(max_iter_cold) != self._max_iter:
+            self._max_iter_cold = int(max_iter_cold)
+            cold = {**opts, "fatrop": {**fopts, "max_iter": self._max_iter_cold}}
+            self._fast_cold = _BufferedSolver(
+                ca.nlpsol("nlp_cold", "fatrop", str(so), cold) if so is not None else
+                ca.nlpsol("nlp_cold", "fatrop", ocp.nlp, {**cold, "expand": True}))
+            self.cold_start_cap = True
 
-    def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw) -> SolveResult:
-        w, f, _g, lam_x, lam_g, _lp = self._fast(w0, p, lbw, ubw, self.ocp.lbg, self.ocp.ubg,
-                                                 lam_x0, lam_g0)
-        st = self._fast.stats()
+    def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw, *, cold: bool = False) -> SolveResult:
+        fast, cap = (self._fast_cold, self._max_iter_cold) if cold else (self._fast,
+                                                                         self._max_iter)
+        w, f, _g, lam_x, lam_g, _lp = fast(w0, p, lbw, ubw, self.ocp.lbg, self.ocp.ubg,
+                                           lam_x0, lam_g0)
+        st = fast.stats()
         ok = bool(st.get("success", False)) and bool(np.all(np.isfinite(w)))
         it = int(st.get("iter_count", -1))
-        status = 0 if ok else STATUS_CODES["max_iter" if it >= self._max_iter else "other"]
+        status = 0 if ok else STATUS_CODES["max_iter" if it >= cap else "other"]
         return SolveResult(w.copy(), lam_g.copy(), lam_x.copy(), ok, status, it, f.item())

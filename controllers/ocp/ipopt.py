@@ -28,6 +28,9 @@ class IpoptSolver(_SolverBase):
     ocp : TrackingOCP
     max_iter : int
         Iteration cap (the limit that binds in normal operation: deterministic).
+    max_iter_cold : int, optional
+        Iteration cap of a cold solve (``solve(..., cold=True)``: no shifted warm start, so
+        far from the solution); None: ``max_iter``. A second nlpsol over the same callbacks.
     max_wall_time : float
         Wall-time cap per solve [s] (a safety net, set well above normal solve times, since a
         binding wall-time cap makes results depend on machine load).
@@ -44,7 +47,8 @@ class IpoptSolver(_SolverBase):
 
     name = "ipopt"
 
-    def __init__(self, ocp: TrackingOCP, *, max_iter: int = 50, max_wall_time: float = 1.0,
+    def __init__(self, ocp: TrackingOCP, *, max_iter: int = 50, max_iter_cold: int | None = None,
+                 max_wall_time: float = 1.0,
                  tol: float = 1e-4, compile: bool | str = False, options: dict | None = None):
         super().__init__(ocp)
         ipopt = {
@@ -79,12 +83,19 @@ class IpoptSolver(_SolverBase):
             .generate_dependencies(fn), "usvopt_ipopt", owner=type(self).__name__)
         self.solver = ca.nlpsol("nlp", "ipopt", str(so) if so else ocp.nlp, opts)
         self._fast = _BufferedSolver(self.solver)
+        self._fast_cold = self._fast
+        if max_iter_cold is not None and int(max_iter_cold) != int(max_iter):
+            cold = {**opts, "ipopt": {**ipopt, "max_iter": int(max_iter_cold)}}
+            self._fast_cold = _BufferedSolver(
+                ca.nlpsol("nlp_cold", "ipopt", str(so) if so else ocp.nlp, cold))
+            self.cold_start_cap = True
         self.compiled = self.compile_mode.compiled
 
-    def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw) -> SolveResult:
-        w, f, _g, lam_x, lam_g, _lp = self._fast(w0, p, lbw, ubw, self.ocp.lbg, self.ocp.ubg,
-                                                 lam_x0, lam_g0)
-        st = self._fast.stats()
+    def solve(self, w0, lam_g0, lam_x0, p, lbw, ubw, *, cold: bool = False) -> SolveResult:
+        fast = self._fast_cold if cold else self._fast
+        w, f, _g, lam_x, lam_g, _lp = fast(w0, p, lbw, ubw, self.ocp.lbg, self.ocp.ubg,
+                                           lam_x0, lam_g0)
+        st = fast.stats()
         status = STATUS_CODES[_IPOPT_STATUS.get(st.get("return_status", ""), "other")]
         ok = bool(st.get("success", False)) and status == 0 and np.all(np.isfinite(w))
         return SolveResult(w.copy(), lam_g.copy(), lam_x.copy(), ok, status,

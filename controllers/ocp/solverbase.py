@@ -56,6 +56,9 @@ class _SolverBase:
     """
 
     iterative = True
+    #: Whether ``solve`` takes ``cold=True``: a solve without a shifted warm start under its
+    #: own, larger iteration cap (IPOPT and fatrop built with ``max_iter_cold``).
+    cold_start_cap = False
     #: How the solver's callbacks run (the built-in solvers set it from their ``compile``
     #: option; a solver without one runs in CasADi's VM as far as the controller can tell).
     compile_mode = CompileMode("vm", "the solver has no compile option")

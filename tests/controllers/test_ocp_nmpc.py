@@ -286,15 +286,15 @@ def test_forced_failure_falls_back_to_shifted_plan():
     solve = ctrl.solver.solve
     plans = []
 
-    def flaky(*args):
+    def flaky(*args, **kwargs):
         calls["n"] += 1
         if calls["n"] in (6, 7, 8):
             raise RuntimeError("solver crashed")
         if calls["n"] == 10:
-            r = solve(*args)
+            r = solve(*args, **kwargs)
             r.w[:] = np.nan
             return r
-        return solve(*args)
+        return solve(*args, **kwargs)
 
     ctrl.solver.solve = flaky
     orig_step = ctrl.step
@@ -320,10 +320,23 @@ def test_forced_failure_falls_back_to_shifted_plan():
 
 def test_iteration_cap_failure_is_reported_not_raised():
     sc = straight(2.0)
-    res = simulate(sc, NMPC(MODEL, sc.dt, max_iter=1))
+    res = simulate(sc, NMPC(MODEL, sc.dt, max_iter=1, max_iter_cold=1))
     assert res.ok
     assert np.all(res.telemetry["solver_status"] == O.STATUS_CODES["max_iter"])
     assert np.all(np.isfinite(res.tau_cmd))
+
+
+@pytest.mark.parametrize("solver", ["fatrop", "ipopt"])
+def test_a_cold_solve_gets_its_own_cap(solver):
+    # The first solve has no shifted warm start: it runs under max_iter_cold, the later ones
+    # under max_iter. Without the larger cold cap the first solve fails and, with no plan to
+    # shift, so would every later one.
+    sc = straight(0.5)
+    cold = simulate(sc, NMPC(MODEL, sc.dt, solver=solver, max_iter=3)).telemetry
+    assert cold["iterations"][0] > 3 and cold["solver_ok"][0] == 1.0
+    capped = simulate(sc, NMPC(MODEL, sc.dt, solver=solver, max_iter=3, max_iter_cold=3)).telemetry
+    assert capped["solver_status"][0] == O.STATUS_CODES["max_iter"]
+    assert np.all(capped["solver_ok"] == 0.0)  # never a plan, so never a warm start
 
 
 def test_solvers_agree_on_one_ocp():
