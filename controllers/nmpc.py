@@ -13,10 +13,10 @@ plant's limits. They differ only in the solver:
     50, warm-started from the previous solution shifted by one control period (primal only:
     CasADi 3.8.2's fatrop interface takes no duals). ``solver="ipopt"`` solves the same
     problem by IPOPT (warm-started primal and dual, wall-time safety net 1 s). Why fatrop:
-    on 6 TUNE_SEED trials (7,200 steps, results/peers/tune_seed/) it never came near its
-    cap (at most half of it), reached IPOPT's closed-loop cost to 4 digits, and its time per
-    step has a shorter tail than IPOPT's, whose p95 was 2.6-2.8x its median in the compiled
-    peers runs against the issue's 2x (results/peers/README.md).
+    on the TUNE_SEED trials of results/peers/tune_seed/README.md it never came near its
+    iteration cap and reached IPOPT's closed-loop cost to 3-4 digits, and in every peers run
+    its time per step has a shorter tail than IPOPT's, whose p95 is further from its median
+    than issue 16's 2x (results/peers/README.md).
 ``nmpc-rti``
     One Gauss-Newton SQP iteration per control step (Diehl et al. 2005), its QP solved by HPIPM
     (Riccati-based interior point over the stages, 50-iteration cap) on the lifted OCP. OSQP

@@ -106,8 +106,8 @@ class MPCParams:
         a reset, after the shifted plan ran out, or every step with ``warm_start=False``).
         A cold start is far from the solution and may need several times the warm cap;
         failing it would leave no plan to shift, so every next step would start cold again
-        (fatrop needed more than 50 iterations from a cold start in the GP-MPC test scenario
-        of tests/controllers/test_gpmpc.py).
+        (as fatrop did under the warm cap in the GP-MPC closed-loop test scenario of
+        tests/controllers/test_gpmpc.py).
 
     max_wall_time : float
         Wall-time cap per solve [s] (safety net only, IPOPT's; see :class:`IpoptSolver`).
