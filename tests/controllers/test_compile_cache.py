@@ -207,3 +207,19 @@ def test_the_build_is_outside_every_timed_step_and_wall_s(tmp_path, monkeypatch)
     second = runner.run_trial({**task, "index": 1})
     assert second["status"] == "ok" and clock["compiles"] == 1
     assert second["build_s"] == 0.0 and second["build"]["compile"] == "compiled"
+
+
+def test_table5_md_says_which_mode_each_row_ran_in():
+    from benchmarks import table5
+    from benchmarks.harness import ControllerSpec
+
+    specs = [ControllerSpec(name=n, params={}, label=lab, used={}, hash=n)
+             for n, lab in (("nmpc", "NMPC"), ("asmc", "ASMC"))]
+    comp = {"build": {"compile": "compiled", "compile_reason": "compiled (gcc)"}}
+    vm = {"build": {"compile": "vm", "compile_reason": "fallback: no C compiler found"}}
+    recs = {specs[0].key: [comp, vm, comp], specs[1].key: [{}, {}, {}]}
+    line, = table5.build_md(specs, recs)
+    assert ("NMPC compiled in 2 of 3 trials, vm (fallback: no C compiler found) in 1 of 3 "
+            "trials") in line
+    assert "ASMC" not in line
+    assert table5.build_md(specs[1:], {specs[1].key: [{}]}) == []
