@@ -30,7 +30,7 @@ from .problem import (
     ABS_SMOOTHING, NU, TrackingOCP, _ReferenceTable, input_cost, input_rate_cost, tracking_cost,
 )
 from .rti import QP_SOLVERS
-from .solverbase import STATUS_CODES, SolveResult
+from .solverbase import STATUS_CODES, SolveResult, _SolverBase
 from .solvers import SOLVERS
 
 __all__ = ["MPCParams", "MPCController", "default_clearance", "ACTIVE_LAMBDA"]
@@ -108,7 +108,6 @@ class MPCParams:
         failing it would leave no plan to shift, so every next step would start cold again
         (as fatrop did under the warm cap in the GP-MPC closed-loop test scenario of
         tests/controllers/test_gpmpc.py).
-
     max_wall_time : float
         Wall-time cap per solve [s] (safety net only, IPOPT's; see :class:`IpoptSolver`).
     nlp_tol : float
@@ -132,8 +131,8 @@ class MPCParams:
         Compilation happens in the constructor, never in :meth:`MPCController.step`; which
         mode ran, why, and the construction time are :attr:`MPCController.build_info`, and
         the per-step telemetry ``compiled`` (1 compiled, 0 VM). The two modes evaluate the
-        same expressions; the closed loops agree within the tolerance that
-        tests/controllers/test_compile_cache.py states.
+        same expressions and give the same closed loop bit for bit
+        (tests/controllers/test_compile_cache.py says why and checks it).
     warm_start : bool
         Start each solve from the shifted previous solution (False: a cold start every step,
         for ablations).
@@ -248,7 +247,7 @@ class MPCController(BaseController):
         # construction apart from the trials: build_info["build_s"]).
         self.ocp = self.build_ocp()
         self.solver = self.build_solver(self.ocp)
-        mode = self.solver.compile_mode
+        mode = getattr(self.solver, "compile_mode", _SolverBase.compile_mode)
         self._compiled = float(mode.compiled)
         N = self.ocp.N
         self._tk = self.ocp.tk
