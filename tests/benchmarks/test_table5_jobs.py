@@ -15,9 +15,11 @@ from benchmarks import table5
 # ASMC without its adaptation dead-zone, so that K_hat moves on the quick scenario (with the
 # tuned dead-zone it can stay at K0 and a stale K_hat would go unseen). GP-MPC with its RTI
 # solver: the GP residual enters every OCP and the warm start carries the last plan as with
-# IPOPT, at a fraction of the cost (its period stays the GP's 0.1 s training step).
+# IPOPT, at a fraction of the cost (its period stays the GP's 0.1 s training step), in CasADi's
+# VM (compile false: this OCP is not a Table 5 row's, its C would take minutes to compile).
 ARGS = ["--quick", "--controllers", "asmc,gpmpc,rl-apf",
-        "--params", 'asmc={"adapt_deadzone": 0.0}', "--params", 'gpmpc={"solver": "rti"}']
+        "--params", 'asmc={"adapt_deadzone": 0.0}',
+        "--params", 'gpmpc={"solver": "rti", "compile": false}']
 
 
 def _table(path):
