@@ -24,12 +24,13 @@ from usvopt.interface import Command, Observation
 from usvopt.metrics import APF_ACTIVE_KEY
 
 from ..base import BaseController
+from .codegen import check_compile_option
 from .obstacles import obstacle_parameters, select_obstacle_slots
 from .problem import (
     ABS_SMOOTHING, NU, TrackingOCP, _ReferenceTable, input_cost, input_rate_cost, tracking_cost,
 )
 from .rti import QP_SOLVERS
-from .solverbase import STATUS_CODES, SolveResult
+from .solverbase import STATUS_CODES, SolveResult, _SolverBase
 from .solvers import SOLVERS
 
 __all__ = ["MPCParams", "MPCController", "default_clearance", "ACTIVE_LAMBDA"]
@@ -52,7 +53,8 @@ def default_clearance() -> tuple[float, float]:
 
 @dataclass(frozen=True, kw_only=True)
 class MPCParams:
-    """Parameters of an :class:`MPCController` (defaults: the ``nmpc`` row of Table 5).
+    """Parameters of an :class:`MPCController` (defaults: the ``nmpc`` row of Table 5, except
+    the solver: ``nmpc`` takes fatrop, :class:`controllers.nmpc.NMPCParams`).
 
     Attributes
     ----------
@@ -99,8 +101,15 @@ class MPCParams:
         IPOPT, fatrop (:class:`FatropSolver`, on the lifted OCP) or one SQP iteration.
     max_iter : int
         Iteration cap of IPOPT / fatrop (the deterministic limit that binds).
+    max_iter_cold : int
+        Their cap on a cold solve: one without a shifted warm start (the first step after
+        a reset, after the shifted plan ran out, or every step with ``warm_start=False``).
+        A cold start is far from the solution and may need several times the warm cap;
+        failing it would leave no plan to shift, so every next step would start cold again
+        (as fatrop did under the warm cap in the GP-MPC closed-loop test scenario of
+        tests/controllers/test_gpmpc.py).
     max_wall_time : float
-        Wall-time cap per solve [s] (safety net only; see :class:`IpoptSolver`).
+        Wall-time cap per solve [s] (safety net only, IPOPT's; see :class:`IpoptSolver`).
     nlp_tol : float
         Convergence tolerance of IPOPT (``tol``, the scaled NLP error) and fatrop
         (``tolerance``). 1e-4: the optimal cost barely moves and IPOPT is faster than at 1e-6
@@ -113,8 +122,17 @@ class MPCParams:
     qp_tol : float
         HPIPM's exit tolerance on complementarity (``res_m_max``; the other QP solvers keep
         their own settings); see :class:`RTISolver`.
-    compile : bool
-        Compile the solver to C once into the on-disk cache (:func:`compile_cached`).
+    compile : {"auto", True, False}
+        Run the solver's callbacks compiled to C (once per machine and code, into the on-disk
+        cache: :func:`~controllers.ocp.codegen.compile_cached`) or in CasADi's VM. ``"auto"``
+        (default): compiled wherever a C compiler is found and the build succeeds, the VM
+        otherwise, which is what a deployment would run; ``True``: compiled or a
+        :class:`~controllers.ocp.codegen.CompileError` at construction; ``False``: the VM.
+        Compilation happens in the constructor, never in :meth:`MPCController.step`; which
+        mode ran, why, and the construction time are :attr:`MPCController.build_info`, and
+        the per-step telemetry ``compiled`` (1 compiled, 0 VM). The two modes evaluate the
+        same expressions and give the same closed loop bit for bit
+        (tests/controllers/test_compile_cache.py says why and checks it).
     warm_start : bool
         Start each solve from the shifted previous solution (False: a cold start every step,
         for ablations).
@@ -138,12 +156,13 @@ class MPCParams:
     slack_l2: float = 1e2
     solver: str = "ipopt"
     max_iter: int = 50
+    max_iter_cold: int = 200
     max_wall_time: float = 1.0
     nlp_tol: float = 1e-4
     qp_solver: str = "hpipm"
     qp_max_iter: int = 50
     qp_tol: float = 1e-4
-    compile: bool = False
+    compile: bool | str = "auto"
     warm_start: bool = True
 
     def __post_init__(self):
@@ -178,14 +197,16 @@ class MPCParams:
         check_range(self, "slack_l2", low=0.0)
         check_choice(self, "solver", tuple(SOLVERS))
         check_int(self, "max_iter", low=1)
+        check_int(self, "max_iter_cold", low=1)
         check_range(self, "max_wall_time", low=0.0, low_open=True)
         check_range(self, "nlp_tol", low=0.0, high=1.0, low_open=True)
         check_range(self, "qp_tol", low=0.0, high=1.0, low_open=True)
         check_choice(self, "qp_solver", QP_SOLVERS)
         check_int(self, "qp_max_iter", low=1)
-        for name in ("compile", "warm_start"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"MPCParams.{name} must be True or False; got {getattr(self, name)!r}")
+        check_compile_option(type(self).__name__, self.compile)
+        if not isinstance(self.warm_start, bool):
+            raise ValueError(f"{type(self).__name__}.warm_start must be True or False; got "
+                             f"{self.warm_start!r}")
 
 
 class MPCController(BaseController):
@@ -208,7 +229,8 @@ class MPCController(BaseController):
     raises. Telemetry keys: ``solver_ok``, ``solver_status`` (:data:`STATUS_CODES`),
     ``iterations``, ``fallback``, ``fallbacks`` (cumulative since reset), ``cost``,
     ``slack_max`` [m], ``clearance_pred`` [m] (minimum predicted clearance over the plan,
-    beyond the required distance), ``solve_ms``, and ``apf_active``
+    beyond the required distance), ``solve_ms``, ``compiled`` (1 if the solver's callbacks
+    run compiled, 0 in CasADi's VM; :attr:`build_info` says why), and ``apf_active``
     (:data:`usvopt.metrics.APF_ACTIVE_KEY`: 1 while a clearance constraint is active in the
     plan, the NMPC's counterpart of an avoidance layer being active, so that the settling time
     T_s is measured before the first avoidance for every row alike).
@@ -218,10 +240,15 @@ class MPCController(BaseController):
     name = "mpc"
 
     def __init__(self, model, dt, **params):
+        t0 = time.perf_counter()
         super().__init__(model, dt, **params)
         pr = self.params
+        # Everything that compiles happens here, before the first step (a benchmark times
+        # construction apart from the trials: build_info["build_s"]).
         self.ocp = self.build_ocp()
         self.solver = self.build_solver(self.ocp)
+        mode = getattr(self.solver, "compile_mode", _SolverBase.compile_mode)
+        self._compiled = float(mode.compiled)
         N = self.ocp.N
         self._tk = self.ocp.tk
         self._lbw, self._ubw = self.ocp.bounds(model.tau_max)
@@ -232,6 +259,11 @@ class MPCController(BaseController):
         self._r_extra = pr.d_safe + pr.usv_radius + pr.clearance_buffer
         self._F = FastFunction(self.ocp.F)
         self.reset()
+        #: How this controller was built: ``compile`` ("compiled" or "vm"), ``compile_reason``
+        #: (why, e.g. the fallback's error), ``build_s`` (construction time [s], compilation
+        #: or loading the cached library included).
+        self.build_info = {"compile": mode.mode, "compile_reason": mode.reason,
+                           "build_s": time.perf_counter() - t0}
 
     # ------------------------------------------------------------------ hooks
     def costs(self) -> list:
@@ -288,8 +320,10 @@ class MPCController(BaseController):
             return {"qp_solver": pr.qp_solver, "qp_max_iter": pr.qp_max_iter,
                     "qp_tol": pr.qp_tol, "compile": pr.compile, "qp_options": None}
         if pr.solver == "fatrop":
-            return {"max_iter": pr.max_iter, "tol": pr.nlp_tol, "compile": pr.compile}
-        return {"max_iter": pr.max_iter, "max_wall_time": pr.max_wall_time,
+            return {"max_iter": pr.max_iter, "max_iter_cold": pr.max_iter_cold,
+                    "tol": pr.nlp_tol, "compile": pr.compile}
+        return {"max_iter": pr.max_iter, "max_iter_cold": pr.max_iter_cold,
+                "max_wall_time": pr.max_wall_time,
                 "tol": pr.nlp_tol, "compile": pr.compile}
 
     def build_solver(self, ocp: TrackingOCP):
@@ -348,7 +382,7 @@ class MPCController(BaseController):
         x, w0, lam_g0, lam_x0 = self._warm_start(obs)
         self._update_bounds(obs)
         slots, obs_par = self._pack_parameters(obs, x, w0, lam_g0, lam_x0)
-        res, solve_ms = self._solve(w0, lam_g0, lam_x0)
+        res, solve_ms = self._solve(w0, lam_g0, lam_x0, cold=self._base is None)
         self._accept(res, w0, lam_g0, lam_x0, slots, len(obs.obstacles))
         return Command(self._first_force(), self._telemetry(res, solve_ms, obs_par))
 
@@ -416,12 +450,14 @@ class MPCController(BaseController):
             p[sl["user"]] = self.user_params(obs)
         return slots, obs_par
 
-    def _solve(self, w0, lam_g0, lam_x0) -> tuple[SolveResult, float]:
-        """(result, solve time [ms]): the solver's call, timed alone; an exception or a
+    def _solve(self, w0, lam_g0, lam_x0, *, cold: bool = False) -> tuple[SolveResult, float]:
+        """(result, solve time [ms]): the solver's call, timed alone (a ``cold`` one, without a
+        shifted warm start, under the solver's cold cap where it has one); an exception or a
         non-finite plan is a failed solve."""
+        kw = {"cold": True} if cold and getattr(self.solver, "cold_start_cap", False) else {}
         t0 = time.perf_counter()
         try:
-            res = self.solver.solve(w0, lam_g0, lam_x0, self._p, self._lbw, self._ubw)
+            res = self.solver.solve(w0, lam_g0, lam_x0, self._p, self._lbw, self._ubw, **kw)
         except Exception:  # noqa: BLE001 - a solver exception is a failed solve, not a crash
             res = SolveResult(w0, lam_g0, lam_x0, False, STATUS_CODES["error"], 0, _NAN)
         solve_ms = (time.perf_counter() - t0) * 1e3
@@ -467,6 +503,7 @@ class MPCController(BaseController):
             "solver_ok": float(res.ok), "solver_status": float(res.status),
             "iterations": float(res.iterations), "fallback": float(not res.ok),
             "fallbacks": float(self._fallbacks), "cost": res.cost, "solve_ms": solve_ms,
+            "compiled": self._compiled,
             "slack_max": _NAN, "clearance_pred": _NAN, APF_ACTIVE_KEY: 0.0,
         }
         if self._w is not None and o.K:

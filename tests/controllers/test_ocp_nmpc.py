@@ -180,7 +180,8 @@ def test_controller_keeps_an_obstacle_in_its_slot():
     buoys = tuple(StaticObstacle(position=(x, y), radius=0.2)
                   for x, y in ((0.6, 1.4), (1.2, -1.5), (1.8, 1.6), (2.4, -1.4)))
     sc = straight(8.0, ObstacleLayout(static=buoys))
-    ctrl = NMPCRTI(MODEL, sc.dt, n_obstacles=2)
+    # compile=False: another OCP than the rows' (K = 2), not worth a compile here.
+    ctrl = NMPCRTI(MODEL, sc.dt, n_obstacles=2, compile=False)
     seen = []
     solve = ctrl.solver.solve
 
@@ -222,7 +223,7 @@ def test_params_validated_and_clearance_from_scenario():
 def test_each_solver_declares_whether_it_needs_the_lifted_ocp(solver, qp_solver, lifted):
     cls = O.SOLVERS[solver]
     assert cls.needs_lifted_inputs(qp_solver=qp_solver) is lifted
-    ctrl = NMPC(MODEL, 0.01, horizon=3, solver=solver, qp_solver=qp_solver)
+    ctrl = NMPC(MODEL, 0.01, horizon=3, solver=solver, qp_solver=qp_solver, compile=False)
     # The controller's OCP is built as its solver class asks, and the solver is that class.
     assert ctrl.ocp.lifted is lifted and type(ctrl.solver) is cls
     if lifted:
@@ -270,12 +271,15 @@ def test_static_obstacle_on_path_keeps_clearance():
     assert res.position_error[-1] < 0.1  # and it returns to the path
 
 
-def test_warm_start_reduces_iterations():
+@pytest.mark.parametrize("solver,ratio", [("ipopt", 0.5), ("fatrop", 0.8)])
+def test_warm_start_reduces_iterations(solver, ratio):
+    # IPOPT takes the shifted primal-dual guess; fatrop (the nmpc default) only the primal one
+    # through CasADi 3.8.2's interface and restarts its barrier, so it saves less.
     sc = straight(5.0)
-    warm = simulate(sc, NMPC(MODEL, sc.dt)).telemetry["iterations"]
-    cold = simulate(sc, NMPC(MODEL, sc.dt, warm_start=False)).telemetry["iterations"]
+    warm = simulate(sc, NMPC(MODEL, sc.dt, solver=solver)).telemetry["iterations"]
+    cold = simulate(sc, NMPC(MODEL, sc.dt, solver=solver, warm_start=False)).telemetry["iterations"]
     assert warm[0] == cold[0]  # the first solve is cold for both
-    assert np.mean(warm[1:]) < 0.5 * np.mean(cold[1:])
+    assert np.mean(warm[1:]) < ratio * np.mean(cold[1:])
 
 
 def test_forced_failure_falls_back_to_shifted_plan():
@@ -285,15 +289,15 @@ def test_forced_failure_falls_back_to_shifted_plan():
     solve = ctrl.solver.solve
     plans = []
 
-    def flaky(*args):
+    def flaky(*args, **kwargs):
         calls["n"] += 1
         if calls["n"] in (6, 7, 8):
             raise RuntimeError("solver crashed")
         if calls["n"] == 10:
-            r = solve(*args)
+            r = solve(*args, **kwargs)
             r.w[:] = np.nan
             return r
-        return solve(*args)
+        return solve(*args, **kwargs)
 
     ctrl.solver.solve = flaky
     orig_step = ctrl.step
@@ -319,10 +323,23 @@ def test_forced_failure_falls_back_to_shifted_plan():
 
 def test_iteration_cap_failure_is_reported_not_raised():
     sc = straight(2.0)
-    res = simulate(sc, NMPC(MODEL, sc.dt, max_iter=1))
+    res = simulate(sc, NMPC(MODEL, sc.dt, max_iter=1, max_iter_cold=1))
     assert res.ok
     assert np.all(res.telemetry["solver_status"] == O.STATUS_CODES["max_iter"])
     assert np.all(np.isfinite(res.tau_cmd))
+
+
+@pytest.mark.parametrize("solver", ["fatrop", "ipopt"])
+def test_a_cold_solve_gets_its_own_cap(solver):
+    # The first solve has no shifted warm start: it runs under max_iter_cold, the later ones
+    # under max_iter. Without the larger cold cap the first solve fails and, with no plan to
+    # shift, so would every later one.
+    sc = straight(0.5)
+    cold = simulate(sc, NMPC(MODEL, sc.dt, solver=solver, max_iter=3)).telemetry
+    assert cold["iterations"][0] > 3 and cold["solver_ok"][0] == 1.0
+    capped = simulate(sc, NMPC(MODEL, sc.dt, solver=solver, max_iter=3, max_iter_cold=3)).telemetry
+    assert capped["solver_status"][0] == O.STATUS_CODES["max_iter"]
+    assert np.all(capped["solver_ok"] == 0.0)  # never a plan, so never a warm start
 
 
 class _ConvergedRTI:
@@ -432,7 +449,7 @@ def test_readme_plugin_example_conforms_and_runs(tmp_path, monkeypatch):
 def test_compiled_solvers_match_and_are_cached(tmp_path, monkeypatch, cls, kw, lib):
     monkeypatch.setenv("USVOPT_CACHE", str(tmp_path))
     sc = straight(3.0)
-    plain = simulate(sc, cls(MODEL, sc.dt, **kw))
+    plain = simulate(sc, cls(MODEL, sc.dt, compile=False, **kw))
     comp = cls(MODEL, sc.dt, compile=True, **kw)
     assert comp.solver.compiled
     libs = sorted(tmp_path.glob(f"{lib}_*.so"))
