@@ -164,10 +164,15 @@ def resolve_compile(compile: bool | str, generate: Callable[[str], None], name: 
 
     ``False``: the VM (``generate`` is not called). ``True``: compiled, a
     :class:`CompileError` propagates. ``"auto"``: compiled if that succeeds, else the VM, with
-    the error as the reason. Any other value: a ValueError naming ``owner``.
+    the error as the reason; the environment variable ``USVOPT_COMPILE=0`` makes ``"auto"``
+    the VM (the same switch as the APF layer's, ``controllers.apf_wrap.compiled``: the test
+    suite sets it so that it does not compile every problem shape it builds). Any other value:
+    a ValueError naming ``owner``.
     """
     if check_compile_option(owner, compile) is False:
         return None, CompileMode("vm", "compile=False")
+    if compile == "auto" and os.environ.get("USVOPT_COMPILE", "1") == "0":
+        return None, CompileMode("vm", "USVOPT_COMPILE=0")
     try:
         so = compile_cached(generate, name)
     except CompileError as exc:
