@@ -43,6 +43,9 @@ from .harness import (
     plan_records, pm, prepare, report_incomplete, resolve_plan, run, summarize, table5_names,
     write_csv, write_json,
 )
+from .harness.cli import hold_out_dir, report_warnings, run_settings
+from .harness.records import write_started_config
+from .harness.runner import MAX_JOBS
 
 __all__ = [
     "main", "build_parser", "CSV_COLUMNS", "TIMING_COLUMNS", "summarize", "write_csv",
@@ -271,23 +274,32 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if note:
         print(f"{prog}: {note}", file=sys.stderr)
-    jobs = args.jobs or default_jobs()
-    cfg = make_config(MODULE, argv, plan, sc, specs, jobs=jobs, executor=args.executor,
-                      quick=args.quick)
-    write_json(out / "config.json", cfg)
-    git = git_label(cfg["provenance"]["git"])
+    jobs = min(args.jobs or default_jobs(), MAX_JOBS)
     try:
-        outcome = run(specs, plan, out, jobs=jobs, executor=args.executor, git=git)
+        lock = hold_out_dir(out)
     except UsageError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
-    cfg["run"] = {"new_trials": outcome.new, "reused_trials": outcome.reused,
-                  "wall_s": round(outcome.wall_s, 2), "complete": outcome.complete}
-    finish(cfg["provenance"])
-    write_json(out / "config.json", cfg)
-    if not outcome.complete:
-        return report_incomplete(prog, outcome)
-    write_table5(out, cfg, specs, plan, sc, outcome)
+    with lock:
+        cfg = make_config(MODULE, argv, plan, sc, specs, jobs=jobs, executor=args.executor,
+                          quick=args.quick, extra=run_settings(args, jobs))
+        git = git_label(cfg["provenance"]["git"])
+        try:
+            outcome = run(specs, plan, out, jobs=jobs, executor=args.executor, git=git,
+                          trial_timeout=args.trial_timeout,
+                          on_start=lambda o: write_started_config(out, cfg, o))
+        except UsageError as exc:
+            print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+            return 2
+        report_warnings(prog, outcome)
+        cfg["run"] = {"new_trials": outcome.new, "reused_trials": outcome.reused,
+                      "workers": outcome.workers, "wall_s": round(outcome.wall_s, 2),
+                      "complete": outcome.complete}
+        finish(cfg["provenance"])
+        write_json(out / "config.json", cfg)
+        if not outcome.complete:
+            return report_incomplete(prog, outcome)
+        write_table5(out, cfg, specs, plan, sc, outcome)
     print(f"{prog}: {outcome.new} trial(s) run, {outcome.reused} reused; wrote "
           f"{out / 'table5.csv'}, table5.md, table5.png, config.json")
     return 0

@@ -12,12 +12,18 @@ import json
 import sys
 from pathlib import Path
 
-from .runner import RunPlan, UsageError
+from .records import OutDirBusy, OutDirLock
+from .runner import MAX_JOBS, RunPlan, UsageError
 from .seeds import EVAL_SEED
+from .workers import DEFAULT_TRIAL_TIMEOUT, MAX_TRIAL_TIMEOUT
 
-__all__ = ["QUICK_OVERRIDES", "QUICK_TRIALS", "DEFAULT_SCENARIO", "OneLineParser", "positive_int",
-           "nonneg_int", "add_common_arguments", "out_dir", "parse_params", "resolve_plan",
-           "report_incomplete"]
+__all__ = ["QUICK_OVERRIDES", "QUICK_TRIALS", "DEFAULT_SCENARIO", "MAX_TRIALS", "OneLineParser",
+           "positive_int", "nonneg_int", "bounded_int", "timeout_seconds", "add_common_arguments",
+           "out_dir", "parse_params", "resolve_plan", "report_incomplete", "report_warnings",
+           "hold_out_dir", "run_settings"]
+
+#: Largest ``--trials``: a thousand times the article's 100, far below what exhausts memory.
+MAX_TRIALS = 100_000
 
 #: The scenario change ``--quick`` makes (30 s instead of the full course).
 QUICK_OVERRIDES = {"duration": 30.0}
@@ -46,6 +52,34 @@ def positive_int(text: str) -> int:
     return v
 
 
+def bounded_int(low: int, high: int):
+    """An argparse type: an integer in ``[low, high]``."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be an integer; got {text!r}") from None
+        if v < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}; got {v}")
+        if v > high:
+            raise argparse.ArgumentTypeError(f"must be between {low} and {high}; got {v}")
+        return v
+    return parse
+
+
+def timeout_seconds(text: str) -> float:
+    """An argparse type: a per-trial time limit in (0, MAX_TRIAL_TIMEOUT] seconds."""
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number of seconds; got {text!r}") from None
+    if not (math.isfinite(v) and 0 < v <= MAX_TRIAL_TIMEOUT):
+        raise argparse.ArgumentTypeError(f"must be in (0, {MAX_TRIAL_TIMEOUT:g}] s; got {text}")
+    return v
+
+
 def nonneg_int(text: str) -> int:
     try:
         v = int(text)
@@ -58,15 +92,21 @@ def nonneg_int(text: str) -> int:
 
 def add_common_arguments(p: argparse.ArgumentParser, *, out: str, trials: int) -> None:
     """Options shared by Table 5 and Table 4."""
-    p.add_argument("--trials", type=positive_int, default=None,
-                   help=f"Monte Carlo trials per controller (default {trials}; "
+    p.add_argument("--trials", type=bounded_int(1, MAX_TRIALS), default=None,
+                   help=f"Monte Carlo trials per controller, 1 to {MAX_TRIALS} (default {trials}; "
                         f"{QUICK_TRIALS} with --quick)")
     p.add_argument("--seed", type=nonneg_int, default=EVAL_SEED,
                    help=f"root seed; trial i is SeedSequence(seed).spawn(n)[i] (default {EVAL_SEED})")
     p.add_argument("--scenario", default=DEFAULT_SCENARIO,
                    help=f"scenario id (default {DEFAULT_SCENARIO})")
-    p.add_argument("--jobs", type=positive_int, default=None,
-                   help="worker processes (default: the CPUs available)")
+    p.add_argument("--jobs", type=bounded_int(1, MAX_JOBS), default=None,
+                   help=f"worker processes, 1 to {MAX_JOBS} (default: the CPUs available; never "
+                        "more than the trials left to run)")
+    p.add_argument("--trial-timeout", type=timeout_seconds, default=DEFAULT_TRIAL_TIMEOUT,
+                   metavar="SECONDS",
+                   help=f"per-trial time limit; a trial still running then is killed and recorded "
+                        f"as failed (default {DEFAULT_TRIAL_TIMEOUT:g} s; not enforced with "
+                        "--executor)")
     p.add_argument("--out", default=None,
                    help=f"output directory (default {out}; with --quick out/{Path(out).name}-quick, "
                         "a git-ignored scratch folder, so a quick look never overwrites results/)")
@@ -129,10 +169,39 @@ def resolve_plan(args, default_trials: int) -> tuple[RunPlan, object]:
         sc = plan.scenario()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    if isinstance(sc, scenarios.FleetScenario):
+        raise UsageError(f"scenario {args.scenario!r} has several vessels (a fleet scenario): it "
+                         "runs with usvopt.fleet.simulate_fleet, not the single-vessel tables")
     if args.executor is not None and "://" not in args.executor:
         raise UsageError(f"--executor takes a Dask scheduler address such as tcp://host:8786; "
                          f"got {args.executor!r}")
     return plan, sc
+
+
+def hold_out_dir(out: Path) -> OutDirLock:
+    """Lock ``out`` for this run (:class:`OutDirLock`, held until the returned lock is exited).
+
+    Raises
+    ------
+    UsageError
+        Another run holds it (the message names its pid).
+    """
+    try:
+        return OutDirLock(out).acquire()
+    except OutDirBusy as exc:
+        raise UsageError(str(exc)) from None
+
+
+def run_settings(args, jobs: int) -> dict:
+    """The harness settings of a run, for its ``config.json``."""
+    return {"trial_timeout_s": None if args.executor else float(args.trial_timeout),
+            "jobs_requested": jobs}
+
+
+def report_warnings(prog: str, outcome) -> None:
+    """Print the ignored lines of ``trials.jsonl`` (one stderr line each)."""
+    for w in outcome.warnings:
+        print(f"{prog}: warning: {w}", file=sys.stderr)
 
 
 def report_incomplete(prog: str, outcome) -> int:

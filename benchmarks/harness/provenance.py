@@ -206,5 +206,14 @@ def jsonable(obj: Any) -> Any:
 def write_json(path: Path | str, obj: Any) -> None:
     """Write ``obj`` as indented JSON (:func:`jsonable`: NaN and infinities as null; any other
     object by its ``str``)."""
-    Path(path).write_text(json.dumps(jsonable(obj), indent=2, sort_keys=False, default=str) + "\n",
-                          encoding="utf-8")
+    text = json.dumps(jsonable(obj), indent=2, sort_keys=False, default=str) + "\n"
+    # Atomic: a temporary file beside the target, then os.replace, so a reader (or a kill
+    # mid-write) sees the old file or the new one, never half of one.
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()

@@ -119,8 +119,14 @@ def footer_md(config: dict, records: list[dict]) -> list[str]:
         + ", ".join(f"`{k}` ({v})" for k, v in sorted(revs.items())) + ".",
         f"- Machine: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable), {m['python']}, {m['os']}"
         + (f"; trials on Dask cluster `{config['executor']}`" if config.get("executor") else
-           f"; {config['jobs']} worker process(es)") + "; trials ran on "
+           f"; {_workers(config)} worker process(es)") + "; trials ran on "
         + ", ".join(f"{k} ({v})" for k, v in sorted(cpus.items())) + ".",
         f"- Packages: {pk}.",
     ]
     return lines
+
+
+def _workers(config: dict) -> int:
+    # The worker processes this session started (never more than its trials); the requested
+    # --jobs when it ran none (every trial reused).
+    return int(config.get("workers") or config["jobs"])

@@ -8,12 +8,17 @@ section 8), the same draw for every controller.
 Each (controller, trial) is one task for :func:`run_trial`, a plain module-level function that
 a worker process calls with a small JSON-able dict. The worker rebuilds the scenario from
 ``(id, overrides)`` and the controller from ``(name, params)`` itself (no pickled solver objects
-travel), and keeps both in a per-process cache keyed by ``(name, params hash, dt)``, so a CasADi
-solver is built once per worker, not once per trial; the simulator resets the controller with
-each trial's seed. Tasks run serially in this process (``jobs=1``), in a process pool, or on a
-Dask cluster through its ``concurrent.futures`` executor.
+travel), and keeps both in a per-thread cache keyed by ``(name, params hash, dt)``, so a CasADi
+solver is built once per worker thread, not once per trial, and two threads of one Dask worker
+never share a controller's state; the simulator resets the controller with each trial's seed.
+Tasks run in supervised child processes (:class:`benchmarks.harness.workers.TrialPool`, also for
+``jobs=1``: a segfault, exit or hang is that trial's failed record) or on a Dask cluster through
+its ``concurrent.futures`` executor.
 
-Every finished trial is appended to ``trials.jsonl`` at once. A trial's key is
+Every controller is built and statically conformance-checked in the main process before any
+trial (:func:`prepare`): a bad name, parameter or class is a :class:`UsageError`.
+
+Every finished trial is appended to ``trials.jsonl`` at once (one atomic write per line). A trial's key is
 ``(controller, params hash, scenario id, scenario fingerprint, seed, index)``; on start the
 runner reads the file and runs only the missing keys, so a killed run loses at most the trials
 in flight and changing one controller's parameters reruns only that controller.
@@ -23,25 +28,31 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import json
-import multiprocessing
 import os
 import shutil
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, TextIO
+from typing import Callable, Iterable, TextIO
 
 import numpy as np
 
 from .provenance import jsonable
-from .records import TRIALS_FILE, canonical_json, load_records, params_hash, restore, trial_key
+from .records import (
+    TRIALS_FILE, append_record, canonical_json, params_hash, read_records, restore, trial_key,
+)
+from .workers import DEFAULT_TRIAL_TIMEOUT, MAX_TRIAL_TIMEOUT, TrialPool
 
 __all__ = [
     "UsageError", "ControllerSpec", "RunPlan", "RunOutcome", "Progress", "prepare", "run",
-    "make_task", "run_trial", "nan_metrics", "check_out_dir", "default_jobs", "get_scenario",
-    "get_controller",
+    "make_task", "run_trial", "failed_record", "nan_metrics", "check_out_dir", "default_jobs",
+    "get_scenario", "get_controller", "DEFAULT_TRIAL_TIMEOUT", "MAX_TRIAL_TIMEOUT", "MAX_JOBS",
 ]
+
+#: Largest ``jobs`` accepted (worker processes of one machine).
+MAX_JOBS = 64
 
 
 class UsageError(ValueError):
@@ -126,6 +137,10 @@ class RunOutcome:
         True after Ctrl-C.
     wall_s : float
         Wall time of this call [s].
+    warnings : list of str
+        Lines of ``trials.jsonl`` that were ignored (not a valid record), one line each.
+    workers : int
+        Worker processes actually started (0 on Dask or when nothing was left to run).
     """
 
     records: dict = field(default_factory=dict)
@@ -135,38 +150,50 @@ class RunOutcome:
     errors: list = field(default_factory=list)
     interrupted: bool = False
     wall_s: float = 0.0
+    warnings: list = field(default_factory=list)
+    workers: int = 0
 
     @property
     def complete(self) -> bool:
         return self.missing == 0
 
 
-# ---------------------------------------------------------------------- per-process caches
-# Module-level caches are the point here: each worker process builds a scenario and a
-# controller's CasADi functions once and reuses them for every trial it runs.
-_SCENARIOS: dict = {}
-_CONTROLLERS: dict = {}
-_MODEL: list = []
+# ---------------------------------------------------------------------- per-thread caches
+# Each worker builds a scenario and a controller's CasADi functions once and reuses them for
+# every trial it runs. The caches are per *thread*: a controller holds per-trial state between
+# reset() and the end of the trial, so two threads of one Dask worker must never share one.
+_LOCAL = threading.local()
 _CPU: list = []
 
 
+def _cache(name: str) -> dict:
+    d = getattr(_LOCAL, name, None)
+    if d is None:
+        d = {}
+        setattr(_LOCAL, name, d)
+    return d
+
+
 def get_scenario(scenario_id: str, overrides: dict):
-    """``usvopt.scenarios.make(scenario_id, **overrides)``, cached per process."""
+    """``usvopt.scenarios.make(scenario_id, **overrides)``, cached per thread."""
+    cache = _cache("scenarios")
     key = (scenario_id, canonical_json(overrides))
-    sc = _SCENARIOS.get(key)
+    sc = cache.get(key)
     if sc is None:
         from usvopt import scenarios
 
-        sc = _SCENARIOS[key] = scenarios.make(scenario_id, **overrides)
+        sc = cache[key] = scenarios.make(scenario_id, **overrides)
     return sc
 
 
 def _nominal_model():
-    if not _MODEL:
+    # Per thread, as the controllers that are given it.
+    cache = _cache("model")
+    if "model" not in cache:
         from usvopt.model import VesselModel
 
-        _MODEL.append(VesselModel())
-    return _MODEL[0]
+        cache["model"] = VesselModel()
+    return cache["model"]
 
 
 class _BuildFailure:
@@ -177,14 +204,15 @@ class _BuildFailure:
 
 
 def get_controller(name: str, params: dict, phash: str, dt: float):
-    """Build ``name`` with ``params`` for base period ``dt`` once per process.
+    """Build ``name`` with ``params`` for base period ``dt`` once per thread.
 
     The controller gets the nominal model (Set B); the plant of each trial is perturbed
     around it by the scenario. Raises ``RuntimeError`` (cached: built once, failed once) if
     construction fails.
     """
+    cache = _cache("controllers")
     key = (name, phash, float(dt))
-    ctrl = _CONTROLLERS.get(key)
+    ctrl = cache.get(key)
     if ctrl is None:
         import controllers
 
@@ -192,7 +220,7 @@ def get_controller(name: str, params: dict, phash: str, dt: float):
             ctrl = controllers.make(name, _nominal_model(), dt, **params)
         except Exception as exc:  # noqa: BLE001 - recorded as a failed trial
             ctrl = _BuildFailure(f"{type(exc).__name__}: {exc}")
-        _CONTROLLERS[key] = ctrl
+        cache[key] = ctrl
     if isinstance(ctrl, _BuildFailure):
         raise RuntimeError(ctrl.message)
     return ctrl
@@ -209,7 +237,7 @@ def _cpu() -> str:
 
 def prepare(name: str, params: dict | None = None, *, dt: float, label: str | None = None
             ) -> ControllerSpec:
-    """Resolve a controller in the main process: its parameters' identity and its period.
+    """Resolve, build and check a controller in the main process, before any trial.
 
     Parameters
     ----------
@@ -225,49 +253,95 @@ def prepare(name: str, params: dict | None = None, *, dt: float, label: str | No
     Raises
     ------
     UsageError
-        Unknown name, unimportable class, or parameters the controller rejects with a
-        ``ValueError`` (invalid or unknown parameter: a bad argument, not a failed trial).
-        Other construction errors do not raise: they are kept in ``build_error`` and every
-        trial of the controller is recorded as failed with that reason.
+        One line, for anything that cannot run as a controller: an unknown name, a plug-in
+        module that does not import (whatever it raises), something that is not a class,
+        parameters the constructor rejects (any exception: an invalid, unknown or ill-typed
+        parameter, a missing or malformed data file), or an instance that fails the static
+        conformance checks (:func:`_check_static`: ``period_steps`` a positive int, ``reset``
+        and ``step`` callable, JSON-able ``get_params()``).
     """
-    import controllers
-
     from .rows import row_label
 
     params = dict(params or {})
-    try:
-        controllers.resolve(name)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    cls = _resolve_class(name)
     try:
         json.dumps(params)
     except (TypeError, ValueError) as exc:
         raise UsageError(f"parameters of {name} are not JSON-able: {exc}") from None
     if label is None:
         label = row_label(name)
-    phash_given = params_hash(params)
-    try:
-        ctrl = get_controller(name, params, phash_given, dt)
-    except RuntimeError as exc:
-        msg = str(exc)
-        if msg.startswith("ValueError: "):
-            _CONTROLLERS.pop((name, phash_given, float(dt)), None)
-            raise UsageError(f"{name}: {msg[len('ValueError: '):]}") from None
-        return ControllerSpec(name=name, params=params, label=label, used=params,
-                              hash=phash_given, build_error=msg)
+    ctrl = _check_static(name, cls, params, dt)
     used = params
     if callable(getattr(ctrl, "get_params", None)):
-        try:
-            used = jsonable(ctrl.get_params())
-            json.dumps(used)
-        except Exception as exc:  # noqa: BLE001
-            raise UsageError(f"{name}: get_params() is not JSON-able: {exc}") from None
-    phash = params_hash(used)
-    # Register the instance under its identity hash too, so a serial run reuses it.
-    _CONTROLLERS.setdefault((name, phash, float(dt)), ctrl)
-    period_steps = getattr(ctrl, "period_steps", None)
+        used = jsonable(ctrl.get_params())
+    phash_given, phash = params_hash(params), params_hash(used)
+    # The checked instance serves this thread's trials (under both hashes), built once.
+    cache = _cache("controllers")
+    cache.setdefault((name, phash_given, float(dt)), ctrl)
+    cache.setdefault((name, phash, float(dt)), ctrl)
     return ControllerSpec(name=name, params=params, label=label, used=used, hash=phash,
-                          period_steps=int(period_steps) if period_steps is not None else None)
+                          period_steps=int(ctrl.period_steps))
+
+
+def _one_line(text: str) -> str:
+    return "; ".join(x.strip() for x in str(text).splitlines() if x.strip())
+
+
+def _resolve_class(name: str) -> type:
+    """``controllers.resolve(name)``, every failure a one-line :class:`UsageError`."""
+    import controllers
+
+    try:
+        obj = controllers.resolve(name)
+    except ValueError as exc:
+        raise UsageError(_one_line(exc)) from None
+    except (Exception, SystemExit) as exc:  # noqa: BLE001 - a plug-in module broken on import
+        mod = name.partition(":")[0] if ":" in name else name
+        raise UsageError(f"cannot import controller module {mod!r}: "
+                         f"{type(exc).__name__}: {_one_line(exc)}") from None
+    if not isinstance(obj, type):
+        raise UsageError(f"{name!r} is not a controller class (it is a {type(obj).__name__}); "
+                         "give a class built as Cls(model, dt, **params)")
+    return obj
+
+
+#: The conformance checks of :mod:`controllers.checks` that need no closed-loop run. The
+#: closed-loop rules are the trials themselves, run isolated (a check run here, in the main
+#: process, could crash or hang the whole run).
+_STATIC_CHECKS = ("check_constructs", "check_period", "check_methods", "check_protocol",
+                  "check_params_json")
+
+
+class _BaseOnly:
+    """The one scenario attribute the static checks read: the base period [s]."""
+
+    def __init__(self, dt: float):
+        self.dt = float(dt)
+
+
+def _check_static(name: str, cls: type, params: dict, dt: float):
+    """Build ``cls(model, dt, **params)`` once and run :data:`_STATIC_CHECKS` on it.
+
+    Returns the instance. Raises :class:`UsageError` with the first failed rule (a
+    ``ValueError`` of the constructor keeps its own message: it names the parameter).
+    """
+    from controllers import checks
+
+    spec = checks.ControllerSpec(cls, params=params, model=_nominal_model(),
+                                 scenario=_BaseOnly(dt))
+    for check_name in _STATIC_CHECKS:
+        try:
+            getattr(checks, check_name)(spec)
+        except checks.ConformanceError as exc:
+            msg = _one_line(exc)
+            marker = "cannot be built as Cls(model, dt, **params): ValueError: "
+            if marker in msg:
+                raise UsageError(f"{name}: {msg.split(marker, 1)[1]}") from None
+            raise UsageError(f"{name} is not a usable controller: {msg}") from None
+        except (Exception, SystemExit) as exc:  # noqa: BLE001 - e.g. get_params() raising
+            raise UsageError(f"{name} is not a usable controller: {check_name} raised "
+                             f"{type(exc).__name__}: {_one_line(exc)}") from None
+    return spec.instance
 
 
 # ---------------------------------------------------------------------- one trial
@@ -298,14 +372,18 @@ def make_task(spec: ControllerSpec, plan: RunPlan, index: int, *, git: str | Non
     }
 
 
-def run_trial(task: dict) -> dict:
-    """Run one (controller, trial) task; never raises.
+def run_trial(task: dict, on_start=None) -> dict:
+    """Run one (controller, trial) task; never raises (not even SystemExit or
+    KeyboardInterrupt from a controller: they are the trial's failed status).
 
     Parameters
     ----------
     task : dict
         ``name, params, hash, used, scenario, overrides, fingerprint, version, seed, index,
         git`` (:func:`make_task`).
+    on_start : callable, optional
+        Called once the scenario and controller are built, right before the closed-loop run
+        (the supervising pool starts the trial's time limit there).
 
     Returns
     -------
@@ -332,6 +410,8 @@ def run_trial(task: dict) -> dict:
         except RuntimeError as exc:
             status = f"failed: construction raised {exc}"
         else:
+            if on_start is not None:
+                on_start()
             result = simulate(sc, ctrl, task["seed"], index=task["index"])
             status = result.status
             telemetry = _telemetry_summary(result.telemetry)
@@ -343,7 +423,9 @@ def run_trial(task: dict) -> dict:
             except Exception as exc:  # noqa: BLE001 - e.g. a run that failed at step 0
                 if status == "ok":
                     status = f"failed: metrics raised {type(exc).__name__}: {exc}"
-    except Exception as exc:  # noqa: BLE001 - a task never takes a worker down
+    except BaseException as exc:  # noqa: BLE001 - a task never takes a worker down
+        # SystemExit and KeyboardInterrupt raised by a controller are its failure too; a
+        # real Ctrl-C never reaches a supervised worker (workers ignore SIGINT).
         status = f"failed: {type(exc).__name__}: {exc}"
     rec["status"] = status
     rec["metrics"] = jsonable(metrics if metrics is not None else nan_metrics())
@@ -353,6 +435,18 @@ def run_trial(task: dict) -> dict:
     rec["git"] = task.get("git")
     rec["cpu"] = _cpu()
     rec["wall_s"] = round(time.perf_counter() - t0, 4)
+    return rec
+
+
+def failed_record(task: dict, status: str) -> dict:
+    """The record of a trial that produced none itself (its worker died, or it timed out)."""
+    rec = {
+        "controller": task["name"], "params_hash": task["hash"], "scenario": task["scenario"],
+        "scenario_version": task["version"], "fingerprint": task["fingerprint"],
+        "seed": task["seed"], "index": task["index"], "status": status,
+        "metrics": jsonable(nan_metrics()), "telemetry": {}, "params": task["used"],
+        "git": task.get("git"), "cpu": _cpu(), "wall_s": None,
+    }
     return rec
 
 
@@ -419,8 +513,9 @@ def _dask_executor(address: str):
 
 
 def run(specs: Iterable[ControllerSpec], plan: RunPlan, out_dir: Path | str, *, jobs: int = 1,
-        executor: str | None = None, progress: bool | None = None, git: str | None = None
-        ) -> RunOutcome:
+        executor: str | None = None, progress: bool | None = None, git: str | None = None,
+        trial_timeout: float = DEFAULT_TRIAL_TIMEOUT,
+        on_start: Callable[[RunOutcome], None] | None = None) -> RunOutcome:
     """Run every missing trial of ``specs`` x ``plan`` and append it to ``trials.jsonl``.
 
     Parameters
@@ -431,13 +526,20 @@ def run(specs: Iterable[ControllerSpec], plan: RunPlan, out_dir: Path | str, *, 
     out_dir : path
         Holds ``trials.jsonl`` (created if missing, appended to otherwise).
     jobs : int
-        Worker processes; 1 runs in this process.
+        Supervised worker processes (at most the number of trials left to run); ``jobs=1``
+        runs them in one child process, never in this one.
     executor : str, optional
         A Dask scheduler address (``tcp://host:8786``); ``jobs`` is then ignored.
     progress : bool, optional
         Progress bar on stderr; by default when stderr is a terminal.
     git : str, optional
         Code revision written into each new record.
+    trial_timeout : float
+        Per-trial time limit [s] in worker processes (not enforced on Dask).
+    on_start : callable, optional
+        Called with the outcome once the run has started (records read, workers or the Dask
+        client up), before any trial: the commands write ``config.json`` there, so a run that
+        cannot start leaves an existing one untouched.
 
     Returns
     -------
@@ -447,20 +549,22 @@ def run(specs: Iterable[ControllerSpec], plan: RunPlan, out_dir: Path | str, *, 
     Raises
     ------
     UsageError
-        The Dask scheduler cannot be reached.
+        The Dask scheduler cannot be reached, or ``jobs`` is out of range.
     """
     t_start = time.perf_counter()
+    if not 1 <= int(jobs) <= MAX_JOBS:
+        raise UsageError(f"jobs must be between 1 and {MAX_JOBS}; got {jobs}")
     specs = list(specs)
     out_dir = Path(out_dir)
     path = out_dir / TRIALS_FILE
     sc = plan.scenario()
     fp = sc.fingerprint()
-    existing = load_records(path, repair=True)
+    existing, problems = read_records(path, repair=True)
 
     unique: dict[tuple, ControllerSpec] = {}
     for s in specs:
         unique.setdefault(s.key, s)
-    outcome = RunOutcome()
+    outcome = RunOutcome(warnings=problems)
     todo: list[tuple[ControllerSpec, int]] = []
     # Trial-major order: an interrupted run leaves complete pairs across controllers.
     for i in range(plan.trials):
@@ -481,58 +585,69 @@ def run(specs: Iterable[ControllerSpec], plan: RunPlan, out_dir: Path | str, *, 
         done[labels[key]] += 1
     if progress is None:
         progress = bool(getattr(sys.stderr, "isatty", lambda: False)())
-    bar = Progress(totals, done, enabled=progress and bool(todo))
 
     tasks = [(make_task(s, plan, i, git=git), s) for s, i in todo]
 
-    client = None
-    pool = None
-    pending: dict = {}
-    try:
-        with open(path, "a", encoding="utf-8") as fh:
-            def finish(rec: dict, s: ControllerSpec) -> None:
-                fh.write(json.dumps(rec, sort_keys=True) + "\n")
-                fh.flush()
-                rec["metrics"] = restore(rec["metrics"])
-                outcome.records[(s.key, int(rec["index"]))] = rec
-                outcome.new += 1
-                bar.update(s.label)
+    def finish(rec: dict, s: ControllerSpec) -> None:
+        append_record(path, rec)
+        rec["metrics"] = restore(rec["metrics"])
+        outcome.records[(s.key, int(rec["index"]))] = rec
+        outcome.new += 1
+        bar.update(s.label)
 
-            if executor is None and jobs <= 1:
-                for task, s in tasks:
-                    finish(run_trial(task), s)
-            else:
-                if executor is not None:
-                    client, pool = _dask_executor(executor)
-                else:
-                    pool = cf.ProcessPoolExecutor(
-                        max_workers=min(jobs, max(1, len(tasks))),
-                        mp_context=multiprocessing.get_context("spawn"),
-                    )
-                pending = {pool.submit(run_trial, task): s for task, s in tasks}
-                for fut in cf.as_completed(pending):
-                    s = pending[fut]
-                    try:
-                        rec = fut.result()
-                    except Exception as exc:  # noqa: BLE001 - a worker died; retry on rerun
-                        msg = f"{s.label}: task lost ({type(exc).__name__}: {exc})".splitlines()[0]
-                        if msg not in outcome.errors:
-                            outcome.errors.append(msg)
-                        continue
-                    finish(rec, s)
+    client = pool = bar = None
+    try:
+        if tasks and executor is not None:
+            client, pool = _dask_executor(executor)
+        elif tasks:
+            pool = TrialPool(min(int(jobs), len(tasks)), trial_timeout)
+            pool.start()
+            outcome.workers = pool.jobs
+        if on_start is not None:
+            on_start(outcome)
+        bar = Progress(totals, done, enabled=progress and bool(todo))
+        if isinstance(pool, TrialPool):
+            _run_supervised(pool, tasks, finish)
+        elif pool is not None:
+            _run_dask(pool, tasks, finish)
     except KeyboardInterrupt:
         outcome.interrupted = True
     finally:
-        if isinstance(pool, cf.ProcessPoolExecutor):
-            pool.shutdown(wait=not outcome.interrupted, cancel_futures=True)
+        if isinstance(pool, TrialPool):
+            pool.close(kill=outcome.interrupted)
         elif pool is not None:
             pool.shutdown(wait=not outcome.interrupted)
         if client is not None:
             client.close()
-        bar.close()
+        if bar is not None:
+            bar.close()
     outcome.missing = len(unique) * plan.trials - len(outcome.records)
     outcome.wall_s = time.perf_counter() - t_start
     return outcome
+
+
+def _run_supervised(pool: TrialPool, tasks: list, finish: Callable) -> None:
+    """The tasks in supervised worker processes; a dead or timed-out trial is a failed record."""
+    def on_record(n: int, rec: dict) -> None:
+        finish(rec, tasks[n][1])
+
+    def on_lost(n: int, status: str) -> None:
+        finish(failed_record(tasks[n][0], status), tasks[n][1])
+
+    pool.run([(n, task) for n, (task, _s) in enumerate(tasks)], on_record, on_lost)
+
+
+def _run_dask(pool, tasks: list, finish: Callable) -> None:
+    """The tasks on a Dask cluster; a task Dask gives up on (its worker died) is failed."""
+    pending = {pool.submit(run_trial, task): (task, s) for task, s in tasks}
+    for fut in cf.as_completed(pending):
+        task, s = pending[fut]
+        try:
+            rec = fut.result()
+        except Exception as exc:  # noqa: BLE001 - e.g. distributed's KilledWorker
+            msg = f"{type(exc).__name__}: {exc}".splitlines()[0]
+            rec = failed_record(task, f"failed: worker died ({msg})")
+        finish(rec, s)
 
 
 def default_jobs() -> int:
@@ -549,6 +664,8 @@ def check_out_dir(out: Path | str) -> Path:
     ------
     UsageError
     """
+    if not str(out).strip():
+        raise UsageError("--out must be a directory; got an empty string")
     out = Path(out)
     try:
         out.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,209 @@
+"""Supervised trial workers: a crash, exit or hang of one trial is that trial's failed record.
+
+:class:`TrialPool` runs tasks of :func:`benchmarks.harness.runner.run_trial` in child
+processes (``spawn``) that the parent watches one task at a time, for any number of jobs
+(``jobs=1`` too: the main process never runs a controller's ``step``):
+
+* a worker that dies (segfault, ``os.abort``, ``os._exit``) fails the one trial it held,
+  ``failed: worker died (signal N)``; it is replaced and the other tasks go on;
+* a trial that runs longer than the time limit (from the worker's "started" message, sent once
+  the controller is built, to its record) is ``failed: timeout after N s``: the parent kills the
+  worker (SIGKILL) and starts another;
+* exceptions inside the trial, ``SystemExit`` and ``KeyboardInterrupt`` included, are caught by
+  ``run_trial`` itself (a failed record, the worker lives on);
+* workers ignore SIGINT, so a Ctrl-C in the terminal stops the parent only, which kills them
+  (no worker records a trial as "failed: KeyboardInterrupt" because the user pressed Ctrl-C);
+* workers die with the parent: ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` on Linux, and everywhere a
+  thread that exits the worker once its parent pid changes.
+
+benchmarks/README.md ("Failures, time limit, lock") states these semantics for users.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import multiprocessing.connection
+import os
+import signal
+import sys
+import threading
+import time
+from collections import deque
+from typing import Callable
+
+__all__ = ["DEFAULT_TRIAL_TIMEOUT", "MAX_TRIAL_TIMEOUT", "TrialPool", "death_status"]
+
+#: Default per-trial time limit [s]: far above the slowest committed trial (gpmpc, full
+#: course, in results/table5/trials.jsonl's wall_s), so it only ever stops a hang.
+DEFAULT_TRIAL_TIMEOUT = 1800.0
+
+#: Largest accepted ``--trial-timeout`` [s] (one day).
+MAX_TRIAL_TIMEOUT = 86400.0
+
+#: Consecutive worker deaths before any trial started after which the pool gives up (the
+#: workers cannot even start: a broken environment, not a bad trial).
+_MAX_START_FAILURES = 3
+
+
+def death_status(exitcode: int | None) -> str:
+    """The status of a trial whose worker died with ``exitcode`` (negative: a signal)."""
+    if exitcode is not None and exitcode < 0:
+        return f"failed: worker died (signal {-exitcode})"
+    return f"failed: worker died (exit status {exitcode})"
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Make this worker end when its parent does, however the parent ends."""
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)   # 1 = PR_SET_PDEATHSIG
+        except Exception:  # noqa: BLE001 - the polling thread below still applies
+            pass
+    if os.getppid() != parent_pid:   # the parent died before prctl took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent_pid:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="usvopt-parent-watch", daemon=True).start()
+
+
+def _worker_main(conn, parent_pid: int) -> None:
+    """A worker: run tasks from ``conn`` until ``None``; report ``start`` then ``done``."""
+    _die_with_parent(parent_pid)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from .runner import run_trial
+
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return
+        if msg is None:
+            return
+        tid, task = msg
+        rec = run_trial(task, on_start=lambda: conn.send(("start", tid)))
+        conn.send(("done", tid, rec))
+
+
+class _Worker:
+    __slots__ = ("proc", "conn", "tid", "deadline")
+
+    def __init__(self, ctx):
+        parent, child = ctx.Pipe(duplex=True)
+        self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True,
+                                name="usvopt-trial-worker")
+        self.proc.start()
+        child.close()
+        self.conn = parent
+        self.tid = None
+        self.deadline = None
+
+    def kill(self) -> None:
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.proc.join(5.0)
+        self.conn.close()
+
+
+class TrialPool:
+    """Up to ``jobs`` supervised worker processes running one task each at a time.
+
+    Parameters
+    ----------
+    jobs : int
+        Worker processes (>= 1).
+    timeout : float
+        Per-trial time limit [s] (see the module docstring).
+    """
+
+    def __init__(self, jobs: int, timeout: float = DEFAULT_TRIAL_TIMEOUT):
+        self.jobs = max(1, int(jobs))
+        self.timeout = float(timeout)
+        self._ctx = multiprocessing.get_context("spawn")
+        self._workers: list[_Worker] = []
+
+    def start(self) -> None:
+        """Start the workers (raises OSError if processes cannot be created)."""
+        while len(self._workers) < self.jobs:
+            self._workers.append(_Worker(self._ctx))
+
+    def run(self, tasks: list[tuple[object, dict]], on_record: Callable[[object, dict], None],
+            on_lost: Callable[[object, str], None]) -> None:
+        """Run ``tasks`` (``(id, task)`` pairs) to the end.
+
+        ``on_record(id, record)`` receives each trial's record; ``on_lost(id, status)`` each
+        trial whose worker died or that ran out of time, with its ``failed: ...`` status.
+        """
+        self.start()
+        queue = deque(tasks)
+        start_failures = 0
+        while True:
+            for w in self._workers:
+                if w.tid is None and queue:
+                    tid, task = queue.popleft()
+                    w.tid, w.deadline = tid, None
+                    w.conn.send((tid, task))
+            busy = [w for w in self._workers if w.tid is not None]
+            if not busy:
+                return
+            now = time.monotonic()
+            deadlines = [w.deadline for w in busy if w.deadline is not None]
+            wait_s = max(0.0, min(deadlines) - now) if deadlines else None
+            ready = set(multiprocessing.connection.wait(
+                [w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=wait_s))
+            for w in busy:
+                dead = False
+                if w.conn in ready or w.proc.sentinel in ready:
+                    try:
+                        while w.conn.poll():
+                            msg = w.conn.recv()
+                            if msg[0] == "start":
+                                w.deadline = time.monotonic() + self.timeout
+                                start_failures = 0
+                            else:
+                                w.tid, w.deadline = None, None
+                                on_record(msg[1], msg[2])
+                    except (EOFError, OSError):
+                        dead = True
+                    dead = dead or not w.proc.is_alive()
+                if dead:
+                    w.proc.join(5.0)
+                    if w.tid is not None:
+                        if w.deadline is None:
+                            start_failures += 1
+                        on_lost(w.tid, death_status(w.proc.exitcode))
+                    self._replace(w, start_failures)
+                elif w.tid is not None and w.deadline is not None and time.monotonic() >= w.deadline:
+                    tid = w.tid
+                    w.tid = None
+                    on_lost(tid, f"failed: timeout after {self.timeout:g} s")
+                    self._replace(w, 0)
+
+    def _replace(self, w: _Worker, start_failures: int) -> None:
+        w.kill()
+        i = self._workers.index(w)
+        if start_failures >= _MAX_START_FAILURES:
+            raise RuntimeError(f"{start_failures} trial workers in a row died before their "
+                               f"trial started (last: {death_status(w.proc.exitcode)})")
+        self._workers[i] = _Worker(self._ctx)
+
+    def close(self, *, kill: bool = False) -> None:
+        """Stop the workers: ask them to exit (or kill them at once with ``kill``)."""
+        for w in self._workers:
+            if not kill:
+                try:
+                    w.conn.send(None)
+                except (OSError, ValueError):
+                    pass
+        for w in self._workers:
+            if not kill:
+                w.proc.join(10.0)
+            w.kill()
+        self._workers.clear()
