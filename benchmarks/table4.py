@@ -44,6 +44,9 @@ from .harness import (
     out_dir, paired_tests, plan_records, pm, prepare, report_incomplete, resolve_plan, run,
     summarize, write_csv, write_json,
 )
+from .harness.cli import hold_out_dir, report_warnings, run_settings
+from .harness.records import write_started_config
+from .harness.runner import MAX_JOBS
 
 __all__ = ["Sweep", "TABLE4", "DEFAULT_CONTROLLER", "DEFAULT_TRIALS", "parse_sweep",
            "get_path", "set_path", "sweep_points", "paper_table4", "main", "build_parser"]
@@ -199,16 +202,35 @@ def _leaves(d: dict, prefix: str = "") -> list[str]:
     return out
 
 
+def _split_top(text: str) -> list[str]:
+    """``text`` split at the commas outside brackets: ``"[1,2],3"`` -> ``["[1,2]", "3"]``."""
+    parts, depth, cur = [], 0, []
+    for ch in text:
+        if ch == "[":
+            depth += 1
+        elif ch == "]":
+            depth -= 1
+        if ch == "," and depth == 0:
+            parts.append("".join(cur))
+            cur = []
+        else:
+            cur.append(ch)
+    parts.append("".join(cur))
+    return parts
+
+
 def _num_list(text: str, what: str) -> tuple:
     vals = []
-    for part in text.split(","):
+    for part in _split_top(text):
         part = part.strip()
         try:
             vals.append(json.loads(part))
         except ValueError:
             raise UsageError(f"--sweep {what}: {part!r} is not a number") from None
-        if isinstance(vals[-1], bool) or not isinstance(vals[-1], (int, float, list)):
-            raise UsageError(f"--sweep {what}: {part!r} is not a number")
+        v = vals[-1]
+        items = v if isinstance(v, list) else [v]
+        if not items or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in items):
+            raise UsageError(f"--sweep {what}: {part!r} is not a number or a list of numbers")
     if not vals:
         raise UsageError(f"--sweep {what}: no values")
     return tuple(vals)
@@ -434,8 +456,6 @@ def main(argv: list[str] | None = None) -> int:
         if dup:
             raise UsageError(f"sweep {dup[0]!r} given twice")
         nominal = prepare(name, base_params, dt=sc.dt, label=f"{name} nominal")
-        if nominal.build_error:
-            raise UsageError(f"{name} cannot be built: {nominal.build_error}")
         points: dict[str, list] = {}
         specs: list[ControllerSpec] = []
         by_key: dict = {}
@@ -452,7 +472,20 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
-    jobs = args.jobs or default_jobs()
+    jobs = min(args.jobs or default_jobs(), MAX_JOBS)
+    try:
+        lock = hold_out_dir(out)
+    except UsageError as exc:
+        print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+        return 2
+    with lock:
+        return _run_sweeps(prog, parser, argv, args, out, plan, sc, name, nominal, sweeps, points,
+                           specs, jobs)
+
+
+def _run_sweeps(prog, parser, argv, args, out, plan, sc, name, nominal, sweeps, points, specs,
+                jobs) -> int:
+    """Run the points (the caller holds the lock on ``out``) and write the outputs."""
     extra = {
         "controller": name,
         "nominal_params": nominal.used,
@@ -463,18 +496,22 @@ def main(argv: list[str] | None = None) -> int:
                                 "params_hash": p["hash"], "nominal": p["nominal"]}
                                for p in points[sw.label]]}
                    for sw in sweeps],
+        **run_settings(args, jobs),
     }
     cfg = make_config(MODULE, argv, plan, sc, specs, jobs=jobs, executor=args.executor,
                       quick=args.quick, extra=extra)
-    write_json(out / "config.json", cfg)
     git = git_label(cfg["provenance"]["git"])
     try:
-        outcome = run(specs, plan, out, jobs=jobs, executor=args.executor, git=git)
+        outcome = run(specs, plan, out, jobs=jobs, executor=args.executor, git=git,
+                      trial_timeout=args.trial_timeout,
+                      on_start=lambda o: write_started_config(out, cfg, o))
     except UsageError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
+    report_warnings(prog, outcome)
     cfg["run"] = {"new_trials": outcome.new, "reused_trials": outcome.reused,
-                  "wall_s": round(outcome.wall_s, 2), "complete": outcome.complete}
+                  "workers": outcome.workers, "wall_s": round(outcome.wall_s, 2),
+                  "complete": outcome.complete}
     finish(cfg["provenance"])
     write_json(out / "config.json", cfg)
     if not outcome.complete:

@@ -334,9 +334,12 @@ def _check_static(name: str, cls: type, params: dict, dt: float):
             getattr(checks, check_name)(spec)
         except checks.ConformanceError as exc:
             msg = _one_line(exc)
-            marker = "cannot be built as Cls(model, dt, **params): ValueError: "
+            marker = "cannot be built as Cls(model, dt, **params): "
             if marker in msg:
-                raise UsageError(f"{name}: {msg.split(marker, 1)[1]}") from None
+                why = msg.split(marker, 1)[1]
+                if why.startswith("ValueError: "):   # names the parameter and its range
+                    raise UsageError(f"{name}: {why[len('ValueError: '):]}") from None
+                raise UsageError(f"{name} cannot be built: {why}") from None
             raise UsageError(f"{name} is not a usable controller: {msg}") from None
         except (Exception, SystemExit) as exc:  # noqa: BLE001 - e.g. get_params() raising
             raise UsageError(f"{name} is not a usable controller: {check_name} raised "
@@ -601,7 +604,10 @@ def run(specs: Iterable[ControllerSpec], plan: RunPlan, out_dir: Path | str, *, 
             client, pool = _dask_executor(executor)
         elif tasks:
             pool = TrialPool(min(int(jobs), len(tasks)), trial_timeout)
-            pool.start()
+            try:
+                pool.start()
+            except OSError as exc:
+                raise UsageError(f"cannot start worker processes: {exc}") from None
             outcome.workers = pool.jobs
         if on_start is not None:
             on_start(outcome)

@@ -211,21 +211,27 @@ def test_more_trials_and_other_seed_run_only_whats_new(reference, tmp_path, caps
 
 
 def test_failing_controllers_are_counted_not_fatal(tmp_path):
-    assert run5(tmp_path, "--controllers", f"ctpd,{ME}:Exploding,{ME}:Unbuildable") == 0
+    assert run5(tmp_path, "--controllers", f"ctpd,{ME}:Exploding") == 0
     rows = {r["method"]: r for r in read_csv(tmp_path / "table5.csv", drop_timing=False)}
     assert rows["ctpd"]["n_failed"] == "0"
-    for name in ("Exploding", "Unbuildable"):
-        r = rows[f"{ME}:{name}"]
-        assert r["n_trials"] == "2" and r["n_failed"] == "2"
-        assert r["e_rms_mean"] == "nan"
+    r = rows[f"{ME}:Exploding"]
+    assert r["n_trials"] == "2" and r["n_failed"] == "2"
+    assert r["e_rms_mean"] == "nan"
     recs = [json.loads(x) for x in lines(tmp_path / TRIALS_FILE)]
     st = {r["status"] for r in recs if r["controller"].endswith("Exploding")}
     assert st == {"failed: controller raised RuntimeError: solver exploded"}
-    st = {r["status"] for r in recs if r["controller"].endswith("Unbuildable")}
-    assert st == {"failed: construction raised RuntimeError: licence server unreachable"}
     md = (tmp_path / "table5.md").read_text()
     assert "| 0-1 (2) | failed: controller raised RuntimeError: solver exploded |" in md
-    assert "licence server unreachable" in md
+
+
+def test_unbuildable_controller_is_a_bad_argument(tmp_path, capsys):
+    """Every controller is built once in the main process before any trial: one that cannot
+    be built stops the run with one line (exit 2), nothing run or written."""
+    assert run5(tmp_path / "o", "--controllers", f"ctpd,{ME}:Unbuildable") == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert "cannot be built: RuntimeError: licence server unreachable" in err
+    assert not (tmp_path / "o").exists()
 
 
 def test_paired_normalisation_with_asmc_row(tmp_path, monkeypatch):
