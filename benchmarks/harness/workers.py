@@ -179,20 +179,24 @@ class TrialPool:
                         if w.deadline is None:
                             start_failures += 1
                         on_lost(w.tid, death_status(w.proc.exitcode))
-                    self._replace(w, start_failures)
+                    self._replace(w, start_failures, respawn=bool(queue))
                 elif w.tid is not None and w.deadline is not None and time.monotonic() >= w.deadline:
                     tid = w.tid
                     w.tid = None
                     on_lost(tid, f"failed: timeout after {self.timeout:g} s")
-                    self._replace(w, 0)
+                    self._replace(w, 0, respawn=bool(queue))
 
-    def _replace(self, w: _Worker, start_failures: int) -> None:
+    def _replace(self, w: _Worker, start_failures: int, *, respawn: bool) -> None:
+        """Kill ``w``; start a new worker in its place if tasks are still queued."""
         w.kill()
         i = self._workers.index(w)
         if start_failures >= _MAX_START_FAILURES:
             raise RuntimeError(f"{start_failures} trial workers in a row died before their "
                                f"trial started (last: {death_status(w.proc.exitcode)})")
-        self._workers[i] = _Worker(self._ctx)
+        if respawn:
+            self._workers[i] = _Worker(self._ctx)
+        else:
+            del self._workers[i]
 
     def close(self, *, kill: bool = False) -> None:
         """Stop the workers: ask them to exit (or kill them at once with ``kill``)."""

@@ -176,38 +176,41 @@ def test_dask_worker_with_two_threads_gives_the_serial_table(tmp_path):
 
 
 # ---------------------------------------------------------------------- item 3
-@pytest.mark.parametrize("plugin,status,jobs", [
-    ("Abort", f"failed: worker died (signal {int(signal.SIGABRT)})", 1),
-    ("Segfault", f"failed: worker died (signal {int(signal.SIGSEGV)})", 2),
-])
-def test_a_crashing_trial_is_recorded_and_the_run_goes_on(plugin, status, jobs, ctpd_ref, tmp_path):
-    assert run5(tmp_path, "--controllers", f"{ME}:{plugin},ctpd", jobs=jobs) == 0
-    assert status_of(tmp_path, plugin) == {status}
-    assert len(records(tmp_path)) == 4
-    assert ctpd_records(tmp_path) == ctpd_records(ctpd_ref)
+ONE = ["--trials", "1"]   # after QUICK: one trial per controller
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_a_crashing_trial_is_recorded_and_the_run_goes_on(jobs, ctpd_ref, tmp_path):
+    """A segfault used to break the pool (every other pending trial lost) or, with --jobs 1,
+    kill the run (rc 139)."""
+    names = f"{ME}:Segfault,ctpd,{ME}:Abort"
+    assert run5(tmp_path, "--controllers", names, *ONE, jobs=jobs) == 0
+    assert status_of(tmp_path, "Segfault") == {f"failed: worker died (signal {int(signal.SIGSEGV)})"}
+    assert status_of(tmp_path, "Abort") == {f"failed: worker died (signal {int(signal.SIGABRT)})"}
+    assert len(records(tmp_path)) == 3
+    assert ctpd_records(tmp_path) == ctpd_records(ctpd_ref)[:1]
     # A failed record is a record: the rerun runs nothing and the table is written.
-    assert run5(tmp_path, "--controllers", f"{ME}:{plugin},ctpd", jobs=jobs) == 0
-    assert len(records(tmp_path)) == 4
+    assert run5(tmp_path, "--controllers", names, *ONE, jobs=jobs) == 0
+    assert len(records(tmp_path)) == 3
     assert "failed: worker died" in (tmp_path / "table5.md").read_text()
 
 
-@pytest.mark.parametrize("plugin,status", [
-    ("Exits", "failed: SystemExit: 3"),
-    ("Interrupts", "failed: KeyboardInterrupt: pressed inside step"),
-])
-def test_exit_and_interrupt_raised_in_step_are_failed_trials(plugin, status, ctpd_ref, tmp_path, capsys):
-    assert run5(tmp_path, "--controllers", f"ctpd,{ME}:{plugin}") == 0
-    assert status_of(tmp_path, plugin) == {status}
-    assert ctpd_records(tmp_path) == ctpd_records(ctpd_ref)
+def test_exit_and_interrupt_raised_in_step_are_failed_trials(ctpd_ref, tmp_path, capsys):
+    """SystemExit in step used to end the run (rc 3), KeyboardInterrupt to look like Ctrl-C."""
+    names = f"{ME}:Exits,ctpd,{ME}:Interrupts"
+    assert run5(tmp_path, "--controllers", names, *ONE) == 0
+    assert status_of(tmp_path, "Exits") == {"failed: SystemExit: 3"}
+    assert status_of(tmp_path, "Interrupts") == {"failed: KeyboardInterrupt: pressed inside step"}
+    assert ctpd_records(tmp_path) == ctpd_records(ctpd_ref)[:1]
     capsys.readouterr()
-    assert run5(tmp_path, "--controllers", f"ctpd,{ME}:{plugin}") == 0
-    assert "0 trial(s) run, 4 reused" in capsys.readouterr().out
+    assert run5(tmp_path, "--controllers", names, *ONE) == 0
+    assert "0 trial(s) run, 3 reused" in capsys.readouterr().out
 
 
 def test_a_hanging_trial_times_out(ctpd_ref, tmp_path):
-    assert run5(tmp_path, "--controllers", f"{ME}:Hangs,ctpd", "--trial-timeout", "2") == 0
+    assert run5(tmp_path, "--controllers", f"{ME}:Hangs,ctpd", *ONE, "--trial-timeout", "2") == 0
     assert status_of(tmp_path, "Hangs") == {"failed: timeout after 2 s"}
-    assert ctpd_records(tmp_path) == ctpd_records(ctpd_ref)
+    assert ctpd_records(tmp_path) == ctpd_records(ctpd_ref)[:1]
     assert json.loads((tmp_path / "config.json").read_text())["trial_timeout_s"] == 2.0
 
 
