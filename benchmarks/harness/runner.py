@@ -101,9 +101,10 @@ class ControllerSpec:
     hash : str
         :func:`params_hash` of ``used``.
     period_steps : int or None
-        Control period in base steps (None if the controller could not be built).
+        Control period in base steps.
     build_error : str or None
-        Why building failed in the main process; every trial is then recorded as failed.
+        Always None: a controller that cannot be built is a :class:`UsageError` of
+        :func:`prepare` (the field stays in ``config.json`` for older runs' readers).
     """
 
     name: str
