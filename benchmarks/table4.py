@@ -2,7 +2,8 @@
 
     python -m benchmarks.table4 [--controller NAME] [--params JSON] [--sweep SPEC ...]
                                 [--only LABELS] [--trials N] [--seed S] [--scenario ID]
-                                [--jobs J] [--out DIR] [--quick] [--executor ADDRESS]
+                                [--jobs J] [--out DIR] [--quick] [--trial-timeout S]
+                                [--executor ADDRESS]
 
 Each sweep varies one parameter of one controller over a list of values, the others at their
 nominal values (the controller's default ``get_params()``, with ``--params`` applied), and runs
@@ -44,9 +45,7 @@ from .harness import (
     out_dir, paired_tests, plan_records, pm, prepare, report_incomplete, resolve_plan, run,
     summarize, write_csv, write_json,
 )
-from .harness.cli import hold_out_dir, report_warnings, run_settings
-from .harness.records import write_started_config
-from .harness.runner import MAX_JOBS
+from .harness import MAX_JOBS, hold_out_dir, report_warnings, run_settings, write_started_config
 
 __all__ = ["Sweep", "TABLE4", "DEFAULT_CONTROLLER", "DEFAULT_TRIALS", "parse_sweep",
            "get_path", "set_path", "sweep_points", "paper_table4", "main", "build_parser"]

@@ -2,7 +2,7 @@
 
     python -m benchmarks.table5 [--controllers NAMES] [--params NAME=JSON] [--trials N]
                                 [--seed S] [--scenario ID] [--jobs J] [--out DIR] [--quick]
-                                [--executor tcp://host:port]
+                                [--trial-timeout S] [--executor tcp://host:port]
 
 Every controller runs the same trials (trial i is ``scenario.draw(seed, i)``) through
 :mod:`benchmarks.harness.runner`; the outputs in DIR are ``trials.jsonl`` (one record per trial,
@@ -43,9 +43,7 @@ from .harness import (
     plan_records, pm, prepare, report_incomplete, resolve_plan, run, summarize, table5_names,
     write_csv, write_json,
 )
-from .harness.cli import hold_out_dir, report_warnings, run_settings
-from .harness.records import write_started_config
-from .harness.runner import MAX_JOBS
+from .harness import MAX_JOBS, hold_out_dir, report_warnings, run_settings, write_started_config
 
 __all__ = [
     "main", "build_parser", "CSV_COLUMNS", "TIMING_COLUMNS", "summarize", "write_csv",
