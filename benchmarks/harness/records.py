@@ -7,6 +7,7 @@ the runner runs only the keys that are missing.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import os
@@ -220,7 +221,11 @@ class OutDirLock:
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+        except OSError as exc:
+            if exc.errno not in (errno.EAGAIN, errno.EACCES, errno.EWOULDBLOCK):
+                os.close(fd)
+                raise OutDirBusy(f"cannot lock output directory {str(self.path.parent)!r}: "
+                                 f"{exc.strerror or exc}") from None
             try:
                 holder = os.pread(fd, 64, 0).decode("ascii", "replace").strip() or "unknown"
             finally:

@@ -593,7 +593,11 @@ def run(specs: Iterable[ControllerSpec], plan: RunPlan, out_dir: Path | str, *, 
     tasks = [(make_task(s, plan, i, git=git), s) for s, i in todo]
 
     def finish(rec: dict, s: ControllerSpec) -> None:
-        append_record(path, rec)
+        try:
+            append_record(path, rec)
+        except ValueError as exc:   # e.g. a metric that is not a number: a failed trial
+            rec = {**rec, "status": f"failed: {exc}", "metrics": jsonable(nan_metrics())}
+            append_record(path, rec)
         rec["metrics"] = restore(rec["metrics"])
         outcome.records[(s.key, int(rec["index"]))] = rec
         outcome.new += 1
