@@ -618,7 +618,10 @@ def run(specs: Iterable[ControllerSpec], plan: RunPlan, out_dir: Path | str, *, 
             on_start(outcome)
         bar = Progress(totals, done, enabled=progress and bool(todo))
         if isinstance(pool, TrialPool):
-            _run_supervised(pool, tasks, finish)
+            try:
+                _run_supervised(pool, tasks, finish)
+            except RuntimeError as exc:   # the workers cannot start: the rest stays missing
+                outcome.errors.append(str(exc))
         elif pool is not None:
             _run_dask(pool, tasks, finish)
     except KeyboardInterrupt:

@@ -93,7 +93,7 @@ def _worker_main(conn, parent_pid: int) -> None:
 
 
 class _Worker:
-    __slots__ = ("proc", "conn", "tid", "deadline")
+    __slots__ = ("proc", "conn", "tid", "task", "deadline")
 
     def __init__(self, ctx):
         parent, child = ctx.Pipe(duplex=True)
@@ -102,7 +102,7 @@ class _Worker:
         self.proc.start()
         child.close()
         self.conn = parent
-        self.tid = None
+        self.tid = self.task = None
         self.deadline = None
 
     def kill(self) -> None:
@@ -139,7 +139,14 @@ class TrialPool:
         """Run ``tasks`` (``(id, task)`` pairs) to the end.
 
         ``on_record(id, record)`` receives each trial's record; ``on_lost(id, status)`` each
-        trial whose worker died or that ran out of time, with its ``failed: ...`` status.
+        trial whose worker died during the trial or that ran out of time, with its
+        ``failed: ...`` status. A worker that dies before its trial starts is replaced and the
+        task given to the next worker.
+
+        Raises
+        ------
+        RuntimeError
+            Workers keep dying before any trial starts (the tasks not yet run stay unrun).
         """
         self.start()
         queue = deque(tasks)
@@ -148,8 +155,11 @@ class TrialPool:
             for w in self._workers:
                 if w.tid is None and queue:
                     tid, task = queue.popleft()
-                    w.tid, w.deadline = tid, None
-                    w.conn.send((tid, task))
+                    w.tid, w.task, w.deadline = tid, task, None
+                    try:
+                        w.conn.send((tid, task))
+                    except OSError:   # died idle: its sentinel is ready, the task requeued
+                        pass
             busy = [w for w in self._workers if w.tid is not None]
             if not busy:
                 return
@@ -168,16 +178,19 @@ class TrialPool:
                                 w.deadline = time.monotonic() + self.timeout
                                 start_failures = 0
                             else:
-                                w.tid, w.deadline = None, None
+                                w.tid = w.task = w.deadline = None
                                 on_record(msg[1], msg[2])
                     except (EOFError, OSError):
                         dead = True
                     dead = dead or not w.proc.is_alive()
                 if dead:
                     w.proc.join(5.0)
-                    if w.tid is not None:
-                        if w.deadline is None:
-                            start_failures += 1
+                    if w.tid is not None and w.deadline is None:
+                        # Died before its trial started (the worker could not start, or
+                        # was killed from outside): not the trial's failure, run it again.
+                        start_failures += 1
+                        queue.appendleft((w.tid, w.task))
+                    elif w.tid is not None:
                         on_lost(w.tid, death_status(w.proc.exitcode))
                     self._replace(w, start_failures, respawn=bool(queue))
                 elif w.tid is not None and w.deadline is not None and time.monotonic() >= w.deadline:
