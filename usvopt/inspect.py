@@ -38,6 +38,7 @@ import importlib
 import math
 import os
 import sys
+import tempfile
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -45,7 +46,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ._validation import check_range
+from .validation import check_range
 from .angles import wrap
 from .errordyn import S_MATRIX, ErrorDynamics
 from .model import VesselModel
@@ -595,9 +596,15 @@ def main(argv: list[str] | None = None) -> int:
         return int(hook(args, model, x0))
     if args.codegen:
         try:
+            # Probe the folder first: CasADi reports a file it cannot open as a RuntimeError.
+            Path(args.codegen).mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=args.codegen):
+                pass
             path = codegen(args.codegen, model)
-        except OSError as exc:
-            return _fail(f"cannot write C code to {args.codegen!r}: {exc.strerror}")
+        except (OSError, RuntimeError) as exc:
+            why = (exc.strerror if isinstance(exc, OSError) and exc.strerror
+                   else " ".join(str(exc).split()[-4:]))
+            return _fail(f"cannot write C code to {args.codegen!r}: {why}")
         sys.stdout.write(f"wrote {path} and {path.with_suffix('.h')} "
                          f"({', '.join(CODEGEN_FUNCTIONS)})\n")
         return 0

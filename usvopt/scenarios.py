@@ -18,6 +18,9 @@ Registered ids
     waves, Gauss-Markov bias, ocean current, sensor noise, perturbed plant; course buoys, a
     floating barrier and a temporary marker near and on the course, two instructor boats
     crossing it and a support vessel coming up it (usvopt/README.md §7).
+``sports-boundary-article-v1``
+    The same course, obstacles and disturbance draws as ``sports-boundary-v1`` in the
+    article's stated setting: full-state feedback (no sensor noise) and no actuator limits.
 ``sports-boundary-2usv-v1``
     The same scene with a second USV patrolling an inner lane the other way round
     (:class:`FleetScenario`; run with :func:`usvopt.fleet.simulate_fleet`).
@@ -35,7 +38,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ._validation import check_int, check_range, check_vector
+from .validation import (
+    check_bool, check_instance, check_int, check_items, check_range, check_vector,
+)
 from .disturbance import (
     Composite, GaussMarkovBias, JonswapWaves, OceanCurrent, SensorNoise, constant_complex,
     time_varying,
@@ -49,7 +54,8 @@ from .reference import (
 __all__ = [
     "Scenario", "FleetScenario", "Escort", "Trial", "InitialError", "PlantUncertainty",
     "ObstacleLayout", "make", "ids", "trial_seed", "course_point", "crossing", "barrier",
-    "USV_RADIUS", "V1_USV_RADIUS", "D_SAFE",
+    "USV_RADIUS", "V1_USV_RADIUS", "D_SAFE", "COMPANION_OVERRIDES", "obstacle_free",
+    "companion_trial",
 ]
 
 
@@ -176,6 +182,8 @@ class ObstacleLayout:
     time_jitter: float = 0.0
 
     def __post_init__(self):
+        check_items(self, "static", StaticObstacle)
+        check_items(self, "moving", MovingObstacle)
         check_range(self, "position_jitter", low=0.0)
         check_range(self, "speed_jitter", low=0.0, high=0.9)
         check_range(self, "time_jitter", low=0.0)
@@ -260,6 +268,21 @@ def _json(obj: Any) -> Any:
     return obj
 
 
+#: Significant digits of the floats that enter :meth:`Scenario.fingerprint`.
+FINGERPRINT_DIGITS = 12
+
+
+def _rounded(obj: Any) -> Any:
+    """``obj`` with every float rounded to :data:`FINGERPRINT_DIGITS` significant digits."""
+    if isinstance(obj, dict):
+        return {k: _rounded(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_rounded(v) for v in obj]
+    if isinstance(obj, float) and np.isfinite(obj):
+        return float(f"{obj:.{FINGERPRINT_DIGITS}g}")
+    return obj
+
+
 @dataclass(frozen=True, kw_only=True)
 class Scenario:
     """A closed-loop test case.
@@ -318,7 +341,9 @@ class Scenario:
     n_sub: int = 1
 
     def __post_init__(self):
+        check_instance(self, "id", str)
         check_int(self, "version", low=1)
+        check_instance(self, "description", str)
         check_range(self, "dt", low=0.0, low_open=True, high=1.0)
         check_range(self, "duration", low=0.0, low_open=True)
         n = self.duration / self.dt
@@ -328,10 +353,17 @@ class Scenario:
             )
         if not isinstance(self.reference, Reference):
             raise ValueError(f"Scenario.reference must be a Reference; got {self.reference!r}")
-        if self.disturbance is not None and not hasattr(self.disturbance, "realize"):
+        if self.disturbance is not None and (isinstance(self.disturbance, type)
+                                             or not hasattr(self.disturbance, "realize")):
             raise ValueError(f"Scenario.disturbance must be a disturbance model or None; got {self.disturbance!r}")
-        if not isinstance(self.saturation, bool):
-            raise ValueError(f"Scenario.saturation must be True or False; got {self.saturation!r}")
+        check_instance(self, "noise", SensorNoise, optional=True, hint=" (None: no sensor noise)")
+        check_bool(self, "saturation")
+        check_instance(self, "initial_error", InitialError,
+                       hint=" (or, in scenarios.make, a dict of its fields to change)")
+        check_instance(self, "plant", VesselParams)
+        check_instance(self, "uncertainty", PlantUncertainty, optional=True,
+                       hint=" (None: the nominal plant)")
+        check_instance(self, "obstacles", ObstacleLayout, optional=True, hint=" (None: no obstacles)")
         check_range(self, "d_safe", low=0.0)
         check_range(self, "usv_radius", low=0.0)
         check_range(self, "settling_band", low=0.0, low_open=True)
@@ -401,8 +433,15 @@ class Scenario:
         return _json(self)
 
     def fingerprint(self) -> str:
-        """Short hash of the full definition: results of different definitions never mix."""
-        blob = json.dumps(self.to_dict(), sort_keys=True, default=repr).encode()
+        """Short hash of the full definition: results of different definitions never mix.
+
+        Floats enter rounded to :data:`FINGERPRINT_DIGITS` significant digits. Some fields
+        (the obstacles placed along the course) are computed with NumPy's trigonometric
+        functions, whose last bits differ between CPUs (SIMD code paths): hashing exact bits
+        would give the same definition a different identity on another machine, and its
+        records could never be resumed or compared there.
+        """
+        blob = json.dumps(_rounded(self.to_dict()), sort_keys=True, default=repr).encode()
         return hashlib.sha256(blob).hexdigest()[:12]
 
     def replace(self, **overrides) -> "Scenario":
@@ -587,6 +626,77 @@ def _sports_boundary_v1() -> Scenario:
     )
 
 
+
+def _sports_boundary_article_v1() -> Scenario:
+    """``sports-boundary-v1`` in the article's stated setting (Xie, Liu & Li 2026, Section 4).
+
+    Same course, obstacles, disturbance model, initial-error distribution and plant
+    perturbation as ``sports-boundary-v1``; :meth:`Scenario.draw` draws each part from its own
+    child stream, so trial i has the same initial state, wave/bias/current input, obstacle
+    jitter, perturbed plant and controller seed as ``sports-boundary-v1``'s trial i. Two
+    fields differ, each chosen against the article's text:
+
+    ``noise = None`` (full-state feedback)
+        Section 4.1: "a full-state feedback benchmark setting is adopted to focus on the
+        controller-level performance"; "sensor noise, state-estimation errors, and
+        communication/control delays ... These effects are not explicitly modeled in the
+        present study." The article contradicts itself here: Section 4.2 says the Monte Carlo
+        trials of Table 5 randomise the "sensor-noise sequence" ("Monte Carlo simulations with
+        randomized disturbances, initial states, sensor noise, and obstacle configurations"),
+        without giving its model or level. We follow the explicit statement of the setting
+        (Section 4.1); the grid ``python -m benchmarks.conditions`` measures what the noise
+        changes.
+    ``saturation = False`` (no actuator limits)
+        Section 4.1: "practical implementation may also be constrained by actuator
+        saturation, rate limits, and onboard computational resources. These effects are not
+        explicitly modeled". The only saturation the article models is the APF correction's
+        bound (Section 3.2, "bounded by saturation"), a property of the avoidance layer, which
+        is unchanged here.
+
+    Everything the article leaves open (the sea state, the obstacle layout, the perturbation
+    ranges) stays as in ``sports-boundary-v1`` (usvopt/README.md §7), so the two scenarios
+    differ only in the two assumptions above.
+    """
+    base = _sports_boundary_v1()
+    return dataclasses.replace(
+        base, id="sports-boundary-article-v1", version=1, noise=None, saturation=False,
+        description=("sports-boundary-v1 in the article's stated setting (Section 4.1): the "
+                     "same course, obstacles and disturbance draws, full-state feedback (no "
+                     "sensor noise), no actuator limits."),
+    )
+
+
+#: The overrides that make a scenario's obstacle-free companion (:func:`obstacle_free`).
+COMPANION_OVERRIDES: MappingProxyType = MappingProxyType({"obstacles": None})
+
+
+def obstacle_free(scenario: Scenario) -> Scenario:
+    """The scenario with its obstacles removed and nothing else changed (its companion).
+
+    The id stays (the fingerprint differs, so records of the two never mix); every other field
+    is the scenario's. Because :meth:`Scenario.draw` draws the obstacles from their own child
+    stream, the companion's trial i has exactly the scenario's trial i initial state,
+    disturbance input, sensor noise, plant and controller seed (:func:`companion_trial`).
+    Equal to ``scenarios.make(id, **overrides, **COMPANION_OVERRIDES)``.
+    """
+    check_instance("obstacle_free", "scenario", Scenario, scenario)
+    return _apply_overrides(scenario, dict(COMPANION_OVERRIDES))
+
+
+def companion_trial(scenario: Scenario, seed: int = 0, index: int = 0) -> tuple[Scenario, Trial]:
+    """Trial ``index`` of ``scenario``'s obstacle-free companion: the same draw minus obstacles.
+
+    Returns
+    -------
+    (Scenario, Trial)
+        :func:`obstacle_free` of ``scenario`` and its trial, whose ``x0``, ``W``, ``noise``,
+        ``plant_params`` and ``controller_seed`` equal ``scenario.draw(seed, index)``'s and
+        whose obstacle set is empty.
+    """
+    free = obstacle_free(scenario)
+    return free, free.draw(seed, index)
+
+
 # ---------------------------------------------------------------------- fleets
 @dataclass(frozen=True, kw_only=True)
 class Escort:
@@ -611,8 +721,10 @@ class Escort:
     usv_radius: float = USV_RADIUS
 
     def __post_init__(self):
+        check_instance(self, "name", str)
         if not isinstance(self.reference, Reference):
             raise ValueError(f"Escort.reference must be a Reference; got {self.reference!r}")
+        check_instance(self, "initial_error", InitialError)
         check_range(self, "usv_radius", low=0.0)
 
 
@@ -632,8 +744,7 @@ class FleetScenario(Scenario):
 
     def __post_init__(self):
         super().__post_init__()
-        if not self.escorts or not all(isinstance(e, Escort) for e in self.escorts):
-            raise ValueError(f"FleetScenario.escorts must be a non-empty tuple of Escort; got {self.escorts!r}")
+        check_items(self, "escorts", Escort, min_len=1)
 
     @property
     def n_vessels(self) -> int:
@@ -707,6 +818,7 @@ _REGISTRY: MappingProxyType[str, Callable[[], Scenario]] = MappingProxyType({
     "wave-v1": _wave_v1,
     "complex-v1": _complex_v1,
     "sports-boundary-v1": _sports_boundary_v1,
+    "sports-boundary-article-v1": _sports_boundary_article_v1,
     "sports-boundary-2usv-v1": _sports_boundary_2usv_v1,
 })
 

@@ -17,18 +17,22 @@ Importing this package has no side effects and imports neither CasADi nor a cont
 """
 
 from . import provenance, runner, seeds, workers
-from .aggregate import PAIRED_METRICS, is_ok, paired_tests, plan_records, summarize
+from .aggregate import (
+    PAIRED_METRICS, TRACKING_STATS, is_ok, paired_tests, plan_records, summarize, summarize_tracking,
+)
 from .cli import (
     DEFAULT_SCENARIO, MAX_TRIALS, QUICK_OVERRIDES, QUICK_TRIALS, OneLineParser,
-    add_common_arguments, hold_out_dir, nonneg_int, out_dir, parse_params, positive_int,
-    report_incomplete, report_warnings, resolve_plan, run_settings,
+    add_common_arguments, add_companion_argument, hold_out_dir, nonneg_int, out_dir, parse_params,
+    positive_int, report_incomplete, report_warnings, resolve_plan, run_settings,
 )
 from .provenance import collect, finish, git_label, git_revision, jsonable, write_json
 from .records import (
     TRIALS_FILE, OutDirBusy, OutDirLock, append_record, canonical_json, load_records, make_config,
     params_hash, read_records, record_key, trial_key, validate_record, write_started_config,
 )
-from .report import CSV_COLUMNS, DATA, TIMING_COLUMNS, failures_md, footer_md, num, pm, write_csv
+from .report import (
+    CSV_COLUMNS, DATA, TIMING_COLUMNS, TRACKING_COLUMNS, failures_md, footer_md, num, pm, write_csv,
+)
 from .rows import TABLE5_ROWS, row_label, table5_names
 from .runner import (
     MAX_JOBS, ControllerSpec, RunOutcome, RunPlan, UsageError, check_out_dir, default_jobs,
@@ -48,11 +52,13 @@ __all__ = [
     "make_config", "plan_records", "validate_record", "read_records", "append_record",
     "write_started_config", "OutDirLock", "OutDirBusy",
     # command line
-    "OneLineParser", "positive_int", "nonneg_int", "add_common_arguments", "out_dir",
+    "OneLineParser", "positive_int", "nonneg_int", "add_common_arguments", "add_companion_argument",
+    "out_dir",
     "parse_params", "resolve_plan", "report_incomplete", "QUICK_OVERRIDES", "QUICK_TRIALS",
     "DEFAULT_SCENARIO", "MAX_TRIALS", "hold_out_dir", "report_warnings", "run_settings",
     # aggregation and report
     "PAIRED_METRICS", "is_ok", "summarize", "paired_tests", "CSV_COLUMNS", "TIMING_COLUMNS",
+    "TRACKING_STATS", "TRACKING_COLUMNS", "summarize_tracking",
     "DATA", "write_csv", "pm", "num", "failures_md", "footer_md",
     # provenance
     "collect", "finish", "git_label", "git_revision", "jsonable", "write_json",

@@ -21,7 +21,7 @@ from . import provenance
 if TYPE_CHECKING:
     from .runner import ControllerSpec, RunPlan
 
-__all__ = ["TRIALS_FILE", "LOCK_FILE", "HASH_LEN", "RecordWarning", "canonical_json",
+__all__ = ["TRIALS_FILE", "LOCK_FILE", "HASH_LEN", "REQUIRED_METRICS", "RecordWarning", "canonical_json",
            "params_hash", "record_key", "trial_key", "restore", "validate_record", "read_records",
            "load_records", "append_record", "make_config", "write_started_config", "OutDirLock",
            "OutDirBusy"]
@@ -63,6 +63,13 @@ _KEY_FIELDS = (("controller", str), ("params_hash", str), ("scenario", str),
                ("fingerprint", str), ("seed", int), ("index", int))
 
 
+#: The metrics every ``ok`` record holds: those the tables are made of, present in every
+#: record written since the harness exists (newer metrics may be missing from older records,
+#: so they are not required: the tables read them as NaN).
+REQUIRED_METRICS = ("e_rms", "e_max", "ts", "settled", "dmin", "violation", "j_ch", "j_tau",
+                    "compute_ms_mean", "compute_ms_p95", "compute_ms_max")
+
+
 def validate_record(rec: Any) -> str | None:
     """Why ``rec`` is not a valid record of ``trials.jsonl``, or None if it is.
 
@@ -70,10 +77,9 @@ def validate_record(rec: Any) -> str | None:
     ``scenario``, ``fingerprint``: strings; ``seed``, ``index``: non-negative integers), a
     string ``status`` (``"ok"`` or ``"failed: reason"``) and a ``metrics`` object whose values
     are numbers or null; an ``ok`` record's metrics hold every name of
-    ``usvopt.metrics.METRIC_NAMES``. Other fields (telemetry, timing, provenance) are free.
+    :data:`REQUIRED_METRICS`. Other fields (telemetry, timing, provenance, metrics added to
+    ``usvopt.metrics`` since a run) are free.
     """
-    from usvopt.metrics import METRIC_NAMES
-
     if not isinstance(rec, dict):
         return "not a JSON object"
     for key, typ in _KEY_FIELDS:
@@ -92,7 +98,7 @@ def validate_record(rec: Any) -> str | None:
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
             return f"metric {k!r} is not a number or null"
     if status == "ok":
-        missing = [k for k in METRIC_NAMES if k not in metrics]
+        missing = [k for k in REQUIRED_METRICS if k not in metrics]
         if missing:
             return f"ok record without metric {missing[0]!r}"
     return None

@@ -317,6 +317,13 @@ def test_complete_last_line_without_newline_is_kept(ctpd_ref, tmp_path, capsys):
     assert text.startswith(good[0] + "\n" + good[1] + "\n") and text.count("\n") == 3
 
 
+def test_committed_records_are_valid():
+    """The schema accepts every record of results/ (written before newer metrics existed)."""
+    for path in sorted(ROOT.glob("results/**/trials.jsonl")):
+        recs, problems = read_records(path)
+        assert problems == [] and recs, path
+
+
 def test_record_schema():
     rec = records_of_one()
     assert validate_record(rec) is None
