@@ -2,7 +2,8 @@
 
     python -m benchmarks.table5 [--controllers NAMES] [--params NAME=JSON] [--trials N]
                                 [--seed S] [--scenario ID] [--jobs J] [--out DIR] [--quick]
-                                [--executor tcp://host:port] [--companion]
+                                [--trial-timeout S] [--executor tcp://host:port]
+                                [--companion]
 
 Every controller runs the same trials (trial i is ``scenario.draw(seed, i)``) through
 :mod:`benchmarks.harness.runner`; the outputs in DIR are ``trials.jsonl`` (one record per trial,
@@ -55,6 +56,7 @@ from .harness import (
     plan_records, pm, prepare, report_incomplete, resolve_plan, run, summarize,
     summarize_tracking, table5_names, write_csv, write_json,
 )
+from .harness import MAX_JOBS, hold_out_dir, report_warnings, run_settings, write_started_config
 
 __all__ = [
     "main", "build_parser", "CSV_COLUMNS", "TIMING_COLUMNS", "summarize", "write_csv",
@@ -385,32 +387,45 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if note:
         print(f"{prog}: {note}", file=sys.stderr)
-    jobs = args.jobs or default_jobs()
-    cfg = make_config(MODULE, argv, plan, sc, specs, jobs=jobs, executor=args.executor,
-                      quick=args.quick, extra={"companion": plan.companion})
-    write_json(out / "config.json", cfg)
-    git = git_label(cfg["provenance"]["git"])
-    free = None
+    jobs = min(args.jobs or default_jobs(), MAX_JOBS)
     try:
-        outcome = run(specs, plan, out, jobs=jobs, executor=args.executor, git=git)
-        if plan.companion and outcome.complete:
-            free = run(specs, plan.companion_plan(), out, jobs=jobs, executor=args.executor,
-                       git=git)
+        lock = hold_out_dir(out)
     except UsageError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
-    cfg["run"] = {"new_trials": outcome.new, "reused_trials": outcome.reused,
-                  "wall_s": round(outcome.wall_s, 2), "complete": outcome.complete}
-    if free is not None:
-        cfg["run"]["companion"] = {"new_trials": free.new, "reused_trials": free.reused,
-                                   "wall_s": round(free.wall_s, 2), "complete": free.complete}
-    finish(cfg["provenance"])
-    write_json(out / "config.json", cfg)
-    if not outcome.complete:
-        return report_incomplete(prog, outcome)
-    if free is not None and not free.complete:
-        return report_incomplete(prog, free)
-    write_table5(out, cfg, specs, plan, sc, outcome, free)
+    with lock:
+        cfg = make_config(MODULE, argv, plan, sc, specs, jobs=jobs, executor=args.executor,
+                          quick=args.quick,
+                          extra={"companion": plan.companion, **run_settings(args, jobs)})
+        git = git_label(cfg["provenance"]["git"])
+        free = None
+        try:
+            outcome = run(specs, plan, out, jobs=jobs, executor=args.executor, git=git,
+                          trial_timeout=args.trial_timeout,
+                          on_start=lambda o: write_started_config(out, cfg, o))
+            if plan.companion and outcome.complete:
+                free = run(specs, plan.companion_plan(), out, jobs=jobs, executor=args.executor,
+                           git=git, trial_timeout=args.trial_timeout)
+        except UsageError as exc:
+            print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+            return 2
+        report_warnings(prog, outcome)
+        if free is not None:
+            report_warnings(prog, free)
+        cfg["run"] = {"new_trials": outcome.new, "reused_trials": outcome.reused,
+                      "workers": outcome.workers, "wall_s": round(outcome.wall_s, 2),
+                      "complete": outcome.complete}
+        if free is not None:
+            cfg["run"]["companion"] = {"new_trials": free.new, "reused_trials": free.reused,
+                                       "workers": free.workers, "wall_s": round(free.wall_s, 2),
+                                       "complete": free.complete}
+        finish(cfg["provenance"])
+        write_json(out / "config.json", cfg)
+        if not outcome.complete:
+            return report_incomplete(prog, outcome)
+        if free is not None and not free.complete:
+            return report_incomplete(prog, free)
+        write_table5(out, cfg, specs, plan, sc, outcome, free)
     print(f"{prog}: {outcome.new} trial(s) run, {outcome.reused} reused; wrote "
           f"{out / 'table5.csv'}, table5.md, table5.png, config.json")
     return 0
