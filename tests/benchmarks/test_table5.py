@@ -102,7 +102,7 @@ def reference(tmp_path_factory):
 def test_outputs_and_columns(reference):
     for f in ("trials.jsonl", "table5.csv", "table5.md", "config.json"):
         assert (reference / f).stat().st_size > 0, f
-    assert_png(reference / "table5.png", (13, 7.5), 120)
+    assert_png(reference / "table5.png", (20, 7.5), 120)   # 2 x 5 panels
     header = lines(reference / "table5.csv")[0].split(",")
     assert header == list(table5.CSV_COLUMNS)
     rows = read_csv(reference / "table5.csv")
