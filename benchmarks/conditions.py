@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from .harness import (
+    MAX_JOBS, hold_out_dir, report_warnings, run_settings, write_started_config,
     ControllerSpec, OneLineParser, RunPlan, UsageError, add_common_arguments, check_out_dir,
     default_jobs, failures_md, finish, footer_md, git_label, make_config, num, out_dir,
     parse_params, plan_records, pm, prepare, report_incomplete, resolve_plan, run, summarize,
@@ -189,27 +190,40 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
-    jobs = args.jobs or default_jobs()
+    jobs = min(args.jobs or default_jobs(), MAX_JOBS)
     cell_cfg = [{"cell": c.name, "overrides": cp.overrides,
                  "fingerprint": cp.scenario().fingerprint()} for c, cp in plans]
-    cfg = make_config(MODULE, argv, base, sc, specs, jobs=jobs, executor=args.executor,
-                      quick=args.quick, extra={"factors": FACTORS, "cells": cell_cfg})
-    write_json(out / "config.json", cfg)
-    git = git_label(cfg["provenance"]["git"])
-    outcomes = {}
     try:
-        for c, cp in plans:
-            o = outcomes[c.name] = run(specs, cp, out, jobs=jobs, executor=args.executor, git=git)
-            if not o.complete:
-                break
+        lock = hold_out_dir(out)
     except UsageError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)
         return 2
-    cfg["run"] = {name: {"new_trials": o.new, "reused_trials": o.reused,
-                         "wall_s": round(o.wall_s, 2), "complete": o.complete}
-                  for name, o in outcomes.items()}
-    finish(cfg["provenance"])
-    write_json(out / "config.json", cfg)
+    with lock:
+        cfg = make_config(MODULE, argv, base, sc, specs, jobs=jobs, executor=args.executor,
+                          quick=args.quick, extra={"factors": FACTORS, "cells": cell_cfg,
+                                                   **run_settings(args, jobs)})
+        git = git_label(cfg["provenance"]["git"])
+        outcomes = {}
+        try:
+            for c, cp in plans:
+                # config.json is written once the first cell's workers are up (a failed start
+                # leaves an existing run's config untouched).
+                o = outcomes[c.name] = run(
+                    specs, cp, out, jobs=jobs, executor=args.executor, git=git,
+                    trial_timeout=args.trial_timeout,
+                    on_start=(lambda o: write_started_config(out, cfg, o)) if not outcomes else None)
+                if not o.complete:
+                    break
+        except UsageError as exc:
+            print(f"{parser.prog}: error: {exc}", file=sys.stderr)
+            return 2
+        for o in outcomes.values():
+            report_warnings(prog, o)
+        cfg["run"] = {name: {"new_trials": o.new, "reused_trials": o.reused,
+                             "wall_s": round(o.wall_s, 2), "complete": o.complete}
+                      for name, o in outcomes.items()}
+        finish(cfg["provenance"])
+        write_json(out / "config.json", cfg)
     for o in outcomes.values():
         if not o.complete:
             return report_incomplete(prog, o)

@@ -185,3 +185,17 @@ def test_table5_companion_columns(tmp_path):
     md = (out / "table5.md").read_text()
     assert "## Tracking versus avoidance" in md and "../table5/table5.md" in md
     assert json.loads((out / "config.json").read_text())["companion"] is True
+
+
+def test_a_second_grid_run_on_the_same_out_exits_2(tmp_path, capsys):
+    # The grid takes the same out-dir lock as Table 5: two runs never both do every trial.
+    from benchmarks import conditions
+    from benchmarks.harness.records import OutDirLock
+
+    (tmp_path / "config.json").write_text("{}\n")
+    with OutDirLock(tmp_path):
+        assert conditions.main(["--controllers", "ctpd", "--quick", "--trials", "1",
+                                "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "in use by another run" in err
+    assert (tmp_path / "config.json").read_text() == "{}\n"
