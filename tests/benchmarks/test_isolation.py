@@ -155,7 +155,7 @@ def ctpd_ref(tmp_path_factory):
 
 
 def ctpd_records(out):
-    drop = ("wall_s", "git", "cpu")
+    drop = ("wall_s", "build_s", "git", "cpu")   # timings (build_s: the worker's build) and provenance
     return [{k: v for k, v in r.items() if k not in drop} | {"metrics": {
         k: v for k, v in r["metrics"].items() if not k.startswith("compute_ms")}}
         for r in records(out) if r["controller"] == "ctpd"]

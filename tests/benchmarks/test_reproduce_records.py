@@ -39,11 +39,14 @@ INDICES = (0, 1)
 #: Fields that legitimately differ between two runs of the same trial, as dotted paths into a
 #: record: wall-clock timings (the controller's time per call and the solver's own timer in
 #: the telemetry, the trial's wall time) depend on the machine and its load; ``git`` and ``cpu``
-#: say which code revision and machine produced the record. Every other field, metrics,
-#: telemetry, status and identity included, must be equal bit for bit.
+#: say which code revision and machine produced the record; ``build_s``, ``build`` and
+#: ``telemetry.compiled`` say how the solver ran (compiled C or CasADi's VM: the suite runs the
+#: VM, tests/controllers/test_compile_cache.py shows both give the same closed loop bit for
+#: bit) and how long its build took. Every other field, metrics, telemetry, status and identity
+#: included, must be equal bit for bit.
 EXCLUDED = (
     "metrics.compute_ms_mean", "metrics.compute_ms_p95", "metrics.compute_ms_max",
-    "telemetry.solve_ms", "wall_s", "git", "cpu",
+    "telemetry.solve_ms", "wall_s", "git", "cpu", "build_s", "build", "telemetry.compiled",
 )
 
 #: Fields that must be equal on any machine: what a trial is, and how it ended.
