@@ -177,7 +177,7 @@ def test_the_build_is_outside_every_timed_step_and_wall_s(tmp_path, monkeypatch)
     from benchmarks.harness import runner
 
     monkeypatch.setenv("USVOPT_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(runner, "_CONTROLLERS", {})
+    monkeypatch.setattr(runner, "_LOCAL", __import__("threading").local())  # empty caches
     clock = {"t": 0.0, "compiles": 0}
 
     def fake_clock():

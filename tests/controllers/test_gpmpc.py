@@ -205,9 +205,9 @@ def test_online_learning_reaches_the_solver_without_a_rebuild(monkeypatch):
     seen = []
     solve = ctrl.solver.solve
 
-    def spy(w0, lam_g0, lam_x0, p, lbw, ubw):
+    def spy(w0, lam_g0, lam_x0, p, lbw, ubw, **kw):
         seen.append((p[ctrl.ocp.p_slices["user"]].copy(), ctrl.learner.parameters()))
-        return solve(w0, lam_g0, lam_x0, p, lbw, ubw)
+        return solve(w0, lam_g0, lam_x0, p, lbw, ubw, **kw)
 
     monkeypatch.setattr(ctrl.solver, "solve", spy)
     res = simulate(sc, ctrl, trial=sc.draw(1001, 0))
