@@ -22,7 +22,7 @@ import numpy as np
 
 from .obstacles import ObstacleSnapshot, ObstacleTrajectories
 from .scenarios import FleetScenario, Trial
-from .simulate import SimResult, _Loop
+from .simulate import SimResult, _Loop, check_built_for
 
 __all__ = ["simulate_fleet"]
 
@@ -66,6 +66,8 @@ def simulate_fleet(scenario: FleetScenario, controllers: Sequence, seed: int = 0
     if len(trials) != nv:
         raise ValueError(f"simulate_fleet: need {nv} trials; got {len(trials)}")
     views = [scenario.vessel(j) for j in range(nv)]
+    for view, ctrl in zip(views, controllers):
+        check_built_for(view, ctrl)
     names = scenario.vessel_names
     radii = np.array([v.usv_radius for v in views])
     loops = [_Loop(views[j], controllers[j], trials[j]) for j in range(nv)]

@@ -131,3 +131,16 @@ def test_bad_fleet_arguments(sc):
         simulate_fleet(scenarios.make("wave-v1"), [c, controllers.make("ctpd", m, 0.01)])
     with pytest.raises(ValueError, match=r"FleetScenario.escorts must be a non-empty tuple"):
         dataclasses.replace(sc, escorts=())
+
+
+def test_fleet_refuses_a_controller_built_for_another_dt():
+    import controllers
+    from usvopt.fleet import simulate_fleet
+    from usvopt.model import VesselModel
+
+    sc = scenarios.make("sports-boundary-2usv-v1", duration=1.0)
+    model = VesselModel()
+    good = controllers.make("ctpd", model, sc.dt)
+    wrong = controllers.make("ctpd", model, 2 * sc.dt)
+    with pytest.raises(ValueError, match=r"built for dt = 0.02 s .* dt = 0.01 s"):
+        simulate_fleet(sc, [good, wrong], seed=0)
