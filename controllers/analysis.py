@@ -72,7 +72,7 @@ from usvopt.model import VesselModel
 from usvopt.obstacles import ObstacleSnapshot
 from usvopt.params import SET_A, SET_B
 
-from . import REGISTRY, make
+from .registry import REGISTRY, make
 
 __all__ = [
     "TRACKERS", "DEFAULT_POINT", "DEFAULT_SCENARIO", "ClosedLoop", "feedback_gain", "analyse",

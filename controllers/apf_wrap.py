@@ -32,7 +32,7 @@ from usvopt.apf import APFLayer, APFParams
 from usvopt.interface import Command, Observation, as_command
 from usvopt.model import VesselModel
 
-from .base import build_params
+from .base import build_params, build_wrapped_tracker
 
 __all__ = [
     "APFWrapper", "CTPDAPF", "APTSMCAPF", "ASMCAPF", "NFTSMCAPF", "FSMCAPF", "RLAPF", "compiled",
@@ -99,15 +99,8 @@ class APFWrapper:
 
     def __init__(self, model: VesselModel, dt: float, *, tracker: dict | None = None,
                  apf: dict | None = None):
-        from . import resolve
-
         owner = type(self).__name__
-        if self.tracker_name is None:
-            raise ValueError(f"{owner}: tracker_name is not set (subclass APFWrapper and name a tracker)")
-        for arg, val in (("tracker", tracker), ("apf", apf)):
-            if val is not None and not isinstance(val, dict):
-                raise ValueError(f"{owner}.{arg} must be a dict of parameters; got {val!r}")
-        self.inner = resolve(self.tracker_name)(model, dt, **(tracker or {}))
+        self.inner = build_wrapped_tracker(self, model, dt, tracker, apf=apf)
         self.period_steps = int(self.inner.period_steps)
         self.apf_params = build_params(APFParams, f"{owner} (apf)",
                                        {**self.apf_defaults, **(apf or {})})

@@ -40,6 +40,30 @@ def build_params(params_cls, owner: str, params: dict):
     return params_cls(**params)
 
 
+def build_wrapped_tracker(wrapper, model, dt: float, tracker: dict | None, **layers: dict | None):
+    """The tracker a wrapper (the APF layer, the CBF filter) puts itself in front of.
+
+    Checks that ``wrapper.tracker_name`` is set and that ``tracker`` and each of ``layers``
+    (the wrapper's own nested parameter dicts, by argument name) are dicts or None, then
+    builds ``resolve(wrapper.tracker_name)(model, dt, **tracker)``.
+
+    Raises
+    ------
+    ValueError
+        Naming the wrapper class and the argument.
+    """
+    from .registry import resolve
+
+    owner = type(wrapper).__name__
+    if wrapper.tracker_name is None:
+        raise ValueError(f"{owner}: tracker_name is not set (subclass {type(wrapper).__mro__[1].__name__} "
+                         "and name a tracker)")
+    for arg, val in (("tracker", tracker), *layers.items()):
+        if val is not None and not isinstance(val, dict):
+            raise ValueError(f"{owner}.{arg} must be a dict of parameters; got {val!r}")
+    return resolve(wrapper.tracker_name)(model, dt, **(tracker or {}))
+
+
 class BaseController:
     """Convenience base: ``Cls(model, dt, **params)`` with a frozen ``Params`` dataclass.
 

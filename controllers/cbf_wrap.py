@@ -31,7 +31,7 @@ from usvopt.cbf import CBFFilter, CBFParams
 from usvopt.interface import Command, Observation, as_command
 from usvopt.model import VesselModel
 
-from .base import build_params
+from .base import build_params, build_wrapped_tracker
 
 __all__ = ["CBFWrapper", "APTSMCCBF", "ASMCCBF", "NFTSMCCBF", "FSMCCBF", "CTPDCBF"]
 
@@ -66,15 +66,8 @@ class CBFWrapper:
 
     def __init__(self, model: VesselModel, dt: float, *, tracker: dict | None = None,
                  cbf: dict | None = None):
-        from . import resolve
-
         owner = type(self).__name__
-        if self.tracker_name is None:
-            raise ValueError(f"{owner}: tracker_name is not set (subclass CBFWrapper and name a tracker)")
-        for arg, val in (("tracker", tracker), ("cbf", cbf)):
-            if val is not None and not isinstance(val, dict):
-                raise ValueError(f"{owner}.{arg} must be a dict of parameters; got {val!r}")
-        self.inner = resolve(self.tracker_name)(model, dt, **(tracker or {}))
+        self.inner = build_wrapped_tracker(self, model, dt, tracker, cbf=cbf)
         self.period_steps = int(self.inner.period_steps)
         self.cbf_params = build_params(CBFParams, f"{owner} (cbf)", dict(cbf or {}))
         self.filter = CBFFilter(self.cbf_params, model)

@@ -31,7 +31,7 @@ from usvopt.interface import Controller
 from usvopt.model import VesselModel
 from usvopt.simulate import SimResult, simulate
 
-from . import resolve
+from .registry import resolve
 
 __all__ = [
     "ConformanceError", "ControllerSpec", "CHECKS", "check_controller", "parametrize_with_checks",

@@ -14,12 +14,12 @@ import os
 import time
 import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from . import provenance
 
-if TYPE_CHECKING:
-    from .runner import ControllerSpec, RunPlan
+# ControllerSpec and RunPlan (benchmarks.harness.runner) appear in annotations only, as
+# strings: importing them would make this module and the runner import each other.
 
 __all__ = ["TRIALS_FILE", "LOCK_FILE", "HASH_LEN", "REQUIRED_METRICS", "RecordWarning", "canonical_json",
            "params_hash", "record_key", "trial_key", "restore", "validate_record", "read_records",

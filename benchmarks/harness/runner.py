@@ -2,8 +2,8 @@
 
 A run is a list of controllers (:class:`ControllerSpec`: a registered name or a user's
 ``"module:Class"`` with its parameters) times the trials of one scenario (:class:`RunPlan`).
-Trial i of root seed s is ``scenario.draw(s, i)`` (``SeedSequence(s).spawn(n)[i]``, DESIGN.md
-section 8), the same draw for every controller.
+Trial i of root seed s is ``scenario.draw(s, i)`` (``SeedSequence(s).spawn(n)[i]``,
+usvopt/README.md §8), the same draw for every controller.
 
 Each (controller, trial) is one task for :func:`run_trial`, a plain module-level function that
 a worker process calls with a small JSON-able dict. The worker rebuilds the scenario from
@@ -667,7 +667,7 @@ def run(specs: Iterable[ControllerSpec], plan: RunPlan, out_dir: Path | str, *, 
         if tasks and executor is not None:
             client, pool = _dask_executor(executor)
         elif tasks:
-            pool = TrialPool(min(int(jobs), len(tasks)), trial_timeout)
+            pool = TrialPool(min(int(jobs), len(tasks)), trial_timeout, run_trial=run_trial)
             try:
                 pool.start()
             except OSError as exc:

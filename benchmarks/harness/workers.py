@@ -74,12 +74,11 @@ def _die_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="usvopt-parent-watch", daemon=True).start()
 
 
-def _worker_main(conn, parent_pid: int) -> None:
-    """A worker: run tasks from ``conn`` until ``None``; report ``start`` then ``done``."""
+def _worker_main(conn, parent_pid: int, run_trial: Callable) -> None:
+    """A worker: run tasks from ``conn`` through ``run_trial(task, on_start=)`` until ``None``;
+    report ``start`` then ``done``."""
     _die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    from .runner import run_trial
-
     while True:
         try:
             msg = conn.recv()
@@ -95,9 +94,10 @@ def _worker_main(conn, parent_pid: int) -> None:
 class _Worker:
     __slots__ = ("proc", "conn", "tid", "task", "deadline")
 
-    def __init__(self, ctx):
+    def __init__(self, ctx, run_trial: Callable):
         parent, child = ctx.Pipe(duplex=True)
-        self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid()), daemon=True,
+        self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid(), run_trial),
+                                daemon=True,
                                 name="usvopt-trial-worker")
         self.proc.start()
         child.close()
@@ -121,9 +121,15 @@ class TrialPool:
         Worker processes (>= 1).
     timeout : float
         Per-trial time limit [s] (see the module docstring).
+    run_trial : callable
+        ``run_trial(task, on_start=callback) -> record``, run in the workers.
     """
 
-    def __init__(self, jobs: int, timeout: float = DEFAULT_TRIAL_TIMEOUT):
+    def __init__(self, jobs: int, timeout: float = DEFAULT_TRIAL_TIMEOUT, *,
+                 run_trial: Callable):
+        # The trial function is handed in (a module-level function, pickled by reference for
+        # the spawned workers), so this module does not import the runner that uses it.
+        self.run_trial = run_trial
         self.jobs = max(1, int(jobs))
         self.timeout = float(timeout)
         self._ctx = multiprocessing.get_context("spawn")
@@ -132,7 +138,7 @@ class TrialPool:
     def start(self) -> None:
         """Start the workers (raises OSError if processes cannot be created)."""
         while len(self._workers) < self.jobs:
-            self._workers.append(_Worker(self._ctx))
+            self._workers.append(_Worker(self._ctx, self.run_trial))
 
     def run(self, tasks: list[tuple[object, dict]], on_record: Callable[[object, dict], None],
             on_lost: Callable[[object, str], None]) -> None:
@@ -207,7 +213,7 @@ class TrialPool:
             raise RuntimeError(f"{start_failures} trial workers in a row died before their "
                                f"trial started (last: {death_status(w.proc.exitcode)})")
         if respawn:
-            self._workers[i] = _Worker(self._ctx)
+            self._workers[i] = _Worker(self._ctx, self.run_trial)
         else:
             del self._workers[i]
 

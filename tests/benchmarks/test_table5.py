@@ -249,7 +249,8 @@ def test_paired_normalisation_with_asmc_row(tmp_path, monkeypatch):
     in the article's order, normalise J by ASMC and pair against APTSMC-APF."""
     # Only the two stand-ins are Table 5 rows here, whatever else is registered today.
     reg = {"ctpd": controllers.REGISTRY["ctpd"], "asmc-apf": PD, "aptsmc-apf": "controllers.ctpd:CTPD"}
-    monkeypatch.setattr(controllers, "REGISTRY", reg)
+    monkeypatch.setattr(controllers.registry, "REGISTRY", reg)
+    monkeypatch.setattr(controllers, "REGISTRY", controllers.registry.REGISTRY)
     assert table5.main(["--out", str(tmp_path), "--jobs", "1", "--quick", "--trials", "2"]) == 0
     rows = read_csv(tmp_path / "table5.csv")
     assert [r["method"] for r in rows] == ["ASMC", "APTSMC-APF"]

@@ -100,10 +100,12 @@ def test_trackers_resolve_lazily(monkeypatch):
     # class, that class is the tracker.
     registry = dict(controllers.REGISTRY)
     del registry["aptsmc"]
-    monkeypatch.setattr(controllers, "REGISTRY", registry)
+    monkeypatch.setattr(controllers.registry, "REGISTRY", registry)
+    monkeypatch.setattr(controllers, "REGISTRY", controllers.registry.REGISTRY)
     with pytest.raises(ValueError, match="unknown controller 'aptsmc'"):
         apf_wrap.APTSMCAPF(VesselModel(), 0.01)
-    monkeypatch.setattr(controllers, "REGISTRY", {**registry, "aptsmc": "controllers.ctpd:CTPD"})
+    monkeypatch.setattr(controllers.registry, "REGISTRY", {**registry, "aptsmc": "controllers.ctpd:CTPD"})
+    monkeypatch.setattr(controllers, "REGISTRY", controllers.registry.REGISTRY)
     from controllers.ctpd import CTPD
 
     assert type(apf_wrap.APTSMCAPF(VesselModel(), 0.01).inner) is CTPD
