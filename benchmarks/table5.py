@@ -3,7 +3,7 @@
     python -m benchmarks.table5 [--controllers NAMES] [--params NAME=JSON] [--trials N]
                                 [--seed S] [--scenario ID] [--jobs J] [--out DIR] [--quick]
                                 [--trial-timeout S] [--executor tcp://host:port]
-                                [--companion]
+                                [--no-companion]
 
 Every controller runs the same trials (trial i is ``scenario.draw(seed, i)``) through
 :mod:`benchmarks.harness.runner`; the outputs in DIR are ``trials.jsonl`` (one record per trial,
@@ -15,10 +15,10 @@ controller's parameters, the scenario definition). The default DIR depends on th
 ``results/table5-article`` for ``sports-boundary-article-v1`` (the article's stated setting);
 each ``table5.md`` links the other condition's folder.
 
-``--companion`` also runs every trial's obstacle-free companion (same draw, obstacles removed;
+Every trial also runs its obstacle-free companion (same draw, obstacles removed;
 :meth:`benchmarks.harness.RunPlan.companion_plan`), into the same ``trials.jsonl``, for the
-``ts_free`` and ``e_rms_free`` columns. It is off by default while the committed tables predate
-it, since it doubles each trial's cost; it becomes the default when issue 17's reruns happen.
+``ts_free`` and ``e_rms_free`` columns, once the trials with obstacles are done; it doubles the
+run's cost, which ``--no-companion`` saves.
 
 Aggregation (one definition, shared with Table 4):
 
@@ -35,7 +35,7 @@ Aggregation (one definition, shared with Table 4):
   bit-for-bit reproducible from the seed;
 * tracking versus avoidance (:func:`benchmarks.harness.summarize_tracking`): ``e_rms_track``
   (error to the reference the tracker was given), ``sat_pct`` (saturated steps), and from the
-  companion runs ``ts_free``, ``e_rms_free`` (NaN without ``--companion``).
+  companion runs ``ts_free``, ``e_rms_free`` (NaN with ``--no-companion``).
 """
 
 from __future__ import annotations
@@ -292,7 +292,7 @@ def tracking_md(specs: list[ControllerSpec], stats: dict) -> list[str]:
          "steps with an applied force channel at the scenario's limit (0 without limits). "
          "T_s (free) and e_RMS (free) come from each trial's obstacle-free companion (same "
          "draw, obstacles removed), so T_s is not cut at the first APF activation; n/a when "
-         "the run had no companion (`--companion`).", "",
+         "the run had no companion (`--no-companion`).", "",
          "| Method | e_RMS (track) [m] | sat [%] | T_s (free) [s] | settled (free) | "
          "e_RMS (free) [m] |", "|---" * 6 + "|"]
     for s in specs:
@@ -341,7 +341,7 @@ def table5_png(path: Path, specs: list[ControllerSpec], recs: dict, norm: list |
             data.append(v[np.isfinite(v)])
         ax.boxplot(data, tick_labels=labels, showmeans=True)
         if key in ("ts_free", "e_rms_free") and free is None:
-            ax.text(0.5, 0.5, "no companion run\n(--companion)", transform=ax.transAxes,
+            ax.text(0.5, 0.5, "no companion run\n(--no-companion)", transform=ax.transAxes,
                     ha="center", va="center", color="0.4")
         ax.set_ylabel(ylabel)
         ax.grid(True, axis="y", alpha=0.3)

@@ -119,14 +119,18 @@ def add_common_arguments(p: argparse.ArgumentParser, *, out: str, trials: int) -
 
 
 def add_companion_argument(p: argparse.ArgumentParser) -> None:
-    """``--companion``: also run each trial's obstacle-free companion (``RunPlan.companion``).
+    """``--companion`` / ``--no-companion``: also run each trial's obstacle-free companion
+    (``RunPlan.companion``), on by default.
 
-    Off by default for now: it doubles each trial's cost and the committed tables predate it.
-    When issue 17's reruns of Table 5 happen, the default becomes on.
+    The companion (same draw, obstacles removed) gives the columns that measure tracking apart
+    from avoidance (``ts_free``, ``e_rms_free``; benchmarks/README.md, "Reading Table 5"); it
+    doubles each trial's cost, which ``--no-companion`` saves when only the avoidance columns
+    matter.
     """
-    p.add_argument("--companion", action="store_true",
+    p.add_argument("--companion", action=argparse.BooleanOptionalAction, default=True,
                    help="also run every trial's obstacle-free companion (same draw, obstacles "
-                        "removed), for the ts_free and e_rms_free columns; doubles the cost")
+                        "removed), for the ts_free and e_rms_free columns; doubles the cost "
+                        "(default: on)")
 
 
 def out_dir(args, default: str) -> str:
