@@ -104,9 +104,9 @@ def add_common_arguments(p: argparse.ArgumentParser, *, out: str, trials: int) -
                         "more than the trials left to run)")
     p.add_argument("--trial-timeout", type=timeout_seconds, default=DEFAULT_TRIAL_TIMEOUT,
                    metavar="SECONDS",
-                   help=f"per-trial time limit; a trial still running then is killed and recorded "
-                        f"as failed (default {DEFAULT_TRIAL_TIMEOUT:g} s; not enforced with "
-                        "--executor)")
+                   help=f"per-trial time limit, counted once the controller is built; a trial "
+                        "still running then is killed and recorded as failed, locally and with "
+                        f"--executor alike (default {DEFAULT_TRIAL_TIMEOUT:g} s)")
     p.add_argument("--out", default=None,
                    help=f"output directory (default {out}; with --quick out/{Path(out).name}-quick, "
                         "a git-ignored scratch folder, so a quick look never overwrites results/)")
@@ -209,7 +209,7 @@ def hold_out_dir(out: Path) -> OutDirLock:
 
 def run_settings(args, jobs: int) -> dict:
     """The harness settings of a run, for its ``config.json``."""
-    return {"trial_timeout_s": None if args.executor else float(args.trial_timeout),
+    return {"trial_timeout_s": float(args.trial_timeout),
             "jobs_requested": jobs}
 
 

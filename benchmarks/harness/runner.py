@@ -12,8 +12,10 @@ travel), and keeps both in a per-thread cache keyed by ``(name, params hash, dt)
 solver is built once per worker thread, not once per trial, and two threads of one Dask worker
 never share a controller's state; the simulator resets the controller with each trial's seed.
 Tasks run in supervised child processes (:class:`benchmarks.harness.workers.TrialPool`, also for
-``jobs=1``: a segfault, exit or hang is that trial's failed record) or on a Dask cluster through
-its ``concurrent.futures`` executor.
+``jobs=1``: a segfault, exit or hang is that trial's failed record), or on a Dask cluster through
+its ``concurrent.futures`` executor, where each task (:func:`run_trial_contained`) runs its
+trial in a supervised child process of the Dask worker thread, with the same time limit and the
+same failed records.
 
 Every controller is built and statically conformance-checked in the main process before any
 trial (:func:`prepare`): a bad name, parameter or class is a :class:`UsageError`.
@@ -43,11 +45,11 @@ from .provenance import jsonable
 from .records import (
     TRIALS_FILE, append_record, canonical_json, params_hash, read_records, restore, trial_key,
 )
-from .workers import DEFAULT_TRIAL_TIMEOUT, MAX_TRIAL_TIMEOUT, TrialPool
+from .workers import DEFAULT_TRIAL_TIMEOUT, MAX_TRIAL_TIMEOUT, TrialPool, WorkersCannotStart
 
 __all__ = [
     "UsageError", "ControllerSpec", "RunPlan", "RunOutcome", "Progress", "prepare", "run",
-    "make_task", "run_trial", "trial_metrics", "failed_record", "nan_metrics", "check_out_dir",
+    "make_task", "run_trial", "run_trial_contained", "trial_metrics", "failed_record", "nan_metrics", "check_out_dir",
     "default_jobs", "get_scenario", "get_controller", "DEFAULT_TRIAL_TIMEOUT", "MAX_TRIAL_TIMEOUT",
     "MAX_JOBS",
 ]
@@ -598,7 +600,8 @@ def run(specs: Iterable[ControllerSpec], plan: RunPlan, out_dir: Path | str, *, 
     git : str, optional
         Code revision written into each new record.
     trial_timeout : float
-        Per-trial time limit [s] in worker processes (not enforced on Dask).
+        Per-trial time limit [s], counted from the trial's start (its controller built), in
+        the local worker processes and on Dask alike (:func:`run_trial_contained`).
     on_start : callable, optional
         Called with the outcome once the run has started (records read, workers or the Dask
         client up), before any trial: the commands write ``config.json`` there, so a run that
@@ -679,10 +682,10 @@ def run(specs: Iterable[ControllerSpec], plan: RunPlan, out_dir: Path | str, *, 
         if isinstance(pool, TrialPool):
             try:
                 _run_supervised(pool, tasks, finish)
-            except RuntimeError as exc:   # the workers cannot start: the rest stays missing
+            except WorkersCannotStart as exc:   # the rest stays missing
                 outcome.errors.append(str(exc))
         elif pool is not None:
-            _run_dask(pool, tasks, finish)
+            _run_dask(pool, tasks, finish, float(trial_timeout), outcome.errors)
     except KeyboardInterrupt:
         outcome.interrupted = True
     finally:
@@ -710,13 +713,46 @@ def _run_supervised(pool: TrialPool, tasks: list, finish: Callable) -> None:
     pool.run([(n, task) for n, (task, _s) in enumerate(tasks)], on_record, on_lost)
 
 
-def _run_dask(pool, tasks: list, finish: Callable) -> None:
-    """The tasks on a Dask cluster; a task Dask gives up on (its worker died) is failed."""
-    pending = {pool.submit(run_trial, task): (task, s) for task, s in tasks}
+def run_trial_contained(task: dict, timeout: float) -> dict:
+    """One Dask task: :func:`run_trial` in a supervised child process of this thread.
+
+    Each thread of a Dask worker keeps a one-worker :class:`TrialPool` (its child process
+    keeps the per-thread caches, so a controller is built once per Dask thread, as in the
+    local pool), and the trial is contained as there: a crash of the child is ``failed: worker
+    died (signal N)``, a trial running past ``timeout`` [s] is ``failed: timeout after N s``
+    (the child is killed and replaced on the next task), and the Dask worker and its other
+    threads' trials go on.
+
+    Raises
+    ------
+    WorkersCannotStart
+        The child process keeps dying before the trial starts (not the trial's failure: the
+        trial is not recorded and stays missing).
+    """
+    pool = getattr(_LOCAL, "pool", None)
+    if pool is None or pool.timeout != float(timeout):
+        if pool is not None:
+            pool.close()
+        pool = _LOCAL.pool = TrialPool(1, timeout, run_trial=run_trial)
+    out: list[dict] = []
+    pool.run([(0, task)], lambda _n, rec: out.append(rec),
+             lambda _n, status: out.append(failed_record(task, status)))
+    return out[0]
+
+
+def _run_dask(pool, tasks: list, finish: Callable, timeout: float, errors: list) -> None:
+    """The tasks on a Dask cluster, each in a supervised child of its Dask worker thread
+    (:func:`run_trial_contained`); a task Dask gives up on (its Dask worker died) is failed,
+    one whose child process cannot start stays missing (its reason in ``errors``)."""
+    pending = {pool.submit(run_trial_contained, task, timeout): (task, s) for task, s in tasks}
     for fut in cf.as_completed(pending):
         task, s = pending[fut]
         try:
             rec = fut.result()
+        except WorkersCannotStart as exc:
+            if str(exc) not in errors:
+                errors.append(str(exc))
+            continue
         except Exception as exc:  # noqa: BLE001 - e.g. distributed's KilledWorker
             msg = f"{type(exc).__name__}: {exc}".splitlines()[0]
             rec = failed_record(task, f"failed: worker died ({msg})")

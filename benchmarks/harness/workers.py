@@ -1,8 +1,11 @@
 """Supervised trial workers: a crash, exit or hang of one trial is that trial's failed record.
 
 :class:`TrialPool` runs tasks of :func:`benchmarks.harness.runner.run_trial` in child
-processes (``spawn``) that the parent watches one task at a time, for any number of jobs
-(``jobs=1`` too: the main process never runs a controller's ``step``):
+processes that the parent watches one task at a time, for any number of jobs (``jobs=1`` too:
+the main process never runs a controller's ``step``). The same pool contains the trials of a
+Dask run: each Dask task hands its trial to a one-worker pool of the Dask worker thread it runs
+on (:func:`benchmarks.harness.runner.run_trial_contained`), so the semantics below hold there
+too.
 
 * a worker that dies (segfault, ``os.abort``, ``os._exit``) fails the one trial it held,
   ``failed: worker died (signal N)``; it is replaced and the other tasks go on;
@@ -13,25 +16,34 @@ processes (``spawn``) that the parent watches one task at a time, for any number
   ``run_trial`` itself (a failed record, the worker lives on);
 * workers ignore SIGINT, so a Ctrl-C in the terminal stops the parent only, which kills them
   (no worker records a trial as "failed: KeyboardInterrupt" because the user pressed Ctrl-C);
-* workers die with the parent: ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` on Linux, and everywhere a
-  thread that exits the worker once its parent pid changes.
+* workers die with the parent: ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` on Linux (tied to the
+  thread that started the worker: a Dask worker thread that ends takes its worker with it),
+  and everywhere a thread that exits the worker once its parent pid changes.
+
+Workers are plain ``subprocess`` children (a fresh interpreter with the parent's ``sys.path``
+and working directory, talking over a socket pair), not ``multiprocessing`` processes: a Dask
+worker is a daemonic ``multiprocessing`` process, and those may not start ``multiprocessing``
+children.
 
 benchmarks/README.md ("Failures, time limit, lock") states these semantics for users.
 """
 
 from __future__ import annotations
 
+import json
 import multiprocessing
 import multiprocessing.connection
 import os
 import signal
+import subprocess
 import sys
 import threading
 import time
 from collections import deque
 from typing import Callable
 
-__all__ = ["DEFAULT_TRIAL_TIMEOUT", "MAX_TRIAL_TIMEOUT", "TrialPool", "death_status"]
+__all__ = ["DEFAULT_TRIAL_TIMEOUT", "MAX_TRIAL_TIMEOUT", "TrialPool", "WorkersCannotStart",
+           "death_status"]
 
 #: Default per-trial time limit [s]: far above the slowest committed trial (gpmpc, full
 #: course, in results/table5/trials.jsonl's wall_s), so it only ever stops a hang.
@@ -74,11 +86,20 @@ def _die_with_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="usvopt-parent-watch", daemon=True).start()
 
 
-def _worker_main(conn, parent_pid: int, run_trial: Callable) -> None:
-    """A worker: run tasks from ``conn`` through ``run_trial(task, on_start=)`` until ``None``;
-    report ``start`` then ``done``."""
+class WorkersCannotStart(RuntimeError):
+    """Workers keep dying before any trial starts: a broken environment, not a bad trial (the
+    tasks not yet run stay unrun, and are not recorded)."""
+
+
+def _worker_main(conn, parent_pid: int) -> None:
+    """A worker: receive the trial function, then run tasks from ``conn`` through
+    ``run_trial(task, on_start=)`` until ``None``; report ``start`` then ``done``."""
     _die_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        run_trial = conn.recv()
+    except (EOFError, OSError):
+        return
     while True:
         try:
             msg = conn.recv()
@@ -91,25 +112,67 @@ def _worker_main(conn, parent_pid: int, run_trial: Callable) -> None:
         conn.send(("done", tid, rec))
 
 
-class _Worker:
-    __slots__ = ("proc", "conn", "tid", "task", "deadline")
+def _child_entry() -> None:
+    """The worker interpreter's entry (``python -c`` :data:`_BOOT`): argv is the parent's
+    ``sys.path`` (JSON, already in place), the socket's file descriptor and the parent's pid."""
+    conn = multiprocessing.connection.Connection(int(sys.argv[2]))
+    _worker_main(conn, int(sys.argv[3]))
 
-    def __init__(self, ctx, run_trial: Callable):
-        parent, child = ctx.Pipe(duplex=True)
-        self.proc = ctx.Process(target=_worker_main, args=(child, os.getpid(), run_trial),
-                                daemon=True,
-                                name="usvopt-trial-worker")
-        self.proc.start()
+
+#: The worker interpreter's program (``python -c``): the parent's ``sys.path`` first, so the
+#: child imports the code the parent runs (a worktree, a test's plug-ins), then this module by
+#: its import name.
+_BOOT = ("import json, sys; sys.path[:] = json.loads(sys.argv[1]); "
+         f"import {__name__} as m; m._child_entry()")
+
+
+def _pidfd(pid: int) -> int | None:
+    """A file descriptor that becomes readable when ``pid`` exits (Linux), else None."""
+    try:
+        return os.pidfd_open(pid)
+    except (AttributeError, OSError):
+        return None
+
+
+class _Worker:
+    __slots__ = ("proc", "conn", "sentinel", "tid", "task", "deadline")
+
+    def __init__(self, run_trial: Callable):
+        parent, child = multiprocessing.Pipe(duplex=True)   # a socket pair
+        fd = child.fileno()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", _BOOT, json.dumps(sys.path), str(fd), str(os.getpid())],
+            pass_fds=(fd,), stdin=subprocess.DEVNULL)
         child.close()
         self.conn = parent
+        self.sentinel = _pidfd(self.proc.pid)
         self.tid = self.task = None
         self.deadline = None
+        try:
+            # Pickled by reference (a module-level function): the child imports it.
+            parent.send(run_trial)
+        except OSError:   # died at once: seen as a death before its first trial
+            pass
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    @property
+    def exitcode(self) -> int | None:
+        """The worker's exit status (negative: the signal that ended it), None while alive."""
+        return self.proc.poll()
 
     def kill(self) -> None:
-        if self.proc.is_alive():
+        if self.alive():
             self.proc.kill()
-        self.proc.join(5.0)
+        try:
+            self.proc.wait(5.0)
+        except subprocess.TimeoutExpired:
+            pass
         self.conn.close()
+        if self.sentinel is not None:
+            os.close(self.sentinel)
+            self.sentinel = None
 
 
 class TrialPool:
@@ -128,17 +191,16 @@ class TrialPool:
     def __init__(self, jobs: int, timeout: float = DEFAULT_TRIAL_TIMEOUT, *,
                  run_trial: Callable):
         # The trial function is handed in (a module-level function, pickled by reference for
-        # the spawned workers), so this module does not import the runner that uses it.
+        # the workers), so this module does not import the runner that uses it.
         self.run_trial = run_trial
         self.jobs = max(1, int(jobs))
         self.timeout = float(timeout)
-        self._ctx = multiprocessing.get_context("spawn")
         self._workers: list[_Worker] = []
 
     def start(self) -> None:
         """Start the workers (raises OSError if processes cannot be created)."""
         while len(self._workers) < self.jobs:
-            self._workers.append(_Worker(self._ctx, self.run_trial))
+            self._workers.append(_Worker(self.run_trial))
 
     def run(self, tasks: list[tuple[object, dict]], on_record: Callable[[object, dict], None],
             on_lost: Callable[[object, str], None]) -> None:
@@ -151,7 +213,7 @@ class TrialPool:
 
         Raises
         ------
-        RuntimeError
+        WorkersCannotStart
             Workers keep dying before any trial starts (the tasks not yet run stay unrun).
         """
         self.start()
@@ -172,11 +234,14 @@ class TrialPool:
             now = time.monotonic()
             deadlines = [w.deadline for w in busy if w.deadline is not None]
             wait_s = max(0.0, min(deadlines) - now) if deadlines else None
+            sentinels = [w.sentinel for w in busy if w.sentinel is not None]
+            if len(sentinels) < len(busy):   # no pidfd: poll for deaths the socket misses
+                wait_s = 1.0 if wait_s is None else min(wait_s, 1.0)
             ready = set(multiprocessing.connection.wait(
-                [w.conn for w in busy] + [w.proc.sentinel for w in busy], timeout=wait_s))
+                [w.conn for w in busy] + sentinels, timeout=wait_s))
             for w in busy:
                 dead = False
-                if w.conn in ready or w.proc.sentinel in ready:
+                if w.conn in ready or w.sentinel in ready or not w.alive():
                     try:
                         while w.conn.poll():
                             msg = w.conn.recv()
@@ -188,16 +253,19 @@ class TrialPool:
                                 on_record(msg[1], msg[2])
                     except (EOFError, OSError):
                         dead = True
-                    dead = dead or not w.proc.is_alive()
+                    dead = dead or not w.alive()
                 if dead:
-                    w.proc.join(5.0)
+                    try:
+                        w.proc.wait(5.0)
+                    except subprocess.TimeoutExpired:   # a closed socket, still running
+                        pass
                     if w.tid is not None and w.deadline is None:
                         # Died before its trial started (the worker could not start, or
                         # was killed from outside): not the trial's failure, run it again.
                         start_failures += 1
                         queue.appendleft((w.tid, w.task))
                     elif w.tid is not None:
-                        on_lost(w.tid, death_status(w.proc.exitcode))
+                        on_lost(w.tid, death_status(w.exitcode))
                     self._replace(w, start_failures, respawn=bool(queue))
                 elif w.tid is not None and w.deadline is not None and time.monotonic() >= w.deadline:
                     tid = w.tid
@@ -210,10 +278,11 @@ class TrialPool:
         w.kill()
         i = self._workers.index(w)
         if start_failures >= _MAX_START_FAILURES:
-            raise RuntimeError(f"{start_failures} trial workers in a row died before their "
-                               f"trial started (last: {death_status(w.proc.exitcode)})")
+            del self._workers[i]
+            raise WorkersCannotStart(f"{start_failures} trial workers in a row died before "
+                                     f"their trial started (last: {death_status(w.exitcode)})")
         if respawn:
-            self._workers[i] = _Worker(self._ctx, self.run_trial)
+            self._workers[i] = _Worker(self.run_trial)
         else:
             del self._workers[i]
 
@@ -227,6 +296,9 @@ class TrialPool:
                     pass
         for w in self._workers:
             if not kill:
-                w.proc.join(10.0)
+                try:
+                    w.proc.wait(10.0)
+                except subprocess.TimeoutExpired:
+                    pass
             w.kill()
         self._workers.clear()

@@ -30,7 +30,7 @@ from usvopt.interface import Command
 
 ROOT = Path(__file__).resolve().parents[2]
 ME = __name__
-QUICK = ["--quick", "--trials", "2"]
+QUICK = ["--quick", "--trials", "2", "--no-companion"]   # the companion doubles each trial
 
 
 class _Late(BaseController):
@@ -166,7 +166,7 @@ def test_dask_worker_with_two_threads_gives_the_serial_table(tmp_path):
     """A Dask worker with 2 threads used to share one controller between its threads."""
     import distributed  # a test extra: CI installs it, this test never skips there
 
-    args = ["--controllers", "fsmc", "--quick", "--trials", "4"]
+    args = ["--controllers", "fsmc", "--quick", "--trials", "4", "--no-companion"]
     assert table5.main(["--out", str(tmp_path / "serial"), "--jobs", "1", *args]) == 0
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True,
                                   dashboard_address=None) as cluster:
@@ -217,7 +217,8 @@ def test_a_hanging_trial_times_out(ctpd_ref, tmp_path):
 def _spawn_run(out, *args):
     return subprocess.Popen(
         [sys.executable, "-m", "benchmarks.table5", "--out", str(out), "--quick", "--trials", "1",
-         "--jobs", "1", "--controllers", f"ctpd,{ME}:Hangs", "--trial-timeout", "600", *args],
+         "--jobs", "1", "--no-companion", "--controllers", f"ctpd,{ME}:Hangs",
+         "--trial-timeout", "600", *args],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
