@@ -59,10 +59,10 @@ def compiled(fun: ca.Function) -> tuple[ca.Function, bool]:
     """
     if os.environ.get("USVOPT_COMPILE", "1") == "0" or shutil.which("gcc") is None:
         return fun, False
-    from .ocp import compile_cached
+    from .ocp.codegen import compile_cached, write_functions
 
     try:
-        so = compile_cached(lambda path: fun.generate(path, {"with_header": False}),
+        so = compile_cached(lambda path: write_functions(path, fun),
                             f"usvopt_{fun.name()}")
         return ca.external(fun.name(), str(so)), True
     except (OSError, RuntimeError, subprocess.SubprocessError):

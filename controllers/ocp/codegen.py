@@ -11,7 +11,10 @@ One compile per machine and code: the cache key is a hash of the generated sourc
 and the CasADi version; concurrent processes (the benchmark's workers) that need the same
 library serialise on a lock file beside it (``fcntl.flock``), and the one that compiles
 writes to a private temporary file and renames it into place, so no process ever loads a
-half-written library and no two compile the same code.
+half-written library and no two compile the same code. Nothing here changes the working
+directory (process-wide state): the C file is written at an absolute path
+(:func:`write_functions`, :func:`write_dependencies`) and the compiler is given absolute paths,
+so threads of one process (a Dask worker's) can compile at once.
 """
 
 from __future__ import annotations
@@ -29,8 +32,9 @@ from typing import Callable
 
 import casadi as ca
 
-__all__ = ["cache_dir", "compile_cached", "CFLAGS", "CompileError", "CompileMode",
-           "find_compiler", "resolve_compile", "check_compile_option", "COMPILE_CHOICES"]
+__all__ = ["cache_dir", "compile_cached", "write_functions", "write_dependencies", "CFLAGS",
+           "CompileError", "CompileMode", "find_compiler", "resolve_compile",
+           "check_compile_option", "COMPILE_CHOICES"]
 
 #: The accepted values of a ``compile`` option: True (compiled, or raise), False (the VM),
 #: "auto" (compiled if a C compiler is found and the build succeeds, else the VM).
@@ -92,20 +96,47 @@ def find_compiler() -> list[str] | None:
     return None
 
 
+def write_functions(path: str | Path, *functions: ca.Function) -> None:
+    """Write ``functions`` as one C file at ``path`` (no header).
+
+    The bytes of ``functions[0].generate(Path(path).name, {"with_header": False})`` for one
+    Function, of a ``CodeGenerator`` of that name given each in turn for several, but written
+    into ``path``'s folder instead of the working directory (CasADi's file names must be C
+    identifiers: a path is given as the generator's prefix).
+    """
+    path = Path(path)
+    cg = ca.CodeGenerator(path.name, {"with_header": False})
+    for f in functions:
+        cg.add(f)
+    cg.generate(str(path.parent.resolve()) + os.sep)
+
+
+def write_dependencies(path: str | Path, solver: ca.Function) -> None:
+    """Write what ``solver.generate_dependencies(Path(path).name)`` writes, at ``path``.
+
+    That is the solver's oracle and every function it registered (``get_function()``, in
+    CasADi's order: by name), the library an ``nlpsol`` is then built from by file name. CasADi
+    would leave out functions built with ``jit``; the MPC rows build none.
+    """
+    write_functions(path, solver.oracle(),
+                    *(solver.get_function(n) for n in solver.get_function()))
+
+
 def compile_cached(generate: Callable[[str], None], name: str, *,
                    cc: str | list[str] | None = None) -> Path:
     """Generate C code, compile it once, and return the shared library from the cache.
 
-    ``generate(path)`` writes the C file. The key is a hash of the generated source, the
-    compiler flags and the CasADi version, so an unchanged problem is compiled once and then
-    reused across worker processes and runs; a file lock stops two processes compiling the
-    same key at once (the second waits, then finds the library), and the library is built
+    ``generate(path)`` writes the C file at the absolute ``path`` it is given
+    (:func:`write_functions`, :func:`write_dependencies`). The key is a hash of the generated
+    source, the compiler flags and the CasADi version, so an unchanged problem is compiled once
+    and then reused across worker processes and runs; a file lock stops two processes (or two
+    threads) compiling the same key at once (the second waits, then finds the library), and the library is built
     under a private name and renamed into place atomically.
 
     Parameters
     ----------
     generate : callable
-        Writes the C source to the file name it is given (in the working directory).
+        Writes the C source to the absolute path it is given (``<tmp>/<name>.c``).
     name : str
         Stem of the library's file name.
     cc : str or list of str, optional
@@ -124,13 +155,10 @@ def compile_cached(generate: Callable[[str], None], name: str, *,
     root = cache_dir()
     root.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=root) as tmp:
-        src = Path(tmp) / f"{name}.c"
-        cwd = os.getcwd()
-        os.chdir(tmp)  # CasADi's generators write relative to the working directory
-        try:
-            generate(src.name)
-        finally:
-            os.chdir(cwd)
+        src = Path(tmp).resolve() / f"{name}.c"
+        # The file name the generators were always given: the same code, hence the same key,
+        # and the libraries already in the cache stay valid.
+        generate(str(src))
         code = src.read_bytes()
         key = hashlib.sha256(code + repr((CFLAGS, ca.__version__)).encode()).hexdigest()[:16]
         so = root / f"{name}_{key}.so"

@@ -5,7 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .codegen import resolve_compile
+from .codegen import resolve_compile, write_dependencies
 from .problem import TrackingOCP
 from .solverbase import STATUS_CODES, SolveResult, _BufferedSolver, _SolverBase
 
@@ -65,8 +65,9 @@ class FatropSolver(_SolverBase):
         opts = {"print_time": False, "error_on_fail": False, "calc_lam_p": False,
                 "structure_detection": "manual", **ocp.structure(), "fatrop": fopts}
         so, self.compile_mode = resolve_compile(
-            compile, lambda fn: ca.nlpsol("nlp_probe", "fatrop", ocp.nlp, {**opts, "expand": True})
-            .generate_dependencies(fn), "usvopt_fatrop", owner=type(self).__name__)
+            compile, lambda path: write_dependencies(
+                path, ca.nlpsol("nlp_probe", "fatrop", ocp.nlp, {**opts, "expand": True})),
+            "usvopt_fatrop", owner=type(self).__name__)
         if so is not None:
             # An external oracle is already expanded ("expand" would try to differentiate it).
             self.solver = ca.nlpsol("nlp", "fatrop", str(so), opts)

@@ -56,7 +56,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .codegen import resolve_compile
+from .codegen import resolve_compile, write_functions
 
 __all__ = ["HpipmOcpSolver", "hpipm_library", "HPIPM_STATUS"]
 
@@ -698,13 +698,8 @@ class HpipmOcpSolver:
     def _compiled(blocks_fn: ca.Function, post_fn: ca.Function, compile: bool | str) -> tuple:
         """Both Functions generated as one C file, compiled once into the cache and loaded
         (or kept in the VM, per ``compile``), and the :class:`CompileMode`."""
-        def generate(name):
-            cg = ca.CodeGenerator(name, {"with_header": False})
-            cg.add(blocks_fn)
-            cg.add(post_fn)
-            cg.generate()
-
-        so, mode = resolve_compile(compile, generate, "usvopt_hpipm_direct",
+        so, mode = resolve_compile(compile, lambda path: write_functions(path, blocks_fn, post_fn),
+                                   "usvopt_hpipm_direct",
                                    owner="HpipmOcpSolver")
         if so is None:
             return blocks_fn, post_fn, mode

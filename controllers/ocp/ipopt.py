@@ -5,7 +5,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from .codegen import resolve_compile
+from .codegen import resolve_compile, write_dependencies
 from .problem import TrackingOCP
 from .solverbase import STATUS_CODES, SolveResult, _BufferedSolver, _SolverBase
 
@@ -79,8 +79,9 @@ class IpoptSolver(_SolverBase):
         opts = {"ipopt": ipopt, "print_time": False, "error_on_fail": False,
                 "calc_lam_p": False}
         so, self.compile_mode = resolve_compile(
-            compile, lambda fn: ca.nlpsol("nlp_probe", "ipopt", ocp.nlp, opts)
-            .generate_dependencies(fn), "usvopt_ipopt", owner=type(self).__name__)
+            compile, lambda path: write_dependencies(
+                path, ca.nlpsol("nlp_probe", "ipopt", ocp.nlp, opts)),
+            "usvopt_ipopt", owner=type(self).__name__)
         self.solver = ca.nlpsol("nlp", "ipopt", str(so) if so else ocp.nlp, opts)
         self._fast = _BufferedSolver(self.solver)
         self._fast_cold = self._fast

@@ -10,7 +10,7 @@ import numpy as np
 from usvopt.validation import check_choice
 from usvopt.fastcall import FastFunction
 
-from .codegen import check_compile_option, resolve_compile
+from .codegen import check_compile_option, resolve_compile, write_functions
 from .hpipm_direct import HpipmOcpSolver
 from .problem import TrackingOCP
 from .solverbase import STATUS_CODES, SolveResult, _SolverBase
@@ -127,12 +127,12 @@ class RTISolver(_SolverBase):
             self._lin = lin
             fn = self._build_step()
             so, self.compile_mode = resolve_compile(
-                compile, lambda name: fn.generate(name, {"with_header": False}), "usvopt_rti")
+                compile, lambda path: write_functions(path, fn), "usvopt_rti")
             self.step_fn = ca.external("usvopt_rti", str(so)) if so else fn
         else:
             # The linearisation compiled; the QP solver (a library) called from the step.
             so, self.compile_mode = resolve_compile(
-                compile, lambda name: lin.generate(name, {"with_header": False}),
+                compile, lambda path: write_functions(path, lin),
                 "usvopt_rti_lin")
             self._lin = ca.external("rti_lin", str(so)) if so else lin
             self.step_fn = self._build_step()

@@ -179,6 +179,29 @@ def test_dask_worker_with_two_threads_gives_the_serial_table(tmp_path):
 ONE = ["--trials", "1"]   # after QUICK: one trial per controller
 
 
+def test_dask_trials_are_contained_as_in_the_local_pool(ctpd_ref, tmp_path):
+    """On Dask a hang in step used to hang the run (no time limit), a segfault to kill the
+    Dask worker (its other thread's trial lost with it), SystemExit and KeyboardInterrupt to
+    reach the worker thread. Now every Dask task runs its trial in a supervised child process:
+    the same failed records as the local pool, and ctpd's record beside them unchanged."""
+    import distributed  # a test extra: CI installs it, this test never skips there
+
+    names = f"{ME}:Hangs,{ME}:Segfault,ctpd,{ME}:Exits,{ME}:Interrupts"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True,
+                                  dashboard_address=None) as cluster:
+        assert run5(tmp_path, "--controllers", names, *ONE, "--trial-timeout", "2",
+                    "--executor", cluster.scheduler_address) == 0
+        with distributed.Client(cluster) as client:   # the Dask worker survived them all
+            assert len(client.scheduler_info()["workers"]) == 1
+    assert status_of(tmp_path, "Hangs") == {"failed: timeout after 2 s"}
+    assert status_of(tmp_path, "Segfault") == {f"failed: worker died (signal {int(signal.SIGSEGV)})"}
+    assert status_of(tmp_path, "Exits") == {"failed: SystemExit: 3"}
+    assert status_of(tmp_path, "Interrupts") == {"failed: KeyboardInterrupt: pressed inside step"}
+    assert len(records(tmp_path)) == 5
+    assert ctpd_records(tmp_path) == ctpd_records(ctpd_ref)[:1]
+    assert json.loads((tmp_path / "config.json").read_text())["trial_timeout_s"] == 2.0
+
+
 @pytest.mark.parametrize("jobs", [1, 2])
 def test_a_crashing_trial_is_recorded_and_the_run_goes_on(jobs, ctpd_ref, tmp_path):
     """A segfault used to break the pool (every other pending trial lost) or, with --jobs 1,

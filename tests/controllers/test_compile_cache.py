@@ -1,11 +1,13 @@
 """The compile cache and the MPC rows' compile mode (issue 16): one compile per code and
-machine across racing processes, the recorded fallback to CasADi's VM, compilation only in
-the constructor, and compiled closed loops equal to the VM's."""
+machine across racing processes, and across threads of one process without touching the
+working directory (issue 15); the recorded fallback to CasADi's VM, compilation only in the
+constructor, and compiled closed loops equal to the VM's."""
 
 import os
 import subprocess
 import sys
 import textwrap
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -42,7 +44,7 @@ def tiny_generator():
 
     x = ca.SX.sym("x")
     fn = ca.Function("usvopt_tiny", [x], [ca.sin(x) * x])
-    return lambda name: fn.generate(name, {"with_header": False})
+    return lambda path: codegen.write_functions(path, fn)
 
 
 # ---------------------------------------------------------------------------- the cache
@@ -61,7 +63,7 @@ def test_two_racing_processes_compile_once(tmp_path):
         fn = ca.Function("usvopt_tiny", [x], [ca.sin(x) * x])
         while not Path({str(go)!r}).exists():
             time.sleep(0.01)
-        so = codegen.compile_cached(lambda n: fn.generate(n, {{"with_header": False}}), "tiny")
+        so = codegen.compile_cached(lambda p: codegen.write_functions(p, fn), "tiny")
         print(so)
     """)
     env = {**os.environ, "USVOPT_CACHE": str(tmp_path / "cache"), "CC": cc}
@@ -84,6 +86,97 @@ def test_a_cached_library_is_not_compiled_again(tmp_path, monkeypatch):
     first = codegen.compile_cached(tiny_generator(), "tiny")
     again = codegen.compile_cached(tiny_generator(), "tiny")
     assert first == again and marker.read_text().splitlines() == ["compile"]
+
+
+def test_threads_compile_at_once_without_changing_the_working_directory(tmp_path, monkeypatch):
+    """Two threads of one process (a Dask worker's) compile two different functions at the
+    same moment: both libraries load and evaluate to the right values, and the process's
+    working directory never changes (compile_cached used os.chdir, which is process-wide:
+    one thread's C file landed in the other's folder)."""
+    import casadi as ca
+
+    marker = tmp_path / "compiles.log"
+    monkeypatch.setenv("USVOPT_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CC", counting_compiler(tmp_path, marker, delay=0.5))
+    cwd = os.getcwd()
+    chdirs = []
+    real_chdir = os.chdir
+
+    def spy_chdir(path):
+        chdirs.append(path)
+        real_chdir(path)
+
+    monkeypatch.setattr(os, "chdir", spy_chdir)
+    x = ca.SX.sym("x")
+    fns = {"usvopt_thread_a": ca.sin(x) * x, "usvopt_thread_b": ca.cos(x) + x ** 2}
+    barrier = threading.Barrier(len(fns) + 1)
+    results, errors, seen = {}, [], set()
+
+    def generator(fn):
+        def generate(path):
+            barrier.wait(timeout=60)   # both threads generate at the same moment
+            codegen.write_functions(path, fn)
+        return generate
+
+    def work(name, expr):
+        try:
+            fn = ca.Function(name, [x], [expr])
+            results[name] = codegen.compile_cached(generator(fn), name)
+        except BaseException as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+            barrier.abort()
+
+    threads = [threading.Thread(target=work, args=kv) for kv in fns.items()]
+    for t in threads:
+        t.start()
+    barrier.wait(timeout=60)
+    while any(t.is_alive() for t in threads):
+        seen.add(os.getcwd())
+        threads[0].join(0.001)
+    for t in threads:
+        t.join()
+    assert errors == [] and chdirs == [] and seen <= {cwd} and os.getcwd() == cwd
+    assert marker.read_text().splitlines() == ["compile", "compile"]
+    for name, expr in fns.items():
+        lib = ca.external(name, str(results[name]))
+        want = float(ca.Function("ref", [x], [expr])(0.7))
+        assert float(lib(0.7)) == pytest.approx(want, rel=1e-15)
+
+
+def test_writers_write_what_casadi_writes_into_the_working_directory(tmp_path, monkeypatch):
+    """write_functions / write_dependencies write, at an absolute path, the bytes CasADi's
+    Function.generate, CodeGenerator and generate_dependencies write into the working
+    directory: the generated code, hence the cache key, is that of the libraries compiled
+    before, which stay valid. Checked on a Function, two Functions in one file (the
+    hpipm-direct rows) and the fatrop and IPOPT solvers of a small OCP (the NMPC rows)."""
+    import casadi as ca
+
+    x = ca.SX.sym("x")
+    f = ca.Function("usvopt_f", [x], [ca.sin(x) * x])
+    g = ca.Function("usvopt_g", [x], [ca.exp(x)])
+    solvers = {kind: NMPC(MODEL, 0.01, compile=False, solver=kind, **SMALL).solver.solver
+               for kind in ("fatrop", "ipopt")}
+    legacy, new = tmp_path / "legacy", tmp_path / "new"
+    legacy.mkdir(), new.mkdir()
+    monkeypatch.chdir(legacy)
+
+    def both(stem, write_new, write_legacy):
+        write_legacy(f"{stem}.c")
+        write_new(str(new / f"{stem}.c"))
+        assert (new / f"{stem}.c").read_bytes() == (legacy / f"{stem}.c").read_bytes(), stem
+
+    def legacy_pair(name):
+        cg = ca.CodeGenerator(name, {"with_header": False})
+        cg.add(f)
+        cg.add(g)
+        cg.generate()
+
+    both("one", lambda p: codegen.write_functions(p, f),
+         lambda n: f.generate(n, {"with_header": False}))
+    both("two", lambda p: codegen.write_functions(p, f, g), legacy_pair)
+    for kind, s in solvers.items():
+        both(kind, lambda p, s=s: codegen.write_dependencies(p, s),
+             lambda n, s=s: s.generate_dependencies(n))
 
 
 # ---------------------------------------------------------------------------- the fallback
