@@ -388,6 +388,23 @@ def test_a_failed_start_leaves_the_config_untouched(tmp_path, monkeypatch, capsy
     assert (tmp_path / "config.json").read_text() == '{"a": "previous run"}\n'
 
 
+def test_refused_executor_leaves_the_config_untouched(tmp_path, monkeypatch, capsys):
+    """The issue's ``--executor tcp://127.0.0.1:1 --out <existing run>``, without waiting for
+    Dask's connection timeout (the slow test below waits): the scheduler refuses."""
+    distributed = pytest.importorskip("distributed")
+
+    def refused(address, **kwargs):
+        raise OSError(f"Timed out trying to connect to {address}: Connection refused")
+
+    monkeypatch.setattr(distributed, "Client", refused)
+    (tmp_path / "config.json").write_text('{"a": "previous run"}\n')
+    assert run5(tmp_path, "--controllers", "ctpd", "--executor", "tcp://127.0.0.1:1") == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot connect to the Dask scheduler" in err
+    assert (tmp_path / "config.json").read_text() == '{"a": "previous run"}\n'
+    assert not (tmp_path / TRIALS_FILE).read_text()          # nothing run
+
+
 @pytest.mark.slow   # waits for Dask's 10 s connection timeout
 def test_unreachable_executor_leaves_the_config_untouched(tmp_path, capsys):
     pytest.importorskip("distributed")
