@@ -30,7 +30,7 @@ from usvopt.interface import Command
 
 ROOT = Path(__file__).resolve().parents[2]
 ME = __name__
-QUICK = ["--quick", "--trials", "2"]
+QUICK = ["--quick", "--trials", "2", "--no-companion"]   # the companion doubles each trial
 
 
 class _Late(BaseController):
@@ -166,7 +166,7 @@ def test_dask_worker_with_two_threads_gives_the_serial_table(tmp_path):
     """A Dask worker with 2 threads used to share one controller between its threads."""
     import distributed  # a test extra: CI installs it, this test never skips there
 
-    args = ["--controllers", "fsmc", "--quick", "--trials", "4"]
+    args = ["--controllers", "fsmc", "--quick", "--trials", "4", "--no-companion"]
     assert table5.main(["--out", str(tmp_path / "serial"), "--jobs", "1", *args]) == 0
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True,
                                   dashboard_address=None) as cluster:
@@ -177,6 +177,29 @@ def test_dask_worker_with_two_threads_gives_the_serial_table(tmp_path):
 
 # ---------------------------------------------------------------------- item 3
 ONE = ["--trials", "1"]   # after QUICK: one trial per controller
+
+
+def test_dask_trials_are_contained_as_in_the_local_pool(ctpd_ref, tmp_path):
+    """On Dask a hang in step used to hang the run (no time limit), a segfault to kill the
+    Dask worker (its other thread's trial lost with it), SystemExit and KeyboardInterrupt to
+    reach the worker thread. Now every Dask task runs its trial in a supervised child process:
+    the same failed records as the local pool, and ctpd's record beside them unchanged."""
+    import distributed  # a test extra: CI installs it, this test never skips there
+
+    names = f"{ME}:Hangs,{ME}:Segfault,ctpd,{ME}:Exits,{ME}:Interrupts"
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=True,
+                                  dashboard_address=None) as cluster:
+        assert run5(tmp_path, "--controllers", names, *ONE, "--trial-timeout", "2",
+                    "--executor", cluster.scheduler_address) == 0
+        with distributed.Client(cluster) as client:   # the Dask worker survived them all
+            assert len(client.scheduler_info()["workers"]) == 1
+    assert status_of(tmp_path, "Hangs") == {"failed: timeout after 2 s"}
+    assert status_of(tmp_path, "Segfault") == {f"failed: worker died (signal {int(signal.SIGSEGV)})"}
+    assert status_of(tmp_path, "Exits") == {"failed: SystemExit: 3"}
+    assert status_of(tmp_path, "Interrupts") == {"failed: KeyboardInterrupt: pressed inside step"}
+    assert len(records(tmp_path)) == 5
+    assert ctpd_records(tmp_path) == ctpd_records(ctpd_ref)[:1]
+    assert json.loads((tmp_path / "config.json").read_text())["trial_timeout_s"] == 2.0
 
 
 @pytest.mark.parametrize("jobs", [1, 2])
@@ -217,7 +240,8 @@ def test_a_hanging_trial_times_out(ctpd_ref, tmp_path):
 def _spawn_run(out, *args):
     return subprocess.Popen(
         [sys.executable, "-m", "benchmarks.table5", "--out", str(out), "--quick", "--trials", "1",
-         "--jobs", "1", "--controllers", f"ctpd,{ME}:Hangs", "--trial-timeout", "600", *args],
+         "--jobs", "1", "--no-companion", "--controllers", f"ctpd,{ME}:Hangs",
+         "--trial-timeout", "600", *args],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
@@ -362,6 +386,23 @@ def test_a_failed_start_leaves_the_config_untouched(tmp_path, monkeypatch, capsy
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "cannot start worker processes" in err
     assert (tmp_path / "config.json").read_text() == '{"a": "previous run"}\n'
+
+
+def test_refused_executor_leaves_the_config_untouched(tmp_path, monkeypatch, capsys):
+    """The issue's ``--executor tcp://127.0.0.1:1 --out <existing run>``, without waiting for
+    Dask's connection timeout (the slow test below waits): the scheduler refuses."""
+    distributed = pytest.importorskip("distributed")
+
+    def refused(address, **kwargs):
+        raise OSError(f"Timed out trying to connect to {address}: Connection refused")
+
+    monkeypatch.setattr(distributed, "Client", refused)
+    (tmp_path / "config.json").write_text('{"a": "previous run"}\n')
+    assert run5(tmp_path, "--controllers", "ctpd", "--executor", "tcp://127.0.0.1:1") == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "cannot connect to the Dask scheduler" in err
+    assert (tmp_path / "config.json").read_text() == '{"a": "previous run"}\n'
+    assert not (tmp_path / TRIALS_FILE).read_text()          # nothing run
 
 
 @pytest.mark.slow   # waits for Dask's 10 s connection timeout
