@@ -70,7 +70,9 @@ class Unbuildable:
 
 
 PD = f"{ME}:PlainPD"
-QUICK = ["--quick", "--trials", "2"]
+# The companion runs are covered by tests/benchmarks/test_conditions.py; these tests count
+# the trials with obstacles.
+QUICK = ["--quick", "--trials", "2", "--no-companion"]
 
 
 def run5(out, *args, jobs=1):
@@ -210,12 +212,12 @@ def test_changed_params_rerun_only_that_controller(reference, tmp_path, capsys):
 def test_more_trials_and_other_seed_run_only_whats_new(reference, tmp_path, capsys):
     (tmp_path / TRIALS_FILE).write_bytes((reference / TRIALS_FILE).read_bytes())
     capsys.readouterr()
-    assert table5.main(["--out", str(tmp_path), "--jobs", "1", "--quick", "--trials", "3",
+    assert table5.main(["--out", str(tmp_path), "--jobs", "1", "--quick", "--no-companion", "--trials", "3",
                         "--controllers", "ctpd"]) == 0
     out = capsys.readouterr()
     assert "1 trial(s) run, 2 reused" in out.out
     assert out.err == ""                               # no progress bar when not a terminal
-    assert table5.main(["--out", str(tmp_path), "--jobs", "1", "--quick", "--trials", "1",
+    assert table5.main(["--out", str(tmp_path), "--jobs", "1", "--quick", "--no-companion", "--trials", "1",
                         "--controllers", "ctpd", "--seed", "7"]) == 0
     assert "1 trial(s) run, 0 reused" in capsys.readouterr().out
 
@@ -251,7 +253,7 @@ def test_paired_normalisation_with_asmc_row(tmp_path, monkeypatch):
     reg = {"ctpd": controllers.REGISTRY["ctpd"], "asmc-apf": PD, "aptsmc-apf": "controllers.ctpd:CTPD"}
     monkeypatch.setattr(controllers.registry, "REGISTRY", reg)
     monkeypatch.setattr(controllers, "REGISTRY", controllers.registry.REGISTRY)
-    assert table5.main(["--out", str(tmp_path), "--jobs", "1", "--quick", "--trials", "2"]) == 0
+    assert table5.main(["--out", str(tmp_path), "--jobs", "1", "--quick", "--no-companion", "--trials", "2"]) == 0
     rows = read_csv(tmp_path / "table5.csv")
     assert [r["method"] for r in rows] == ["ASMC", "APTSMC-APF"]
     assert rows[0]["j_ch"] == "1" and rows[0]["j_tau"] == "1"
