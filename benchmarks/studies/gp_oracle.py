@@ -40,7 +40,8 @@ SCENARIO = "sports-boundary-v1"
 CHANNELS = ("surge", "sway", "yaw")
 UNITS = ("m/s^2", "m/s^2", "rad/s^2")
 
-__all__ = ["disturbance_parts", "decompose", "oracle_rows", "main", "build_parser"]
+__all__ = ["disturbance_parts", "learnable_input", "residual_function", "decompose",
+           "oracle_rows", "main", "build_parser"]
 
 
 def disturbance_parts(sc, trial) -> dict:
@@ -76,6 +77,38 @@ def disturbance_parts(sc, trial) -> dict:
     return parts
 
 
+def learnable_input(sc, trial) -> np.ndarray:
+    """The trial's exogenous input without its waves (n_steps, 8): current and Gauss-Markov
+    bias, the part of W a model of (nu, tau) plus a slow bias can know."""
+    return trial.W - disturbance_parts(sc, trial).get("JonswapWaves", 0.0)
+
+
+def residual_function(model, plant_params, dt: float, plant_n_sub: int, k: int,
+                      n_sub: int = 1):
+    """The one-step residual of the nominal model over one control period h = k dt.
+
+    Returns
+    -------
+    casadi.Function
+        ``(x0[6], tau[3], W[8 x k]) -> r[3]`` [m/s^2, m/s^2, rad/s^2]:
+        r = (nu(t + h) - F_nom(x0, tau)_nu) / h, nu(t + h) the plant with ``plant_params``
+        (:func:`usvopt.model.plant_step_function`, ``plant_n_sub`` sub-steps per base step
+        ``dt``) driven by the exogenous input W over the period, F_nom ``model``'s RK4 over h
+        with ``n_sub`` sub-steps (the controller's). Symbolic (SX), so it can be
+        differentiated.
+    """
+    import casadi as ca
+
+    from usvopt.model import W_SIZE, plant_step_function
+
+    h = k * dt
+    plant = plant_step_function(plant_params, dt, int(plant_n_sub), k)
+    x, tau, W = ca.SX.sym("x", 6), ca.SX.sym("tau", 3), ca.SX.sym("W", W_SIZE, k)
+    nom = model.rk4_step(h, n_sub)(x, tau, ca.SX.zeros(3), ca.SX.zeros(2))
+    r = (plant(x, tau, W)[3:6, -1] - nom[3:6]) / h
+    return ca.Function("oracle_residual", [x, tau, W], [r], ["x0", "tau", "W"], ["r"])
+
+
 def decompose(sc, trial, res, model, *, n_sub: int = 1) -> dict:
     """Per control period of a run: features, targets and the oracle parts of the residual.
 
@@ -87,7 +120,6 @@ def decompose(sc, trial, res, model, *, n_sub: int = 1) -> dict:
         them), ``r_true``, ``r_learn``, ``r_plant`` (n, 3) [m/s^2, m/s^2, rad/s^2].
     """
     from usvopt.gp_online import online_targets
-    from usvopt.model import plant_step_function
 
     k = int(res.period_steps)
     dt = float(res.dt)
@@ -96,16 +128,15 @@ def decompose(sc, trial, res, model, *, n_sub: int = 1) -> dict:
     n = len(starts)
     x = res.x
     tau = res.tau[starts]
-    parts = disturbance_parts(sc, trial)
-    W_learn = trial.W - parts.get("JonswapWaves", 0.0)
+    W_learn = learnable_input(sc, trial)
     F = model.rk4_step(h, n_sub).map(n)
     nom = np.asarray(F(x[starts].T, tau.T, np.zeros((3, n)), np.zeros((2, n)))).T[:, 3:6]
-    plant = plant_step_function(trial.plant_params, dt, int(sc.n_sub), k)
+    resid = residual_function(model, trial.plant_params, dt, sc.n_sub, k, n_sub)
     W0 = np.zeros((8, k))
     end_true = x[starts + k, 3:6]
-    end_learn = np.array([np.asarray(plant(x[s], tt, W_learn[s:s + k].T))[3:6, -1]
-                          for s, tt in zip(starts, tau)])
-    end_plant = np.array([np.asarray(plant(x[s], tt, W0))[3:6, -1] for s, tt in zip(starts, tau)])
+    r_learn = np.array([np.asarray(resid(x[s], tt, W_learn[s:s + k].T)).ravel()
+                        for s, tt in zip(starts, tau)])
+    r_plant = np.array([np.asarray(resid(x[s], tt, W0)).ravel() for s, tt in zip(starts, tau)])
     meas = x + trial.noise[: len(x)]
     a_nom = model.f.map(n)
 
@@ -119,8 +150,7 @@ def decompose(sc, trial, res, model, *, n_sub: int = 1) -> dict:
     psi = x[starts, 2]
     z_true = np.column_stack([x[starts, 3:6], tau, np.cos(psi), np.sin(psi)])
     return {"t": res.t[starts], "z_true": z_true, "z": z, "y": y,
-            "r_true": (end_true - nom) / h, "r_learn": (end_learn - nom) / h,
-            "r_plant": (end_plant - nom) / h}
+            "r_true": (end_true - nom) / h, "r_learn": r_learn, "r_plant": r_plant}
 
 
 def _ms(a: np.ndarray) -> np.ndarray:
