@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.harness.provenance import collect, finish, write_json
+from benchmarks.harness.provenance import collect, command_line, finish, write_json
 from benchmarks.harness.seeds import EVAL_SEED
 
 MODULE = "benchmarks.studies.gp_oracle_closed_loop"
@@ -48,7 +48,7 @@ SCENARIO = "sports-boundary-v1"
 TABLE5 = Path("results/table5/trials.jsonl")
 ROWS = ("nmpc", "gpmpc")
 
-__all__ = ["OracleResidual", "oracle_controller", "run_trial", "summarize", "main",
+__all__ = ["OracleResidual", "ZeroResidual", "oracle_controller", "run_trial", "summarize", "main",
            "build_parser"]
 
 
@@ -137,17 +137,26 @@ def oracle_controller(model, dt: float, **params):
     return ctrl
 
 
-def run_trial(sc, ctrl, index: int, seed: int = EVAL_SEED) -> dict:
-    """One closed-loop trial of the oracle NMPC: the Table 5 metrics
-    (:func:`benchmarks.harness.runner.trial_metrics`) and the controller-call times."""
+class ZeroResidual:
+    """The control: weights 0, the nominal model in ``gpmpc``'s OCP (``nmpc``'s closed loop
+    if the parameter channel adds nothing else)."""
+
+    def coef(self, x, tau, t: float) -> np.ndarray:
+        return np.zeros((3, 9))
+
+
+def run_trial(sc, ctrl, index: int, seed: int = EVAL_SEED, *, zero: bool = False) -> dict:
+    """One closed-loop trial of the oracle NMPC (``zero``: of :class:`ZeroResidual`): the
+    Table 5 metrics (:func:`benchmarks.harness.runner.trial_metrics`)."""
     from benchmarks.harness.runner import trial_metrics
     from usvopt.model import VesselModel
     from usvopt.simulate import simulate
 
     trial = sc.draw(seed, index)
     lr = ctrl.learner
-    ctrl.oracle = OracleResidual(sc, trial, VesselModel(), period_steps=ctrl.period_steps,
-                                 n_sub=ctrl.params.n_sub, z_mean=lr.z_mean, z_scale=lr.z_scale)
+    ctrl.oracle = ZeroResidual() if zero else OracleResidual(
+        sc, trial, VesselModel(), period_steps=ctrl.period_steps, n_sub=ctrl.params.n_sub,
+        z_mean=lr.z_mean, z_scale=lr.z_scale)
     t0 = time.perf_counter()
     res = simulate(sc, ctrl, trial=trial)
     wall = time.perf_counter() - t0
@@ -213,9 +222,10 @@ def summarize(oracle: dict[int, dict], table5: dict[str, dict[int, dict]],
 
 def _summary_md(s: dict, command: str, total: int) -> str:
     m, P = s["mean"], s["pairs"]
-    lines = [f"Produced by `{command}`; {s['n']} of {total} EVAL_SEED trials of `{SCENARIO}` "
-             "paired by trial index with the committed Table 5 records "
-             f"(`{TABLE5}`).", "",
+    lines = [f"Written by `{command}` (records: `trials.jsonl`, each trial run once, resumed "
+             f"across calls; provenance of every call in `config.json`); {s['n']} of {total} "
+             f"EVAL_SEED trials of `{SCENARIO}` paired by trial index with the committed "
+             f"Table 5 records (`{TABLE5}`).", "",
              "| row | mean e_RMS [m] | paired diff vs NMPC % | Wilcoxon p vs NMPC |",
              "|---|---:|---:|---:|",
              f"| NMPC (`nmpc`, Table 5) | {m['nmpc']:.4f} | | |"]
@@ -238,14 +248,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--table5", type=Path, default=TABLE5,
                     help=f"Table 5 records to pair with (default {TABLE5})")
     ap.add_argument("--summary-only", action="store_true",
-                    help="run no trial; rewrite the summary from the records")
+                    help="run no oracle trial; rewrite the summary from the records")
+    ap.add_argument("--zero-check", type=int, default=0, metavar="N",
+                    help="also run trials 0..N-1 with zero weights and compare with the "
+                         "committed nmpc records (default 0: none)")
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    if args.trials < 1:
-        print("gp_oracle_closed_loop: need --trials >= 1", file=sys.stderr)
+    if args.trials < 1 or args.zero_check < 0:
+        print("gp_oracle_closed_loop: need --trials >= 1 and --zero-check >= 0", file=sys.stderr)
         return 2
     if not args.table5.is_file():
         print(f"gp_oracle_closed_loop: no Table 5 records at {args.table5}", file=sys.stderr)
@@ -260,7 +273,8 @@ def main(argv: list[str] | None = None) -> int:
     done = _records(path)
     todo = [i for i in range(args.trials) if i not in done]
     ctrl = None
-    if todo and not args.summary_only:
+    ran = todo if not args.summary_only else []
+    if ran:
         ctrl = oracle_controller(VesselModel(), sc.dt)
         for i in todo:
             rec = run_trial(sc, ctrl, i)
@@ -270,22 +284,42 @@ def main(argv: list[str] | None = None) -> int:
                   file=sys.stderr)
             done[i] = rec
     oracle = {i: r for i, r in done.items() if i < args.trials}
-    s = summarize(oracle, _table5_rows(args.table5, sc.fingerprint()))
-    command = f"python -m {MODULE}" + (f" --trials {args.trials}" if args.trials != 100 else "")
-    (args.out / "summary.md").write_text(_summary_md(s, command, args.trials), encoding="utf-8")
+    table5 = _table5_rows(args.table5, sc.fingerprint())
+    s = summarize(oracle, table5)
+    command = command_line(MODULE, argv)
+    text = _summary_md(s, command, args.trials)
+    if args.zero_check:
+        ctrl = ctrl or oracle_controller(VesselModel(), sc.dt)
+        checks = []
+        for i in range(args.zero_check):
+            m = run_trial(sc, ctrl, i, zero=True)["metrics"]
+            ref = table5["nmpc"].get(i)
+            checks.append({"index": i, "e_rms": m["e_rms"],
+                           "nmpc_e_rms": None if ref is None else ref["metrics"]["e_rms"]})
+        s["zero_check"] = checks
+        same = all(c["e_rms"] == c["nmpc_e_rms"] for c in checks)
+        text += (f"\nControl (`--zero-check {args.zero_check}`): with zero weights the same "
+                 f"controller on trials 0..{args.zero_check - 1} gives e_RMS "
+                 + ", ".join(f"{c['e_rms']:.6f}" for c in checks)
+                 + (" m, equal to the committed `nmpc` records': the parameter channel adds "
+                    "nothing but the residual.\n" if same else
+                    " m against the committed `nmpc` records' "
+                    + ", ".join(f"{c['nmpc_e_rms']}" for c in checks) + ".\n"))
+    (args.out / "summary.md").write_text(text, encoding="utf-8")
     write_json(args.out / "summary.json", s)
     cfg_path = args.out / "config.json"
     old = json.loads(cfg_path.read_text()) if cfg_path.is_file() else {}
     runs = old.get("runs", [])
     cfg = {"provenance": finish(info), "scenario": SCENARIO, "seed": EVAL_SEED,
-           "fingerprint": sc.fingerprint(), "trials_run": todo if ctrl is not None else [],
+           "fingerprint": sc.fingerprint(), "trials_run": ran,
+           "zero_check": args.zero_check,
            "table5": str(args.table5)}
     if ctrl is not None:
         cfg["controller"] = {"name": ctrl.name, "params": ctrl.get_params(),
                              "build": getattr(ctrl, "build_info", None)}
     runs.append(cfg)
     write_json(cfg_path, {"runs": runs})
-    print(_summary_md(s, command, args.trials))
+    print(text)
     return 0
 
 

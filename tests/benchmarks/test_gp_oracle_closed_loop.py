@@ -117,3 +117,25 @@ def test_summary_pairs_by_index():
 def test_cli_refuses_bad_trials(capsys):
     assert study.main(["--trials", "0"]) == 2
     assert "--trials" in capsys.readouterr().err
+
+
+def test_summary_only_pairs_records_and_writes_the_table(tmp_path):
+    sc = scenarios.make(study.SCENARIO)
+    t5 = tmp_path / "t5.jsonl"
+    lines = []
+    for c, vals in (("nmpc", (1.0, 1.0)), ("gpmpc", (0.9, 0.95)), ("nmpc-rti", (0.1, 0.1))):
+        for i, v in enumerate(vals):
+            lines.append({"controller": c, "scenario": study.SCENARIO, "seed": 0, "index": i,
+                          "fingerprint": sc.fingerprint(), "status": "ok",
+                          "metrics": {"e_rms": v}})
+    t5.write_text("".join(json.dumps(r) + "\n" for r in lines))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "trials.jsonl").write_text(
+        "".join(json.dumps(_rec(i, v)) + "\n" for i, v in ((0, 0.8), (1, 0.9), (5, 0.1))))
+    assert study.main(["--trials", "2", "--summary-only", "--out", str(out),
+                       "--table5", str(t5)]) == 0
+    text = (out / "summary.md").read_text()
+    assert "| 0.8500 | -15.00 (2/2 trials better)" in text and "| 1.0000 |" in text
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["runs"][-1]["trials_run"] == [] and cfg["runs"][-1]["seed"] == 0
