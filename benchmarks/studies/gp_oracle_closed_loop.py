@@ -48,7 +48,8 @@ SCENARIO = "sports-boundary-v1"
 TABLE5 = Path("results/table5/trials.jsonl")
 ROWS = ("nmpc", "gpmpc")
 
-__all__ = ["OracleResidual", "ZeroResidual", "oracle_controller", "run_trial", "summarize", "main",
+__all__ = ["OracleResidual", "ZeroResidual", "oracle_controller", "run_trial", "summarize",
+           "time_ratios", "main",
            "build_parser"]
 
 
@@ -193,8 +194,10 @@ def summarize(oracle: dict[int, dict], table5: dict[str, dict[int, dict]],
     Returns
     -------
     dict
-        ``n``, ``mean`` {row: value}, ``pairs`` {"a - b": {"diff", "pct", "p"}} (mean paired
-        difference, it in % of b's mean, two-sided Wilcoxon signed-rank p), and ``captured``:
+        ``n``, ``mean`` {row: value}, ``pairs`` {"a - b": {"diff", "pct", "better", "p",
+        "median_pct", "largest"}} (mean paired difference, it in % of b's mean, trials where a
+        is lower, two-sided Wilcoxon signed-rank p, median per-trial difference in % of b, the
+        trial with the largest |difference|), and ``captured``:
         (nmpc - gpmpc) / (nmpc - oracle), the share of the oracle's gain GP-MPC reaches.
     """
     from scipy import stats
@@ -214,10 +217,45 @@ def summarize(oracle: dict[int, dict], table5: dict[str, dict[int, dict]],
         out["pairs"][f"{a} - {b}"] = {
             "diff": float(d.mean()) if len(d) else math.nan,
             "pct": float(100 * d.mean() / vals[b].mean()) if len(d) else math.nan,
-            "better": int(np.sum(d < 0)), "p": p}
+            "better": int(np.sum(d < 0)), "p": p,
+            "median_pct": float(np.median(100 * d / vals[b])) if len(d) else math.nan,
+            "largest": {"index": int(idx[int(np.argmax(np.abs(d)))]),
+                        "diff": float(d[int(np.argmax(np.abs(d)))])} if len(d) else None}
     gain = out["mean"]["nmpc"] - out["mean"]["oracle"]
     out["captured"] = float((out["mean"]["nmpc"] - out["mean"]["gpmpc"]) / gain) if gain else math.nan
     return out
+
+
+def time_ratios(table5: dict[str, dict[int, dict]]) -> dict:
+    """GP-MPC's time per controller call against NMPC's, from the Table 5 records (one run,
+    the same trials): per metric (``compute_ms_mean``, ``compute_ms_p95``) the mean and the
+    median over trials of each row and their ratio. The records keep each trial's mean, p95
+    and max per call, not its median: the mean per call stands in for it."""
+    idx = sorted(set(table5["nmpc"]) & set(table5["gpmpc"]))
+    out = {"n": len(idx)}
+    for key in ("compute_ms_mean", "compute_ms_p95"):
+        g = np.array([table5["gpmpc"][i]["metrics"][key] for i in idx])
+        n = np.array([table5["nmpc"][i]["metrics"][key] for i in idx])
+        out[key] = {"gpmpc_mean": float(g.mean()), "nmpc_mean": float(n.mean()),
+                    "ratio_mean": float(g.mean() / n.mean()),
+                    "gpmpc_median": float(np.median(g)), "nmpc_median": float(np.median(n)),
+                    "ratio_median": float(np.median(g) / np.median(n))}
+    return out
+
+
+def _time_md(t: dict) -> str:
+    lines = ["", f"Time per controller call of the two Table 5 rows (their records, {t['n']} "
+             "paired trials of one compiled run; the oracle's own time is not compared: it "
+             "adds the exact residual's linearisation per step):", "",
+             "| per trial | GP-MPC mean / median over trials [ms] | NMPC [ms] "
+             "| ratio of means / of medians | issue 19's bound |", "|---|---:|---:|---:|---:|"]
+    for key, label, bound in (("compute_ms_mean", "mean per call", "1.5x (median)"),
+                              ("compute_ms_p95", "p95 per call", "2x")):
+        q = t[key]
+        lines.append(f"| {label} | {q['gpmpc_mean']:.2f} / {q['gpmpc_median']:.2f} "
+                     f"| {q['nmpc_mean']:.2f} / {q['nmpc_median']:.2f} "
+                     f"| {q['ratio_mean']:.2f} / {q['ratio_median']:.2f} | {bound} |")
+    return "\n".join(lines) + "\n"
 
 
 def _summary_md(s: dict, command: str, total: int) -> str:
@@ -226,18 +264,21 @@ def _summary_md(s: dict, command: str, total: int) -> str:
              f"across calls; provenance of every call in `config.json`); {s['n']} of {total} "
              f"EVAL_SEED trials of `{SCENARIO}` paired by trial index with the committed "
              f"Table 5 records (`{TABLE5}`).", "",
-             "| row | mean e_RMS [m] | paired diff vs NMPC % | Wilcoxon p vs NMPC |",
-             "|---|---:|---:|---:|",
-             f"| NMPC (`nmpc`, Table 5) | {m['nmpc']:.4f} | | |"]
+             "| row | mean e_RMS [m] | paired diff vs NMPC % | median per-trial diff % "
+             "| Wilcoxon p vs NMPC |",
+             "|---|---:|---:|---:|---:|",
+             f"| NMPC (`nmpc`, Table 5) | {m['nmpc']:.4f} | | | |"]
     for row, label in (("gpmpc", "GP-MPC (`gpmpc`, online, Table 5)"),
                        ("oracle", "oracle-residual NMPC (this study)")):
         q = P[f"{row} - nmpc"]
         lines.append(f"| {label} | {m[row]:.4f} | {q['pct']:+.2f} ({q['better']}/{s['n']} "
-                     f"trials better) | {q['p']:.2g} |")
+                     f"trials better) | {q['median_pct']:+.2f} | {q['p']:.2g} |")
     q = P["gpmpc - oracle"]
     lines += ["", f"GP-MPC vs the oracle: {q['pct']:+.2f} % ({q['better']}/{s['n']} trials "
-              f"better), Wilcoxon p = {q['p']:.2g}. Share of the oracle's gain over NMPC that "
-              f"GP-MPC reaches: {100 * s['captured']:.0f} %."]
+              f"better, median per trial {q['median_pct']:+.2f} %), Wilcoxon p = {q['p']:.2g}; "
+              f"largest single-trial difference {q['largest']['diff']:+.3f} m "
+              f"(trial {q['largest']['index']}). Share of the oracle's mean gain over NMPC "
+              f"that GP-MPC reaches: {100 * s['captured']:.0f} %."]
     return "\n".join(lines) + "\n"
 
 
@@ -287,7 +328,8 @@ def main(argv: list[str] | None = None) -> int:
     table5 = _table5_rows(args.table5, sc.fingerprint())
     s = summarize(oracle, table5)
     command = command_line(MODULE, argv)
-    text = _summary_md(s, command, args.trials)
+    s["time"] = time_ratios(table5)
+    text = _summary_md(s, command, args.trials) + _time_md(s["time"])
     if args.zero_check:
         ctrl = ctrl or oracle_controller(VesselModel(), sc.dt)
         checks = []

@@ -111,6 +111,8 @@ def test_summary_pairs_by_index():
     assert s["pairs"]["oracle - nmpc"]["pct"] == pytest.approx(-15.0)
     assert s["pairs"]["gpmpc - nmpc"]["better"] == 2
     assert s["captured"] == pytest.approx(0.075 / 0.15)
+    assert s["pairs"]["gpmpc - oracle"]["largest"] == {"index": 0, "diff": pytest.approx(0.1)}
+    assert s["pairs"]["oracle - nmpc"]["median_pct"] == pytest.approx(-15.0)
     json.dumps(s)
 
 
@@ -127,7 +129,8 @@ def test_summary_only_pairs_records_and_writes_the_table(tmp_path):
         for i, v in enumerate(vals):
             lines.append({"controller": c, "scenario": study.SCENARIO, "seed": 0, "index": i,
                           "fingerprint": sc.fingerprint(), "status": "ok",
-                          "metrics": {"e_rms": v}})
+                          "metrics": {"e_rms": v, "compute_ms_mean": 2.0 * v,
+                                      "compute_ms_p95": 3.0 * v}})
     t5.write_text("".join(json.dumps(r) + "\n" for r in lines))
     out = tmp_path / "out"
     out.mkdir()
@@ -136,6 +139,9 @@ def test_summary_only_pairs_records_and_writes_the_table(tmp_path):
     assert study.main(["--trials", "2", "--summary-only", "--out", str(out),
                        "--table5", str(t5)]) == 0
     text = (out / "summary.md").read_text()
-    assert "| 0.8500 | -15.00 (2/2 trials better)" in text and "| 1.0000 |" in text
+    assert "| 0.8500 | -15.00 (2/2 trials better) | -15.00 |" in text and "| 1.0000 |" in text
+    t = json.loads((out / "summary.json").read_text())["time"]
+    assert t["compute_ms_p95"]["ratio_mean"] == pytest.approx(0.925)
+    assert "| p95 per call | 2.77 / 2.77 | 3.00 / 3.00 | 0.92 / 0.92 | 2x |" in text
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["runs"][-1]["trials_run"] == [] and cfg["runs"][-1]["seed"] == 0
