@@ -21,52 +21,21 @@ layer with its passing-side option (``apf_defaults = {"passing": "colreg"}``,
 from __future__ import annotations
 
 import dataclasses
-import os
-import shutil
-import subprocess
 from typing import Any, ClassVar
 
 import casadi as ca
+import numpy as np
 
 from usvopt.apf import APFLayer, APFParams
-from usvopt.interface import Command, Observation, as_command
+from usvopt.interface import Command, Observation, SymbolicStep, as_command
 from usvopt.model import VesselModel
 
-from .base import build_params, build_wrapped_tracker
+from .base import build_params, build_wrapped_tracker, compiled
 
 __all__ = [
     "APFWrapper", "CTPDAPF", "APTSMCAPF", "ASMCAPF", "NFTSMCAPF", "FSMCAPF", "RLAPF", "compiled",
     "APTSMCAPFSide", "ASMCAPFSide", "NFTSMCAPFSide", "FSMCAPFSide", "RLAPFSide",
 ]
-
-
-def compiled(fun: ca.Function) -> tuple[ca.Function, bool]:
-    """``fun`` as C compiled once per machine and code hash, or ``fun`` itself (CasADi's VM).
-
-    The library comes from :func:`controllers.ocp.compile_cached` (``$USVOPT_CACHE``; built by
-    the first process that needs it, loaded by the others). The VM is kept where no C compiler
-    is found, where compiling fails, or when the environment sets ``USVOPT_COMPILE=0``. The
-    generated code performs the VM's operations in the VM's order with the same libm calls, so
-    the outputs are the same bit for bit on x86-64 (whose baseline has no fused multiply-add to
-    contract into; tests/controllers/test_compiled_apf.py checks it). Worth it where a Function
-    is costly and built from few distinct parameter sets (the APF layer's step); a small law
-    rebuilt for every tuning candidate would spend more compiling than it saves.
-
-    Returns
-    -------
-    (casadi.Function, bool)
-        The Function to evaluate and whether it is the compiled one.
-    """
-    if os.environ.get("USVOPT_COMPILE", "1") == "0" or shutil.which("gcc") is None:
-        return fun, False
-    from .ocp import compile_cached
-
-    try:
-        so = compile_cached(lambda path: fun.generate(path, {"with_header": False}),
-                            f"usvopt_{fun.name()}")
-        return ca.external(fun.name(), str(so)), True
-    except (OSError, RuntimeError, subprocess.SubprocessError):
-        return fun, False
 
 
 class APFWrapper:
@@ -112,6 +81,7 @@ class APFWrapper:
 
         self.layer = APFLayer(self.apf_params, dt * self.period_steps, compiler=compiler)
         self.dt = dt
+        self._symbolic = None
 
     @property
     def name(self) -> str:
@@ -138,6 +108,52 @@ class APFWrapper:
         out_inner = self.inner.step(corrected)
         cmd = out_inner if type(out_inner) is Command else as_command(out_inner)
         return Command(cmd.tau, {**cmd.info, **out.info})
+
+    def symbolic_step(self) -> SymbolicStep | None:
+        """:meth:`step` as one CasADi Function (usvopt/README.md §3, "The symbolic step").
+
+        The layer's :meth:`~usvopt.apf.APFLayer.symbolic_step` feeding the tracker's
+        ``symbolic_step`` the corrected reference, state z = [layer state, tracker state],
+        info = [tracker info, layer info] (telemetry in :meth:`step`'s key order). None with
+        the passing-side option (its side decisions are Python) or a tracker without a
+        symbolic step, or one that reads the obstacles itself.
+        """
+        if self._symbolic is not None:
+            return self._symbolic
+        layer = self.layer.symbolic_step()
+        offer = getattr(self.inner, "symbolic_step", None)
+        inner = offer() if layer is not None and callable(offer) else None
+        if inner is None or inner.function.numel_in(5) != 0:
+            return None
+        fi = inner.function
+        nz_a, nz_t = layer.numel_in(0), fi.numel_in(0)
+        n_info_t = fi.numel_out(2)
+        z = ca.SX.sym("z", nz_a + nz_t)
+        x = ca.SX.sym("x", 6)
+        eta_d, eta_d_dot, eta_d_ddot = (ca.SX.sym(n, 3) for n in ("eta_d", "eta_d_dot",
+                                                                  "eta_d_ddot"))
+        obstacles = ca.SX.sym("obstacles", layer.numel_in(5))
+        tau_applied, tau_max = ca.SX.sym("tau_applied", 3), ca.SX.sym("tau_max", 3)
+        za_next, eta, eta_dot, eta_ddot, info_a = layer(z[:nz_a], x, eta_d, eta_d_dot,
+                                                        eta_d_ddot, obstacles)
+        zt_next, tau, info_t = fi(z[nz_a:], x, eta, eta_dot, eta_ddot, ca.SX(0, 1), tau_applied,
+                                  tau_max)
+        fun = ca.Function(f"{self.tracker_name}_apf_symbolic_step",
+                          [z, x, eta_d, eta_d_dot, eta_d_ddot, obstacles, tau_applied, tau_max],
+                          [ca.vertcat(za_next, zt_next), tau, ca.vertcat(info_t, info_a)],
+                          fi.name_in(), ["z_next", "tau", "info"])
+        layer_obj = self.layer
+
+        def telemetry(info, obstacles):
+            out = inner.telemetry(info[:, :n_info_t], obstacles)
+            out.update(layer_obj.telemetry(info[:, n_info_t:], len(obstacles)))
+            return out
+
+        self._symbolic = SymbolicStep(
+            function=fun, z0=np.concatenate([np.zeros(nz_a), inner.z0]),
+            obstacle_inputs=layer_obj.obstacle_inputs, telemetry=telemetry,
+            compiler=lambda f: compiled(f)[0])
+        return self._symbolic
 
     def get_params(self) -> dict[str, Any]:
         """``{"tracker": <the tracker's get_params()>, "apf": <APFParams.as_dict()>}``."""

@@ -72,9 +72,9 @@ import numpy as np
 from usvopt.validation import check_choice, check_int, check_range, check_vector
 from usvopt.errordyn import ErrorDynamics
 from usvopt.fastcall import FastFunction
-from usvopt.interface import Command, Observation
+from usvopt.interface import Command, Observation, SymbolicStep
 
-from .base import BaseController
+from .base import BaseController, compiled
 
 __all__ = [
     "BOUNDARIES", "BARE", "SMCOptions", "SMCController", "sig", "sig_c1", "switch", "adapt_update",
@@ -332,6 +332,7 @@ class SMCController(BaseController):
         self.K_hat = self._K0.copy()
         self._keys = ([f"s_{c}" for c in CHANNELS] + [f"K_{c}" for c in CHANNELS]
                       + ["saturated"])
+        self._symbolic = None
 
     # ------------------------------------------------------------------ subclass hooks
     def _terms(self, x1, x2, K, *extra):  # pragma: no cover - abstract
@@ -367,6 +368,39 @@ class SMCController(BaseController):
         """Restore K_hat to its initial value and clear memories (the laws are deterministic)."""
         self.K_hat = self._K0.copy()
         self._reset_memory()
+
+    def symbolic_step(self) -> SymbolicStep | None:
+        """:meth:`step` as one CasADi Function (usvopt/README.md §3, "The symbolic step").
+
+        State z = K_hat; info = [s (3), K_hat before the update (3), saturated]: the law
+        :attr:`law` itself, so its tau and K_next are :meth:`step`'s. None for a law with
+        memories (FSMC: its Grunwald-Letnikov sums are BLAS products in Python, whose
+        rounding an SX graph does not repeat).
+        """
+        if self._extra_inputs():
+            return None
+        if self._symbolic is None:
+            K = ca.SX.sym("z", 3)
+            x, eta_d, eta_d_dot, eta_d_ddot = (ca.SX.sym(n, 3 if n != "x" else 6)
+                                               for n in ("x", "eta_d", "eta_d_dot", "eta_d_ddot"))
+            obstacles = ca.SX.sym("obstacles", 0)
+            tau_applied, tau_max = ca.SX.sym("tau_applied", 3), ca.SX.sym("tau_max", 3)
+            tau, K_next, s, _, sat = self.law(x, eta_d, eta_d_dot, eta_d_ddot, tau_max, K)
+            fun = ca.Function(f"{self.name}_symbolic_step",
+                              [K, x, eta_d, eta_d_dot, eta_d_ddot, obstacles, tau_applied, tau_max],
+                              [K_next, tau, ca.vertcat(s, K, sat)],
+                              ["z", "x", "eta_d", "eta_d_dot", "eta_d_ddot", "obstacles",
+                               "tau_applied", "tau_max"], ["z_next", "tau", "info"])
+            keys = tuple(self._keys)
+
+            def telemetry(info, obstacles=None):
+                return {key: info[:, c].copy() for c, key in enumerate(keys)}
+
+            self._symbolic = SymbolicStep(
+                function=fun, z0=self._K0.copy(),
+                obstacle_inputs=lambda trajectories: np.zeros((trajectories.p.shape[1], 0)),
+                telemetry=telemetry, compiler=lambda f: compiled(f)[0])
+        return self._symbolic
 
     def step(self, obs: Observation) -> Command:
         tau, K_next, s, x1, sat = self._fast(

@@ -118,10 +118,10 @@ import numpy as np
 from scipy.linalg import expm
 
 from .validation import check_choice, check_int, check_range
-from .angles import wrap
+from .angles import wrap, wrap_expr_exact
 from .fastcall import FastFunction
 from .encounters import ENCOUNTER_NAMES, STAND_ON, extension, passing_side
-from .obstacles import ObstacleSnapshot
+from .obstacles import ObstacleSnapshot, ObstacleTrajectories
 from .scenarios import USV_RADIUS
 
 __all__ = [
@@ -520,6 +520,7 @@ class APFLayer:
         self._colreg = prm.passing == "colreg"
         self._u = np.zeros(17 + 7 * N + (3 * N + 1 if self._colreg else 0))
         self._n_last = -1
+        self._symbolic = None
         self.reset()
 
     # ------------------------------------------------------------------ the compiled step
@@ -600,6 +601,112 @@ class APFLayer:
         z_next = ca.mtimes(ca.DM(Ad), z) + ca.mtimes(ca.DM(Bd), ca.vertcat(w, th_h))
         y = ca.vertcat(z_next, mode.T, w, F, theta.T, rho.T, tcpa.T, dcpa.T, psi.T, active)
         return ca.Function("apf_step", [u], [ca.cse(y)], ["u"], ["y"])
+
+    # ------------------------------------------------------------------ symbolic step
+    def symbolic_step(self) -> ca.Function | None:
+        """:meth:`step` as a pure Function of an explicit state (the plain layer only).
+
+        ``(z, x, eta_d, eta_d_dot, eta_d_ddot, obstacles) -> (z_next, eta_c, eta_c_dot,
+        eta_c_ddot, info)`` with z = [filter state (9), modes (N)] (zero after :meth:`reset`),
+        ``obstacles`` a row of :meth:`obstacle_inputs`, eta_c... the corrected reference and
+        info = [filter state before the update (9), modes (N), w (2), theta (N), rho (N),
+        psi (N), active], from which :meth:`telemetry` rebuilds :meth:`step`'s info. It calls
+        :attr:`step_function` on the input :meth:`step` packs, computed by the same
+        operations (the heading by :func:`usvopt.angles.wrap_expr_exact`), so its outputs are
+        :meth:`step`'s bit for bit. None with ``passing = "colreg"``, whose side decisions
+        are Python.
+        """
+        if self._colreg:
+            return None
+        if self._symbolic is None:
+            N = self.params.max_obstacles
+            z = ca.SX.sym("z", 9 + N)
+            x = ca.SX.sym("x", 6)
+            eta_d, eta_d_dot, eta_d_ddot = (ca.SX.sym(n, 3) for n in ("eta_d", "eta_d_dot",
+                                                                      "eta_d_ddot"))
+            obstacles = ca.SX.sym("obstacles", 6 * N)
+            c, s = ca.cos(x[2]), ca.sin(x[2])
+            u = ca.vertcat(x[0], x[1], c * x[3] - s * x[4], s * x[3] + c * x[4], eta_d[0],
+                           eta_d[1], eta_d_dot[0], eta_d_dot[1], z, obstacles)
+            y = self.step_function(u)
+            f = z[0:9]
+            eta = ca.vertcat(eta_d[0] + f[0], eta_d[1] + f[1], wrap_expr_exact(eta_d[2] + f[6]))
+            eta_dot = eta_d_dot + ca.vertcat(f[2], f[3], f[7])
+            eta_ddot = eta_d_ddot + ca.vertcat(f[4], f[5], f[8])
+            o, o2 = 9, 13 + N
+            info = ca.vertcat(f, y[o:o + N], y[o + N:o + N + 2], y[o2:o2 + N],
+                              y[o2 + N:o2 + 2 * N], y[o2 + 4 * N:o2 + 5 * N], y[-1])
+            self._symbolic = ca.Function(
+                "apf_symbolic_step", [z, x, eta_d, eta_d_dot, eta_d_ddot, obstacles],
+                [y[0:9 + N], eta, eta_dot, eta_ddot, info],
+                ["z", "x", "eta_d", "eta_d_dot", "eta_d_ddot", "obstacles"],
+                ["z_next", "eta_c", "eta_c_dot", "eta_c_ddot", "info"])
+        return self._symbolic
+
+    def obstacle_inputs(self, trajectories: ObstacleTrajectories) -> np.ndarray | None:
+        """The packed obstacles of :meth:`symbolic_step` per grid point (n_t, 6 N), as
+        :meth:`step` packs a snapshot: [P (2 N), V (2 N), r (N), mask (N)], padded slots far
+        away and masked; None for more obstacles than ``max_obstacles``."""
+        N = self.params.max_obstacles
+        n, n_t = trajectories.p.shape[0], trajectories.p.shape[1]
+        if n > N:
+            return None
+        out = np.zeros((n_t, 6 * N))
+        out[:, 0:2 * N] = _FAR
+        out[:, 0:2 * n] = trajectories.p.transpose(1, 0, 2).reshape(n_t, 2 * n)
+        out[:, 2 * N:2 * N + 2 * n] = trajectories.v.transpose(1, 0, 2).reshape(n_t, 2 * n)
+        out[:, 4 * N:4 * N + n] = trajectories.radius
+        out[:, 5 * N:5 * N + n] = 1.0
+        return out
+
+    def telemetry(self, info: np.ndarray, n: int) -> dict[str, np.ndarray]:
+        """:meth:`step`'s info over consecutive calls from the info rows of
+        :meth:`symbolic_step` (m, 12 + 4 N), with ``n`` obstacles present: the same float
+        arithmetic (math.hypot, the engagement hysteresis), one array per key."""
+        prm = self.params
+        N = prm.max_obstacles
+        m = info.shape[0]
+        f = info[:, 0:9]
+        mode, w = info[:, 9:9 + N], info[:, 9 + N:11 + N]
+        theta, rho, psi = (info[:, 11 + k * N:11 + (k + 1) * N] for k in range(1, 4))
+        active = (info[:, -1] > 0.5).tolist()
+        hypot = math.hypot
+        corr_norm = [hypot(a, b) for a, b in zip(f[:, 0].tolist(), f[:, 1].tolist())]
+        corr_speed = [hypot(a, b) for a, b in zip(f[:, 2].tolist(), f[:, 3].tolist())]
+        engaged, flag, level = False, [], []
+        tol, rt = prm.recover_tol, prm.recovery_time
+        for is_active, cn, cs in zip(active, corr_norm, corr_speed):
+            if is_active:
+                engaged = True
+            elif engaged and cn < tol and cs * rt < tol:
+                engaged = False
+            flag.append(1.0 if (is_active or engaged) else 0.0)
+            level.append(2.0 if is_active else (1.0 if engaged else 0.0))
+
+        def per_row(a, empty):
+            # ndarray.max / .min propagate NaN as _max / _min do; equal otherwise.
+            return a.max(axis=1) if n else np.full(m, empty)
+
+        out = {
+            "apf_active": np.array(flag),
+            "apf_mode": np.array(level),
+            "apf_n_active": np.count_nonzero(mode[:, :n] > 0.5, axis=1).astype(float),
+            "apf_n_detected": np.count_nonzero(rho[:, :n] <= prm.rho_detect, axis=1).astype(float),
+            "apf_threat_max": per_row(theta[:, :n], 0.0),
+            "apf_corr_norm": np.array(corr_norm),
+            "apf_corr_speed": np.array(corr_speed),
+            "apf_cmd_norm": np.array([hypot(a, b) for a, b in zip(w[:, 0].tolist(),
+                                                                  w[:, 1].tolist())]),
+            "apf_psi_max": per_row(psi[:, :n], 1.0),
+            "apf_rho_min": rho[:, :n].min(axis=1) if n else np.full(m, math.inf),
+            "apf_delta_x": f[:, 0].copy(),
+            "apf_delta_y": f[:, 1].copy(),
+            "apf_delta_psi": f[:, 6].copy(),
+        }
+        for i in range(n):
+            out[f"apf_threat_{i}"] = theta[:, i].copy()
+            out[f"apf_mode_{i}"] = mode[:, i].copy()
+        return out
 
     # ------------------------------------------------------------------ runtime
     def reset(self) -> None:

@@ -38,9 +38,10 @@ import casadi as ca
 import numpy as np
 
 from .validation import check_int, check_range
-from .params import PARAM_NAMES, VesselParams, mass_matrix_entries
+from .params import DAMPING_FIELDS, PARAM_NAMES, VesselParams, mass_matrix_entries
 
-__all__ = ["VesselModel", "W_SIZE", "plant_step_function", "parameter_symbols", "SYMBOLIC_KINDS"]
+__all__ = ["VesselModel", "W_SIZE", "plant_step_function", "parameter_symbols", "SYMBOLIC_KINDS",
+           "parametric_plant_step", "plant_coefficients", "N_PLANT_COEFFICIENTS"]
 
 #: Layout of the plant's exogenous input w per base step:
 #: ``[f_body (3) [N, N, N m], f_ned (3) [N, N, N m], v_c (2) NED current [m/s]]``.
@@ -278,6 +279,15 @@ def _rk4(model: VesselModel, dt: float, n_sub: int) -> ca.Function:
     )
 
 
+def _plant_step_expr(model: VesselModel, x, tau, w, dt: float, n_sub: int):
+    """One base period of the plant (RK4, ``n_sub`` sub-steps) under the exogenous input w."""
+    c, s = ca.cos(x[2]), ca.sin(x[2])
+    delta = w[0:3] + ca.vertcat(c * w[3] + s * w[4], -s * w[3] + c * w[4], w[5])
+    # The NED force is rotated at the start of the period: its heading changes by < 1e-2 rad
+    # within a base period, well below the disturbance model's own accuracy.
+    return model.rk4_expr(x, tau, dt, n_sub=n_sub, delta=delta, v_c=w[6:8])
+
+
 @lru_cache(maxsize=64)
 def plant_step_function(params: VesselParams, dt: float, n_sub: int, n_hold: int) -> ca.Function:
     """The simulator's plant: ``n_hold`` base periods of RK4 with tau held (zero-order hold).
@@ -291,11 +301,7 @@ def plant_step_function(params: VesselParams, dt: float, n_sub: int, n_hold: int
     x = ca.SX.sym("x", 6)
     tau = ca.SX.sym("tau", 3)
     w = ca.SX.sym("w", W_SIZE)
-    c, s = ca.cos(x[2]), ca.sin(x[2])
-    delta = w[0:3] + ca.vertcat(c * w[3] + s * w[4], -s * w[3] + c * w[4], w[5])
-    # The NED force is rotated at the start of the period: its heading changes by < 1e-2 rad
-    # within a base period, well below the disturbance model's own accuracy.
-    x_next = model.rk4_expr(x, tau, dt, n_sub=n_sub, delta=delta, v_c=w[6:8])
+    x_next = _plant_step_expr(model, x, tau, w, dt, n_sub)
     one = ca.Function("plant_step", [x, tau, w], [x_next], ["x", "tau", "w"], ["x_next"])
     acc = one.mapaccum("plant_hold", n_hold, [0], [0])
     X0 = ca.SX.sym("x0", 6)
@@ -303,3 +309,64 @@ def plant_step_function(params: VesselParams, dt: float, n_sub: int, n_hold: int
     return ca.Function(
         "plant", [X0, tau, W], [acc(X0, ca.repmat(tau, 1, n_hold), W)], ["x0", "tau", "W"], ["X"]
     ).expand()
+
+
+#: Size of :func:`plant_coefficients`: the damping derivatives, M and M^-1 (row-major).
+N_PLANT_COEFFICIENTS = len(DAMPING_FIELDS) + 18
+
+
+def plant_coefficients(params: VesselParams) -> np.ndarray:
+    """The numbers the numeric plant of ``params`` folds into its graph, as one vector.
+
+    ``[DAMPING_FIELDS..., M (9, row-major), M^-1 (9, row-major)]``, M and M^-1 computed as
+    :class:`VesselModel` computes them (M^-1 by LAPACK), so that
+    :func:`parametric_plant_step` evaluated at them repeats :func:`plant_step_function`'s
+    operations on the same values.
+    """
+    M = params.mass_matrix()
+    return np.concatenate([[float(getattr(params, n)) for n in DAMPING_FIELDS], M.ravel(),
+                           np.linalg.inv(M).ravel()])
+
+
+class _CoefficientModel(VesselModel):
+    """VesselModel's expressions on coefficient symbols that stand for the numeric model's
+    folded numbers (no Functions built: the parametric plant uses the expressions only)."""
+
+    def __init__(self, damping: dict, M, Minv):  # noqa: D107 - private
+        self._c = _Coefficients(damping)
+        self._M = M
+        self.Minv_mat = Minv
+
+
+@lru_cache(maxsize=16)
+def parametric_plant_step(dt: float, n_sub: int, zeros: tuple[bool, ...]) -> ca.Function:
+    """One base period of the plant with its coefficients an input (the closed-loop rollout's).
+
+    Returns an SX Function ``(x[6], tau[3], w[8], c[N_PLANT_COEFFICIENTS]) -> x_next`` that,
+    evaluated at ``c = plant_coefficients(params)``, gives ``plant_step_function(params, dt,
+    n_sub, 1)``'s state bit for bit: the same expressions, with the coefficients read from c
+    instead of folded in, and the zeros of c (``zeros``, e.g. M's structural zeros) kept as
+    constants, so that the graph drops the same terms as the numeric model's.
+    """
+    if len(zeros) != N_PLANT_COEFFICIENTS:
+        raise ValueError(f"parametric_plant_step: zeros must have {N_PLANT_COEFFICIENTS} "
+                         f"entries; got {len(zeros)}")
+    c = ca.SX.sym("c", N_PLANT_COEFFICIENTS)
+    entry = [0.0 if z else c[i] for i, z in enumerate(zeros)]
+    nd = len(DAMPING_FIELDS)
+    damping = dict(zip(DAMPING_FIELDS, entry[:nd]))
+    mats = []
+    for k in (nd, nd + 9):
+        m = ca.SX.zeros(3, 3)  # dense, zeros as constants: as ca.DM of the numeric matrix
+        for i in range(3):
+            for j in range(3):
+                if not zeros[k + 3 * i + j]:
+                    m[i, j] = entry[k + 3 * i + j]
+        mats.append(m)
+    model = _CoefficientModel(damping, *mats)
+    x = ca.SX.sym("x", 6)
+    tau = ca.SX.sym("tau", 3)
+    w = ca.SX.sym("w", W_SIZE)
+    x_next = _plant_step_expr(model, x, tau, w, float(dt), int(n_sub))
+    return ca.Function("plant_step_c", [x, tau, w, c], [x_next], ["x", "tau", "w", "c"],
+                       ["x_next"])

@@ -13,15 +13,18 @@ from __future__ import annotations
 
 import math
 import time
+import weakref
 from dataclasses import dataclass, field
 
+import casadi as ca
 import numpy as np
 
 from .validation import check_int, is_real
-from .angles import wrap
+from .angles import wrap, wrap_expr_exact
 from .fastcall import FastFunction
-from .interface import Command, Observation, as_command
-from .model import plant_step_function
+from .interface import Command, Observation, SymbolicStep, as_command
+from .model import (N_PLANT_COEFFICIENTS, W_SIZE, parametric_plant_step, plant_coefficients,
+                    plant_step_function)
 from .obstacles import ObstacleTrajectories
 from .scenarios import Scenario, Trial
 
@@ -331,7 +334,7 @@ def check_built_for(scenario: Scenario, controller) -> None:
 
 
 def simulate(scenario: Scenario, controller, seed: int = 0, *, index: int = 0,
-             trial: Trial | None = None) -> SimResult:
+             trial: Trial | None = None, symbolic: bool = True) -> SimResult:
     """Run one closed-loop trial.
 
     Parameters
@@ -346,6 +349,12 @@ def simulate(scenario: Scenario, controller, seed: int = 0, *, index: int = 0,
         Trial ``index`` of the Monte Carlo run with root ``seed`` (ignored if ``trial`` given).
     trial : Trial, optional
         A pre-drawn trial (e.g. shared by several controllers).
+    symbolic : bool
+        Run a controller that offers a symbolic step
+        (:class:`~usvopt.interface.SymbolicStep`) as one closed-loop rollout
+        (:func:`_simulate_symbolic`, usvopt/README.md §3); False steps it in Python, call by
+        call. Both give the same arrays bit for bit; only ``compute_time`` differs in what it
+        times (see :func:`_simulate_symbolic`).
 
     Returns
     -------
@@ -366,6 +375,10 @@ def simulate(scenario: Scenario, controller, seed: int = 0, *, index: int = 0,
     check_built_for(scenario, controller)
     if trial is None:
         trial = scenario.draw(seed, index)
+    if symbolic:
+        result = _simulate_symbolic(scenario, controller, trial)
+        if result is not None:
+            return result
     loop = _Loop(scenario, controller, trial)
     n = scenario.n_steps
     # Read-only obstacles: their snapshots are cheap views no controller can modify.
@@ -376,3 +389,214 @@ def simulate(scenario: Scenario, controller, seed: int = 0, *, index: int = 0,
         if not loop.advance(min(loop.k, n - loop.i)):
             break
     return loop.result(trial.obstacles)
+
+
+# ---------------------------------------------------------------------- symbolic rollout
+#: Controller periods per rollout call: few enough Python calls per trial, small enough code.
+_CHUNK = 100
+
+#: The compiled rollouts of each controller instance, per scenario grid (freed with it).
+_ROLLOUTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+class _Rollout:
+    """The closed loop of a :class:`SymbolicStep` on one scenario grid, built once.
+
+    ``chunk`` runs ``C`` controller periods: per period the measurement (state + noise, heading
+    wrapped as :meth:`_Loop.measured` wraps it), the controller's step, the saturation
+    (:meth:`_Loop.control`'s min/max) and ``k`` plant steps of :func:`parametric_plant_step`
+    (the trial's plant as input). Inputs ``(x, z, tau_applied, U (n_u x C), c, tau_max)``, U's
+    column per period ``[noise (6), eta_d, eta_d_dot, eta_d_ddot (9), obstacles (n_o),
+    W (8 k)]``; outputs the state, controller state and applied force after each period
+    (accumulated) and ``Y (n_y x C)``, per period ``[x after each base step (6 k), tau (3),
+    measured x (6), info]``. ``replay`` is the controller's step alone with its inputs and
+    outputs flattened into one vector each, for the time column.
+    """
+
+    def __init__(self, step: SymbolicStep, scenario: Scenario, k: int, zeros: tuple, C: int):
+        f = step.function
+        self.step, self.k, self.C = step, k, C
+        self.nz, self.no, self.ni = f.numel_in(0), f.numel_in(5), f.numel_out(2)
+        self.nu = 15 + self.no + W_SIZE * k
+        plant = parametric_plant_step(scenario.dt, scenario.n_sub, zeros)
+        x, z, tau_prev = ca.SX.sym("x", 6), ca.SX.sym("z", self.nz), ca.SX.sym("tau_applied", 3)
+        u, c, tau_max = ca.SX.sym("u", self.nu), ca.SX.sym("c", N_PLANT_COEFFICIENTS), ca.SX.sym("tau_max", 3)
+        meas = x + u[0:6]
+        meas = ca.vertcat(meas[0:2], wrap_expr_exact(meas[2]), meas[3:6])
+        o = 15 + self.no
+        z_next, tau, info = f(z, meas, u[6:9], u[9:12], u[12:15], u[15:o], tau_prev, tau_max)
+        applied = ca.fmin(ca.fmax(tau, -tau_max), tau_max)
+        xs, xi = [], x
+        for i in range(k):
+            xi = plant(xi, applied, u[o + W_SIZE * i:o + W_SIZE * (i + 1)], c)
+            xs.append(xi)
+        period = ca.Function("closed_loop_period", [x, z, tau_prev, u, c, tau_max],
+                             [xi, z_next, applied, ca.vertcat(*xs, tau, meas, info)])
+        self.ny = period.numel_out(3)
+        acc = period.mapaccum("closed_loop_acc", C, [0, 1, 2], [0, 1, 2])
+        X0, Z0, T0 = ca.MX.sym("x", 6), ca.MX.sym("z", self.nz), ca.MX.sym("tau_applied", 3)
+        U, cc, tm = ca.MX.sym("U", self.nu, C), ca.MX.sym("c", N_PLANT_COEFFICIENTS), ca.MX.sym("tau_max", 3)
+        out = acc(X0, Z0, T0, U, ca.repmat(cc, 1, C), ca.repmat(tm, 1, C))
+        name = f"{f.name()}_rollout_{k}x{C}"
+        chunk = ca.Function(name, [X0, Z0, T0, U, cc, tm], out)
+        ins = [ca.SX.sym(f.name_in(i), f.numel_in(i)) for i in range(f.n_in())]
+        replay = ca.Function(f"{f.name()}_flat", [ca.vertcat(*ins)], [ca.vertcat(*f(*ins))])
+        compile_ = step.compiler or (lambda fun: fun)
+        self.chunk = FastFunction(compile_(chunk))
+        self.replay = compile_(replay)
+
+
+def _rollout(controller, step: SymbolicStep, scenario: Scenario, k: int, zeros: tuple,
+             C: int) -> _Rollout:
+    per = _ROLLOUTS.get(controller)
+    if per is None:
+        per = _ROLLOUTS[controller] = {}
+    key = (id(step), scenario.dt, scenario.n_sub, k, zeros, C)
+    ro = per.get(key)
+    if ro is None or ro.step is not step:
+        ro = per[key] = _Rollout(step, scenario, k, zeros, C)
+    return ro
+
+
+def _first_failure(scenario: Scenario, x_end: np.ndarray, tau: np.ndarray, j0: int, k: int):
+    """The first failing controller period in a block of them, as :class:`_Loop` detects it.
+
+    ``x_end`` (b, 6): the state after each period; ``tau`` (b, 3): each command; the block's
+    first period is j0. Returns (j, "tau" | "state", status) or None. The checks are
+    :meth:`_Loop.control`'s and :meth:`_Loop.advance`'s, in their order and arithmetic (a
+    vectorised pre-screen, then math.hypot on the candidates).
+    """
+    bad_tau = ~np.isfinite((tau[:, 0] + tau[:, 1]) + tau[:, 2])
+    e = x_end
+    bad_x = ~np.isfinite(((((e[:, 0] + e[:, 1]) + e[:, 2]) + e[:, 3]) + e[:, 4]) + e[:, 5])
+    i_end = (np.arange(j0, j0 + len(e)) + 1) * k
+    ref = scenario.ref.eta
+    limit = scenario.divergence_limit
+    with np.errstate(invalid="ignore"):
+        err = np.hypot(e[:, 0] - ref[i_end, 0], e[:, 1] - ref[i_end, 1])
+        near = err > limit * (1.0 - 1e-9)
+    for b in np.nonzero(bad_tau | bad_x | near)[0].tolist():
+        i = int(i_end[b])
+        if bad_tau[b]:
+            return (j0 + b, "tau", f"failed: controller returned tau "
+                    f"{np.array2string(tau[b].copy(), precision=3)} (need 3 finite values)")
+        t = scenario.t[i]
+        if bad_x[b]:
+            return j0 + b, "state", f"failed: state became non-finite at t = {t:.2f} s"
+        e0, e1 = e[b, 0].item(), e[b, 1].item()
+        d = math.hypot(e0 - ref[i, 0].item(), e1 - ref[i, 1].item())
+        if d > limit:
+            return (j0 + b, "state", f"failed: diverged (position error {d:.1f} m > {limit:g} m) "
+                    f"at t = {t:.2f} s")
+    return None
+
+
+def _simulate_symbolic(scenario: Scenario, controller, trial: Trial) -> SimResult | None:
+    """The trial as one rollout of the controller's :class:`SymbolicStep`, or None.
+
+    None (the caller steps the controller in Python) when the controller offers no symbolic
+    step, its period does not divide the run, or it cannot take the trial's obstacles. The
+    rollout runs in chunks of :data:`_CHUNK` periods, stops after the chunk in which the run
+    fails, and is truncated where :class:`_Loop` would have stopped, with its status.
+
+    ``compute_time`` is real: after the rollout, each controller call is replayed on the
+    inputs it had (its state, measurement, reference, obstacles, last applied force, limits)
+    through the controller's step Function alone, compiled as the rollout is, and
+    ``time.perf_counter`` brackets each evaluation (not the copy of its inputs).
+    """
+    offer = getattr(controller, "symbolic_step", None)
+    step = offer() if callable(offer) else None
+    if step is None:
+        return None
+    k = controller.period_steps
+    n = scenario.n_steps
+    if n % k:
+        return None
+    obs_in = step.obstacle_inputs(trial.obstacles)
+    if obs_in is None:
+        return None
+    controller.reset(seed=trial.controller_seed)
+    m = n // k
+    C = min(_CHUNK, m)
+    c = plant_coefficients(trial.plant_params)
+    ro = _rollout(controller, step, scenario, k, tuple(bool(v == 0.0) for v in c), C)
+    nz, no, ni, nu = ro.nz, ro.no, ro.ni, ro.nu
+    n_chunks = -(-m // C)
+    mp = n_chunks * C
+    ref = scenario.ref
+    idx = np.arange(m) * k
+    U = np.zeros((nu, mp), order="F")
+    U[0:6, :m] = trial.noise[idx].T
+    U[6:9, :m] = ref.eta[idx].T
+    U[9:12, :m] = ref.eta_dot[idx].T
+    U[12:15, :m] = ref.eta_ddot[idx].T
+    U[15:15 + no, :m] = obs_in[idx].T
+    U[15 + no:, :m] = trial.W.reshape(m, W_SIZE * k).T
+    tau_max = np.array(scenario.tau_max, dtype=float)
+    Y = np.empty((ro.ny, mp))
+    Z = np.empty((nz, mp))
+    A = np.empty((3, mp))
+    xs, zs, ts = np.array(trial.x0, dtype=float), np.array(step.z0, dtype=float), np.zeros(3)
+    fail = None
+    done = 0
+    o_tau = 6 * k
+    for b in range(n_chunks):
+        sl = slice(b * C, (b + 1) * C)
+        X_b, Z_b, A_b, Y_b = ro.chunk(xs, zs, ts, U[:, sl], c, tau_max)
+        Y[:, sl], Z[:, sl], A[:, sl] = Y_b, Z_b, A_b
+        xs, zs, ts = X_b[:, -1].copy(), Z_b[:, -1].copy(), A_b[:, -1].copy()
+        done = min((b + 1) * C, m)
+        j0 = b * C
+        fail = _first_failure(scenario, Y[6 * (k - 1):6 * k, j0:done].T,
+                              Y[o_tau:o_tau + 3, j0:done].T, j0, k)
+        if fail is not None:
+            break
+    if fail is None:
+        status, m_done, n_done = "ok", m, n
+    else:
+        j, kind, status = fail
+        m_done = j if kind == "tau" else j + 1
+        n_done = j * k if kind == "tau" else (j + 1) * k
+    x = np.empty((n_done + 1, 6))
+    x[0] = trial.x0
+    x[1:] = Y[0:6 * k, :done].T.reshape(done * k, 6)[:n_done]
+    tau_cmd = np.repeat(Y[o_tau:o_tau + 3, :m_done].T, k, axis=0)[:n_done]
+    tau_app = np.repeat(A[:, :m_done].T, k, axis=0)[:n_done]
+    o_info = o_tau + 9
+    info = np.ascontiguousarray(Y[o_info:o_info + ni, :m_done].T)
+    telemetry = step.telemetry(info, trial.obstacles) if m_done else {}
+    # The replay: each call's inputs as one row (z, x, eta_d, eta_d_dot, eta_d_ddot, obstacles,
+    # tau_applied, tau_max), the layout of ro.replay's input.
+    R = np.empty((m_done, nz + 21 + no))
+    R[:, 0:nz] = np.hstack([step.z0[:, None], Z[:, :m_done - 1]]).T if m_done else 0.0
+    R[:, nz:nz + 6] = Y[o_tau + 3:o_tau + 9, :m_done].T
+    R[:, nz + 6:nz + 15] = U[6:15, :m_done].T
+    R[:, nz + 15:nz + 15 + no] = U[15:15 + no, :m_done].T
+    R[:, nz + 15 + no:nz + 18 + no] = np.hstack([np.zeros((3, 1)), A[:, :m_done - 1]]).T if m_done else 0.0
+    R[:, nz + 18 + no:] = tau_max
+    compute = _replay_times(ro.replay, R)
+    return SimResult(
+        scenario_id=scenario.id, controller=_controller_name(controller), seed=trial.seed,
+        index=trial.index, dt=scenario.dt, period_steps=k,
+        t=scenario.t[:n_done + 1].copy(), x=x, eta_d=ref.eta[:n_done + 1].copy(),
+        eta_d_dot=ref.eta_dot[:n_done + 1].copy(), tau_cmd=tau_cmd, tau=tau_app,
+        obstacles=trial.obstacles.truncated(n_done + 1), t_ctrl=scenario.t[idx[:m_done]],
+        compute_time=compute, telemetry=telemetry, status=status,
+    )
+
+
+def _replay_times(fun: ca.Function, R: np.ndarray) -> np.ndarray:
+    """Wall time [s] of one evaluation of ``fun`` on each row of R (time.perf_counter)."""
+    out = np.zeros(fun.numel_out(0))
+    arg = np.zeros(R.shape[1])
+    buf, evaluate = fun.buffer()
+    buf.set_arg(0, memoryview(arg))
+    buf.set_res(0, memoryview(out))
+    times = np.empty(len(R))
+    pc = _perf_counter
+    for j, row in enumerate(R):
+        arg[:] = row
+        t0 = pc()
+        evaluate()
+        times[j] = pc() - t0
+    return times
