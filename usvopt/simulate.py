@@ -466,13 +466,13 @@ def _first_failure(scenario: Scenario, x_end: np.ndarray, tau: np.ndarray, j0: i
     :meth:`_Loop.control`'s and :meth:`_Loop.advance`'s, in their order and arithmetic (a
     vectorised pre-screen, then math.hypot on the candidates).
     """
-    bad_tau = ~np.isfinite((tau[:, 0] + tau[:, 1]) + tau[:, 2])
     e = x_end
-    bad_x = ~np.isfinite(((((e[:, 0] + e[:, 1]) + e[:, 2]) + e[:, 3]) + e[:, 4]) + e[:, 5])
     i_end = (np.arange(j0, j0 + len(e)) + 1) * k
     ref = scenario.ref.eta
     limit = scenario.divergence_limit
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):
+        bad_tau = ~np.isfinite((tau[:, 0] + tau[:, 1]) + tau[:, 2])
+        bad_x = ~np.isfinite(((((e[:, 0] + e[:, 1]) + e[:, 2]) + e[:, 3]) + e[:, 4]) + e[:, 5])
         err = np.hypot(e[:, 0] - ref[i_end, 0], e[:, 1] - ref[i_end, 1])
         near = err > limit * (1.0 - 1e-9)
     for b in np.nonzero(bad_tau | bad_x | near)[0].tolist():
@@ -540,15 +540,28 @@ def _simulate_symbolic(scenario: Scenario, controller, trial: Trial) -> SimResul
     fail = None
     done = 0
     o_tau = 6 * k
+    # Screen for failure per chunk: the positions' squared error against a limit a little
+    # below the divergence limit, and no huge or non-finite state or command; a chunk that
+    # fails the screen gets the exact checks (_first_failure).
+    ref_end = np.zeros((2, mp))
+    ref_end[:, :m] = ref.eta[(np.arange(m) + 1) * k, 0:2].T
+    lim2 = scenario.divergence_limit * scenario.divergence_limit * (1.0 - 1e-6)
     for b in range(n_chunks):
         sl = slice(b * C, (b + 1) * C)
         X_b, Z_b, A_b, Y_b = ro.chunk(xs, zs, ts, U[:, sl], c, tau_max)
-        Y[:, sl], Z[:, sl], A[:, sl] = Y_b, Z_b, A_b
-        xs, zs, ts = X_b[:, -1].copy(), Z_b[:, -1].copy(), A_b[:, -1].copy()
+        # (FastFunction hands back a one-row or one-column output flat.)
+        Y[:, sl], Z[:, sl], A[:, sl] = (a.reshape(r, C) for a, r in ((Y_b, ro.ny), (Z_b, nz),
+                                                                      (A_b, 3)))
+        xs, zs, ts = X_b.reshape(6, C)[:, -1].copy(), Z[:, (b + 1) * C - 1].copy(), A[:, (b + 1) * C - 1].copy()
         done = min((b + 1) * C, m)
         j0 = b * C
-        fail = _first_failure(scenario, Y[6 * (k - 1):6 * k, j0:done].T,
-                              Y[o_tau:o_tau + 3, j0:done].T, j0, k)
+        e = Y[6 * (k - 1):6 * k, j0:done]
+        with np.errstate(invalid="ignore", over="ignore"):
+            d = e[0:2] - ref_end[:, j0:done]
+            if (np.abs(e).max() < 1e300 and np.abs(Y[o_tau:o_tau + 3, j0:done]).max() < 1e300
+                    and (d * d).sum(axis=0).max() < lim2):
+                continue
+        fail = _first_failure(scenario, e.T, Y[o_tau:o_tau + 3, j0:done].T, j0, k)
         if fail is not None:
             break
     if fail is None:
