@@ -15,12 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
-import shutil
-import subprocess
 from typing import Any
-
-import casadi as ca
 
 from usvopt.validation import check_int, check_range
 from usvopt.interface import Command, Controller, Observation
@@ -30,7 +25,7 @@ from .checks import ConformanceError, check_controller
 
 __all__ = [
     "BaseController", "ConformanceError", "check_controller", "build_params", "Command",
-    "Observation", "Controller", "compiled",
+    "Observation", "Controller",
 ]
 
 
@@ -67,35 +62,6 @@ def build_wrapped_tracker(wrapper, model, dt: float, tracker: dict | None, **lay
         if val is not None and not isinstance(val, dict):
             raise ValueError(f"{owner}.{arg} must be a dict of parameters; got {val!r}")
     return resolve(wrapper.tracker_name)(model, dt, **(tracker or {}))
-
-
-def compiled(fun: ca.Function) -> tuple[ca.Function, bool]:
-    """``fun`` as C compiled once per machine and code hash, or ``fun`` itself (CasADi's VM).
-
-    The library comes from :func:`controllers.ocp.compile_cached` (``$USVOPT_CACHE``; built by
-    the first process that needs it, loaded by the others). The VM is kept where no C compiler
-    is found, where compiling fails, or when the environment sets ``USVOPT_COMPILE=0``. The
-    generated code performs the VM's operations in the VM's order with the same libm calls, so
-    the outputs are the same bit for bit on x86-64 (whose baseline has no fused multiply-add to
-    contract into; tests/controllers/test_compiled_apf.py checks it). Worth it where a Function
-    is costly and built from few distinct parameter sets (the APF layer's step); a small law
-    rebuilt for every tuning candidate would spend more compiling than it saves.
-
-    Returns
-    -------
-    (casadi.Function, bool)
-        The Function to evaluate and whether it is the compiled one.
-    """
-    if os.environ.get("USVOPT_COMPILE", "1") == "0" or shutil.which("gcc") is None:
-        return fun, False
-    from .ocp import compile_cached
-
-    try:
-        so = compile_cached(lambda path: fun.generate(path, {"with_header": False}),
-                            f"usvopt_{fun.name()}")
-        return ca.external(fun.name(), str(so)), True
-    except (OSError, RuntimeError, subprocess.SubprocessError):
-        return fun, False
 
 
 class BaseController:

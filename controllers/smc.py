@@ -74,7 +74,7 @@ from usvopt.errordyn import ErrorDynamics
 from usvopt.fastcall import FastFunction
 from usvopt.interface import Command, Observation, SymbolicStep
 
-from .base import BaseController, compiled
+from .base import BaseController
 
 __all__ = [
     "BOUNDARIES", "BARE", "SMCOptions", "SMCController", "sig", "sig_c1", "switch", "adapt_update",
@@ -380,6 +380,8 @@ class SMCController(BaseController):
         if self._extra_inputs():
             return None
         if self._symbolic is None:
+            from .apf_wrap import compiled  # the one compile-once helper of the package
+
             K = ca.SX.sym("z", 3)
             x, eta_d, eta_d_dot, eta_d_ddot = (ca.SX.sym(n, 3 if n != "x" else 6)
                                                for n in ("x", "eta_d", "eta_d_dot", "eta_d_ddot"))
