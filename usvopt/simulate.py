@@ -28,7 +28,7 @@ from .model import (N_PLANT_COEFFICIENTS, W_SIZE, parametric_plant_step, plant_c
 from .obstacles import ObstacleTrajectories
 from .scenarios import Scenario, Trial
 
-__all__ = ["SimResult", "simulate", "check_built_for"]
+__all__ = ["SimResult", "simulate", "check_built_for", "prepare"]
 
 
 @dataclass
@@ -441,21 +441,57 @@ class _Rollout:
         chunk = ca.Function(name, [X0, Z0, T0, U, cc, tm], out)
         ins = [ca.SX.sym(f.name_in(i), f.numel_in(i)) for i in range(f.n_in())]
         replay = ca.Function(f"{f.name()}_flat", [ca.vertcat(*ins)], [ca.vertcat(*f(*ins))])
-        compile_ = step.compiler or (lambda fun: fun)
-        self.chunk = FastFunction(compile_(chunk))
-        self.replay = compile_(replay)
+        self._functions = (chunk, replay)
+        self.chunk, self.replay = FastFunction(chunk), replay
+        self.compiled = step.compiler is None  # nothing to compile: the VM it is
+
+    def compile(self) -> None:
+        """Switch to the compiled Functions (the step's compiler; the same results bit for bit)."""
+        if not self.compiled:
+            chunk, replay = (self.step.compiler(f) for f in self._functions)
+            self.chunk, self.replay = FastFunction(chunk), replay
+            self.compiled = True
 
 
 def _rollout(controller, step: SymbolicStep, scenario: Scenario, k: int, zeros: tuple,
-             C: int) -> _Rollout:
+             C: int, *, compile: bool) -> _Rollout:
+    """The rollout of this controller instance on this grid: built in the VM on first use,
+    compiled on reuse (or at once with ``compile``), so that a throw-away instance (a tuning
+    candidate) never waits for a C compiler."""
     per = _ROLLOUTS.get(controller)
     if per is None:
         per = _ROLLOUTS[controller] = {}
-    key = (id(step), scenario.dt, scenario.n_sub, k, zeros, C)
+    key = (scenario.dt, scenario.n_sub, k, zeros, C)
     ro = per.get(key)
     if ro is None or ro.step is not step:
         ro = per[key] = _Rollout(step, scenario, k, zeros, C)
+    else:
+        compile = True
+    if compile:
+        ro.compile()
     return ro
+
+
+def prepare(scenario: Scenario, controller) -> bool:
+    """Build and compile the closed-loop rollout :func:`simulate` will use, ahead of time.
+
+    Without it, an instance's first trial runs the rollout in CasADi's VM (its time column
+    then times the VM) and its second compiles it; a harness that reuses one instance for
+    many trials calls this once, outside any trial's wall time, so every trial runs (and is
+    timed) compiled. The
+    rollout is built for the scenario's nominal plant's zero pattern (that of every trial of
+    a multiplicative perturbation). Returns whether the controller has one (False: it is
+    stepped in Python, nothing to build).
+    """
+    offer = getattr(controller, "symbolic_step", None)
+    step = offer() if callable(offer) else None
+    k = getattr(controller, "period_steps", 1)
+    if step is None or scenario.n_steps % k:
+        return False
+    c = plant_coefficients(scenario.plant)
+    _rollout(controller, step, scenario, k, tuple(bool(v == 0.0) for v in c),
+             min(_CHUNK, scenario.n_steps // k), compile=True)
+    return True
 
 
 def _first_failure(scenario: Scenario, x_end: np.ndarray, tau: np.ndarray, j0: int, k: int):
@@ -499,6 +535,10 @@ def _simulate_symbolic(scenario: Scenario, controller, trial: Trial) -> SimResul
     rollout runs in chunks of :data:`_CHUNK` periods, stops after the chunk in which the run
     fails, and is truncated where :class:`_Loop` would have stopped, with its status.
 
+    The controller's own Python state is left as :meth:`reset` left it (the rollout keeps
+    its state in arrays). The rollout of an instance runs in CasADi's VM on its first trial and
+    compiled (``step.compiler``) from its second, or from the first after :func:`prepare`.
+
     ``compute_time`` is real: after the rollout, each controller call is replayed on the
     inputs it had (its state, measurement, reference, obstacles, last applied force, limits)
     through the controller's step Function alone, compiled as the rollout is, and
@@ -519,7 +559,8 @@ def _simulate_symbolic(scenario: Scenario, controller, trial: Trial) -> SimResul
     m = n // k
     C = min(_CHUNK, m)
     c = plant_coefficients(trial.plant_params)
-    ro = _rollout(controller, step, scenario, k, tuple(bool(v == 0.0) for v in c), C)
+    ro = _rollout(controller, step, scenario, k, tuple(bool(v == 0.0) for v in c), C,
+                  compile=False)
     nz, no, ni, nu = ro.nz, ro.no, ro.ni, ro.nu
     n_chunks = -(-m // C)
     mp = n_chunks * C

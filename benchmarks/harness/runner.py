@@ -434,7 +434,7 @@ def run_trial(task: dict, on_start=None) -> dict:
         worker's first trial of it, a first build may compile for minutes), 0 on the others;
         ``wall_s`` excludes it.
     """
-    from usvopt.simulate import simulate
+    from usvopt.simulate import prepare, simulate
 
     t0 = time.perf_counter()
     rec = {
@@ -454,6 +454,9 @@ def run_trial(task: dict, on_start=None) -> dict:
             status = f"failed: construction raised {exc}"
         else:
             if fresh:
+                # The closed-loop rollout of a symbolic step, compiled now rather than inside
+                # a trial (usvopt/README.md §3, "The symbolic step").
+                prepare(sc, ctrl)
                 build_s = time.perf_counter() - tb
             extra["build_s"] = round(build_s, 4)
             info = _build_info(ctrl)

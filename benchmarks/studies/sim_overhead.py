@@ -16,7 +16,9 @@ parameters, built as the Table 5 harness builds them; simulator and controller t
 ...) after a warm-up, wall and CPU time (``time.process_time``) per trial. ``--baseline DIR``
 times the same rows with the code of another checkout (e.g. ``git archive <rev> | tar -x -C
 DIR``) in alternating subprocesses, ``--rounds`` times each, so that both see the same machine
-load; the CPU time is the fairer comparison on a loaded machine.
+load; the CPU time is the fairer comparison on a loaded machine. The rows table says which
+trials ran as the compiled symbolic rollout (usvopt/README.md §3) and which stepped the
+controller from Python.
 """
 
 from __future__ import annotations
@@ -79,8 +81,10 @@ for name in rows:
         wall.append(time.perf_counter() - t0)
         status.append(res.status)
     parts = [ctrl, ctrl.inner] if hasattr(ctrl, "inner") else [ctrl]
+    offer = getattr(ctrl, "symbolic_step", None)
     out[name] = {"wall_s": wall, "cpu_s": cpu, "status": status, "params_hash": spec.hash,
-                 "compiled": [getattr(c, "compiled", None) for c in parts]}
+                 "compiled": [getattr(c, "compiled", None) for c in parts],
+                 "rollout": bool(callable(offer) and offer() is not None)}
 print(json.dumps(out))
 """
 
@@ -170,6 +174,7 @@ def main(argv: list[str] | None = None) -> int:
                         for k in ("wall_s", "cpu_s", "status"):
                             acc[k] += rec[k]
                         acc["compiled"] = rec["compiled"]
+                        acc["rollout"] = rec.get("rollout", False)
                         acc["params_hash"] = rec["params_hash"]
         except RuntimeError as exc:
             parser.exit(2, f"sim_overhead: {exc}\n")
@@ -220,9 +225,16 @@ def main(argv: list[str] | None = None) -> int:
                      "as the baseline bit for bit (every metric except `compute_ms_*` and "
                      "`wall_s`, the histories of state and force, the telemetry); "
                      "tests/controllers/test_compiled_apf.py checks the compiled APF layer "
-                     "against CasADi's VM. Column `compiled (layer/law)`: whether the "
+                     "against CasADi's VM, tests/controllers/test_symbolic_step.py the "
+                     "rollout against the step-by-step loop. Column `closed loop`: `rollout` "
+                     "where the controller offers a symbolic step and the whole trial runs as "
+                     "a compiled closed-loop rollout (usvopt/README.md §3, \"The symbolic "
+                     "step\"; its time column is each call replayed through the compiled "
+                     "controller step), `step` where the simulator calls `controller.step` "
+                     "from Python. Column `compiled (layer/law)`: whether the "
                      "APF layer's step and the tracker's law run as compiled C (`n/a`: the "
-                     "code has no such switch)."]
+                     "code has no such switch; the rollout compiles the layer and the law "
+                     "together, whatever this column says)."]
         (out / "README.md").write_text("\n".join(text) + "\n")
     return 0
 
@@ -230,8 +242,9 @@ def main(argv: list[str] | None = None) -> int:
 def _rows_table(timed: dict, names: list[str]) -> list[str]:
     """Markdown table of the per-trial medians (and the ratios to the baseline, if timed)."""
     has_base = "baseline" in timed
-    head = "| controller | compiled (layer/law) | this: wall [s] | this: CPU [s] |"
-    sep = "|---|---|---|---|"
+    head = ("| controller | closed loop (this) | compiled (layer/law) | this: wall [s] | "
+            "this: CPU [s] |")
+    sep = "|---|---|---|---|---|"
     if has_base:
         head += " baseline: wall [s] | baseline: CPU [s] | CPU ratio baseline / this |"
         sep += "---|---|---|"
@@ -239,8 +252,9 @@ def _rows_table(timed: dict, names: list[str]) -> list[str]:
     for name in names:
         t = timed["this"][name]
         comp = "/".join("n/a" if c is None else ("yes" if c else "no") for c in t["compiled"])
+        loop = "rollout" if t.get("rollout") else "step"
         cpu, wall = float(np.median(t["cpu_s"])), float(np.median(t["wall_s"]))
-        line = f"| {name} | {comp} | {wall:.3f} | {cpu:.3f} |"
+        line = f"| {name} | {loop} | {comp} | {wall:.3f} | {cpu:.3f} |"
         if has_base:
             b = timed["baseline"][name]
             bc, bw = float(np.median(b["cpu_s"])), float(np.median(b["wall_s"]))
