@@ -420,7 +420,8 @@ class _Rollout:
         self.nu = 15 + self.no + W_SIZE * k
         plant = parametric_plant_step(scenario.dt, scenario.n_sub, zeros)
         x, z, tau_prev = ca.SX.sym("x", 6), ca.SX.sym("z", self.nz), ca.SX.sym("tau_applied", 3)
-        u, c, tau_max = ca.SX.sym("u", self.nu), ca.SX.sym("c", N_PLANT_COEFFICIENTS), ca.SX.sym("tau_max", 3)
+        u, tau_max = ca.SX.sym("u", self.nu), ca.SX.sym("tau_max", 3)
+        c = ca.SX.sym("c", N_PLANT_COEFFICIENTS)
         meas = x + u[0:6]
         meas = ca.vertcat(meas[0:2], wrap_expr_exact(meas[2]), meas[3:6])
         o = 15 + self.no
@@ -435,7 +436,8 @@ class _Rollout:
         self.ny = period.numel_out(3)
         acc = period.mapaccum("closed_loop_acc", C, [0, 1, 2], [0, 1, 2])
         X0, Z0, T0 = ca.MX.sym("x", 6), ca.MX.sym("z", self.nz), ca.MX.sym("tau_applied", 3)
-        U, cc, tm = ca.MX.sym("U", self.nu, C), ca.MX.sym("c", N_PLANT_COEFFICIENTS), ca.MX.sym("tau_max", 3)
+        U, tm = ca.MX.sym("U", self.nu, C), ca.MX.sym("tau_max", 3)
+        cc = ca.MX.sym("c", N_PLANT_COEFFICIENTS)
         out = acc(X0, Z0, T0, U, ca.repmat(cc, 1, C), ca.repmat(tm, 1, C))
         name = f"{f.name()}_rollout_{k}x{C}"
         chunk = ca.Function(name, [X0, Z0, T0, U, cc, tm], out)
@@ -593,7 +595,8 @@ def _simulate_symbolic(scenario: Scenario, controller, trial: Trial) -> SimResul
         # (FastFunction hands back a one-row or one-column output flat.)
         Y[:, sl], Z[:, sl], A[:, sl] = (a.reshape(r, C) for a, r in ((Y_b, ro.ny), (Z_b, nz),
                                                                       (A_b, 3)))
-        xs, zs, ts = X_b.reshape(6, C)[:, -1].copy(), Z[:, (b + 1) * C - 1].copy(), A[:, (b + 1) * C - 1].copy()
+        xs = X_b.reshape(6, C)[:, -1].copy()
+        zs, ts = Z[:, sl.stop - 1].copy(), A[:, sl.stop - 1].copy()
         done = min((b + 1) * C, m)
         j0 = b * C
         e = Y[6 * (k - 1):6 * k, j0:done]
@@ -622,11 +625,11 @@ def _simulate_symbolic(scenario: Scenario, controller, trial: Trial) -> SimResul
     # The replay: each call's inputs as one row (z, x, eta_d, eta_d_dot, eta_d_ddot, obstacles,
     # tau_applied, tau_max), the layout of ro.replay's input.
     R = np.empty((m_done, nz + 21 + no))
-    R[:, 0:nz] = np.hstack([step.z0[:, None], Z[:, :m_done - 1]]).T if m_done else 0.0
+    R[:, 0:nz] = np.vstack([step.z0[None, :], Z[:, :m_done].T])[:m_done]
     R[:, nz:nz + 6] = Y[o_tau + 3:o_tau + 9, :m_done].T
     R[:, nz + 6:nz + 15] = U[6:15, :m_done].T
     R[:, nz + 15:nz + 15 + no] = U[15:15 + no, :m_done].T
-    R[:, nz + 15 + no:nz + 18 + no] = np.hstack([np.zeros((3, 1)), A[:, :m_done - 1]]).T if m_done else 0.0
+    R[:, nz + 15 + no:nz + 18 + no] = np.vstack([np.zeros((1, 3)), A[:, :m_done].T])[:m_done]
     R[:, nz + 18 + no:] = tau_max
     compute = _replay_times(ro.replay, R)
     return SimResult(
