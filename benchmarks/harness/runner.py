@@ -430,9 +430,9 @@ def run_trial(task: dict, on_start=None) -> dict:
         solver iterations), the control period, steps run, wall time and the worker's CPU;
         ``build`` (the controller's ``build_info`` without its time: for the MPC rows whether
         the solver ran compiled or in the VM, and why) and ``build_s``: the time [s] this call
-        spent building the controller, nonzero on the trial that built it in this process (a
-        worker's first trial of it, a first build may compile for minutes), 0 on the others;
-        ``wall_s`` excludes it.
+        spent building the controller and its closed-loop rollout (``usvopt.simulate.prepare``),
+        large on the trial that built them in this process (a worker's first trial of it, a
+        first build may compile for minutes), about 0 on the others; ``wall_s`` excludes it.
     """
     from usvopt.simulate import prepare, simulate
 
@@ -453,11 +453,11 @@ def run_trial(task: dict, on_start=None) -> dict:
         except RuntimeError as exc:
             status = f"failed: construction raised {exc}"
         else:
-            if fresh:
-                # The closed-loop rollout of a symbolic step, compiled now rather than inside
-                # a trial (usvopt/README.md §3, "The symbolic step").
-                prepare(sc, ctrl)
-                build_s = time.perf_counter() - tb
+            # The closed-loop rollout of a symbolic step, built and compiled now rather than
+            # inside the trial (usvopt/README.md §3, "The symbolic step"); a no-op once done.
+            tp = time.perf_counter()
+            prepare(sc, ctrl)
+            build_s = time.perf_counter() - (tb if fresh else tp)
             extra["build_s"] = round(build_s, 4)
             info = _build_info(ctrl)
             if info is not None:
