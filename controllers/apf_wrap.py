@@ -27,9 +27,10 @@ import subprocess
 from typing import Any, ClassVar
 
 import casadi as ca
+import numpy as np
 
 from usvopt.apf import APFLayer, APFParams
-from usvopt.interface import Command, Observation, as_command
+from usvopt.interface import Command, Observation, SymbolicStep, as_command
 from usvopt.model import VesselModel
 
 from .base import build_params, build_wrapped_tracker
@@ -112,6 +113,7 @@ class APFWrapper:
 
         self.layer = APFLayer(self.apf_params, dt * self.period_steps, compiler=compiler)
         self.dt = dt
+        self._symbolic = None
 
     @property
     def name(self) -> str:
@@ -138,6 +140,52 @@ class APFWrapper:
         out_inner = self.inner.step(corrected)
         cmd = out_inner if type(out_inner) is Command else as_command(out_inner)
         return Command(cmd.tau, {**cmd.info, **out.info})
+
+    def symbolic_step(self) -> SymbolicStep | None:
+        """:meth:`step` as one CasADi Function (usvopt/README.md §3, "The symbolic step").
+
+        The layer's :meth:`~usvopt.apf.APFLayer.symbolic_step` feeding the tracker's
+        ``symbolic_step`` the corrected reference, state z = [layer state, tracker state],
+        info = [tracker info, layer info] (telemetry in :meth:`step`'s key order). None with
+        the passing-side option (its side decisions are Python) or a tracker without a
+        symbolic step, or one that reads the obstacles itself.
+        """
+        if self._symbolic is not None:
+            return self._symbolic
+        layer = self.layer.symbolic_step()
+        offer = getattr(self.inner, "symbolic_step", None)
+        inner = offer() if layer is not None and callable(offer) else None
+        if inner is None or inner.function.numel_in(5) != 0:
+            return None
+        fi = inner.function
+        nz_a, nz_t = layer.numel_in(0), fi.numel_in(0)
+        n_info_t = fi.numel_out(2)
+        z = ca.SX.sym("z", nz_a + nz_t)
+        x = ca.SX.sym("x", 6)
+        eta_d, eta_d_dot, eta_d_ddot = (ca.SX.sym(n, 3) for n in ("eta_d", "eta_d_dot",
+                                                                  "eta_d_ddot"))
+        obstacles = ca.SX.sym("obstacles", layer.numel_in(5))
+        tau_applied, tau_max = ca.SX.sym("tau_applied", 3), ca.SX.sym("tau_max", 3)
+        za_next, eta, eta_dot, eta_ddot, info_a = layer(z[:nz_a], x, eta_d, eta_d_dot,
+                                                        eta_d_ddot, obstacles)
+        zt_next, tau, info_t = fi(z[nz_a:], x, eta, eta_dot, eta_ddot, ca.SX(0, 1), tau_applied,
+                                  tau_max)
+        fun = ca.Function(f"{self.tracker_name}_apf_symbolic_step",
+                          [z, x, eta_d, eta_d_dot, eta_d_ddot, obstacles, tau_applied, tau_max],
+                          [ca.vertcat(za_next, zt_next), tau, ca.vertcat(info_t, info_a)],
+                          fi.name_in(), ["z_next", "tau", "info"])
+        layer_obj = self.layer
+
+        def telemetry(info, obstacles):
+            out = inner.telemetry(info[:, :n_info_t], obstacles)
+            out.update(layer_obj.telemetry(info[:, n_info_t:], len(obstacles)))
+            return out
+
+        self._symbolic = SymbolicStep(
+            function=fun, z0=np.concatenate([np.zeros(nz_a), inner.z0]),
+            obstacle_inputs=layer_obj.obstacle_inputs, telemetry=telemetry,
+            compiler=lambda f: compiled(f)[0])
+        return self._symbolic
 
     def get_params(self) -> dict[str, Any]:
         """``{"tracker": <the tracker's get_params()>, "apf": <APFParams.as_dict()>}``."""
