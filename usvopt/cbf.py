@@ -121,13 +121,29 @@ class CBFParams:
     margin : float
         Clearance the barriers keep (centre distance minus both radii) [m]; at least the
         scenario's d_safe, plus a buffer for what the filter does not model (waves, current,
-        sensor noise).
+        sensor noise). The default's buffer is small on purpose: the APF layer in front of
+        the registered rows already plans its passes at about d_safe (its inflation), and a
+        barrier kept well outside that plan brakes or deflects the USV on every routine
+        pass, a lag the time-parametrised patrol then has to make up (the e_RMS cost of the
+        rows, results/table5/cbf/README.md); the filter is the backstop below that plan,
+        not a second planner.
     usv_radius : float
         Radius of the disc bounding the USV [m].
     alpha : float
-        Class-K gain of h_dot >= -alpha h [1/s].
+        Class-K gain of h_dot >= -alpha h [1/s]. A small gain lets h decay only slowly, so
+        the filter starts correcting far from the boundary, where the braking-distance term
+        s^2 / (2 a_b) of a routine approach already makes h small; a gain near the
+        inverse of the time the USV needs to brake (tens of seconds to stop at a_b)
+        leaves the command alone until the braking distance is actually about to be used.
+        Much larger gains make the constraint chatter at h = 0 against the tracker's
+        bang-bang force (APTSMC) and end in the fallback.
     brake_fraction : float
-        Fraction of the smallest axis authority the barrier counts on for braking, in (0, 1).
+        Fraction of the axis authorities the barrier counts on for braking, in (0, 1). The
+        barrier's condition already contains the drift (the hull's damping, which brakes
+        too), so only the unmeasured disturbance has to come out of the rest: a fraction
+        close to 1 keeps the braking distance (and the filter's early interventions) as
+        short as the thrusters allow, the fallback covering the rare step where the
+        disturbance takes more.
     detect : float
         Clearance within which an obstacle gets a barrier [m].
     release : float
@@ -165,10 +181,10 @@ class CBFParams:
     """
 
     barrier: str = "braking"
-    margin: float = 0.55
+    margin: float = 0.52
     usv_radius: float = 0.65
-    alpha: float = 0.4
-    brake_fraction: float = 0.7
+    alpha: float = 1.0
+    brake_fraction: float = 0.95
     detect: float = 3.0
     release: float = 1.0
     max_barriers: int = 3
