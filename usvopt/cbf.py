@@ -331,15 +331,18 @@ class CBFFilter:
         self._B = [[float(v) for v in row] for row in self.model.Minv_num[:2, :]]
         self._M = (float(self.model.M_num[0, 0]), float(self.model.M_num[1, 1]))
         self._tau_max = None
+        self._tm_ref = None
         self.reset()
 
     def reset(self) -> None:
         """Forget every encounter (passing sides) and the last telemetry."""
         N = self.params.max_obstacles
-        self._engaged = np.zeros(N, dtype=bool)
-        self._side = np.zeros((N, 2))
-        self._offset = np.zeros(N)
-        self._code = np.zeros(N)
+        # Plain lists: the filter runs every control step on a handful of obstacles, where
+        # indexing NumPy arrays element by element costs more than the arithmetic.
+        self._engaged = [False] * N
+        self._side = [(0.0, 0.0)] * N
+        self._offset = [0.0] * N
+        self._code = [0] * N
 
     def get_params(self) -> dict:
         """The parameters as a JSON-able dict."""
@@ -357,13 +360,14 @@ class CBFFilter:
         a_u, a_v = authority(self.model, tm)
         self._a_u, self._a_v, self._frac = a_u, a_v, self.params.brake_fraction
         self.a_brake = self.params.brake_fraction * min(a_u, a_v)
-        self._tm_key = tuple(np.asarray(tau_max, dtype=float))
+        self._tm_key = tuple(np.asarray(tau_max, dtype=float).tolist())
+        self._tm_ref = tau_max
 
     def sides(self) -> dict[int, tuple[float, float, float, str]]:
         """Current encounters: slot -> (e_x, e_y, b [m], encounter name)."""
-        return {int(i): (float(self._side[i, 0]), float(self._side[i, 1]), float(self._offset[i]),
-                         ENCOUNTER_NAMES[int(self._code[i])])
-                for i in np.nonzero(self._engaged)[0]}
+        return {i: (float(self._side[i][0]), float(self._side[i][1]), float(self._offset[i]),
+                    ENCOUNTER_NAMES[int(self._code[i])])
+                for i, on in enumerate(self._engaged) if on}
 
     def filter(self, tau: np.ndarray, x: np.ndarray, v_intent: np.ndarray,
                obstacles: ObstacleSnapshot, tau_max: np.ndarray,
@@ -401,8 +405,11 @@ class CBFFilter:
             barrier, -1 with none).
         """
         prm = self.params
-        if self._tau_max is None or tuple(np.asarray(tau_max, dtype=float)) != self._tm_key:
+        if tau_max is not self._tm_ref and (
+                self._tau_max is None
+                or tuple(np.asarray(tau_max, dtype=float).tolist()) != self._tm_key):
             self._limits(tau_max)
+        self._tm_ref = tau_max
         n = len(obstacles)
         info = {"cbf_active": 0.0, "cbf_fallback": 0.0, "cbf_n_barriers": 0.0,
                 "cbf_h_min": math.inf, "cbf_dtau": 0.0, "cbf_side": -1.0}
@@ -411,31 +418,41 @@ class CBFFilter:
         if n > prm.max_obstacles:
             raise ValueError(f"CBFFilter: {n} obstacles exceed CBFParams.max_obstacles = "
                              f"{prm.max_obstacles}; raise it")
-        px, py = float(x[0]), float(x[1])
-        rel = np.array([px, py]) - obstacles.p
-        dist = np.hypot(rel[:, 0], rel[:, 1])
-        clear = dist - obstacles.radius - prm.usv_radius
-        near = clear <= prm.detect
-        # Encounters end beyond detect + release (hysteresis of the side decision).
-        self._engaged[:n] &= clear <= prm.detect + prm.release
-        idx = np.nonzero(near)[0]
-        if len(idx) == 0:
+        # Plain floats from here on (the same IEEE operations, without NumPy's per-element
+        # overhead): the filter's cost per step is one of its targets (usvopt/README.md §5).
+        P = obstacles.p.tolist()
+        Vo = obstacles.v.tolist()
+        Rad = obstacles.radius.tolist()
+        px, py, psi, u, v, r = x.tolist()[:6]
+        usv_r, detect = prm.usv_radius, prm.detect
+        lim = detect + prm.release
+        engaged = self._engaged
+        near = []
+        for i in range(n):
+            ox, oy = P[i]
+            dx, dy = px - ox, py - oy
+            cl = math.sqrt(dx * dx + dy * dy) - Rad[i] - usv_r
+            if cl > lim:
+                # Encounters end beyond detect + release (hysteresis of the side decision).
+                engaged[i] = False
+            elif cl <= detect:
+                near.append(i)
+        if not near:
             return tau, info
-        c, s = math.cos(x[2]), math.sin(x[2])
-        u, v, r = float(x[3]), float(x[4]), float(x[5])
+        c, s = math.cos(psi), math.sin(psi)
         vx, vy = c * u - s * v, s * u + c * v
-        f = self._drift(np.array([u, v, r]))
-        fu, fv = float(f[0]), float(f[1])
-        ab = self.a_brake
-        B = self._B
+        f0, f1 = self._drift(np.array([u, v, r])).tolist()
+        frac, a_u, a_v = self._frac, self._a_u, self._a_v
+        (B00, B01, B02), (B10, B11, B12) = self._B
+        braking = prm.barrier == "braking"
+        alpha, s_floor = prm.alpha, prm.s_floor
         rows = []
         pred = None
-        for i in idx:
-            i = int(i)
-            ox, oy = float(obstacles.p[i, 0]), float(obstacles.p[i, 1])
-            vox, voy = float(obstacles.v[i, 0]), float(obstacles.v[i, 1])
-            D0 = float(obstacles.radius[i]) + prm.usv_radius + prm.margin
-            if not self._engaged[i]:
+        for i in near:
+            ox, oy = P[i]
+            vox, voy = Vo[i]
+            D0 = Rad[i] + usv_r + prm.margin
+            if not engaged[i]:
                 miss = None
                 if path is not None:
                     if pred is None:
@@ -443,58 +460,60 @@ class CBFFilter:
                     miss, _ = path_miss(pred[1], obstacles.p[i], obstacles.v[i], pred[0])
                 self._engage(i, px - ox, py - oy, float(v_intent[0]), float(v_intent[1]),
                              vox, voy, D0, miss)
-            b = float(self._offset[i])
-            cx, cy = ox + b * self._side[i, 0], oy + b * self._side[i, 1]
-            rx, ry = px - cx, py - cy
-            d = math.hypot(rx, ry)
+            b = self._offset[i]
+            ex, ey = self._side[i]
+            rx, ry = px - (ox + b * ex), py - (oy + b * ey)
+            d = math.sqrt(rx * rx + ry * ry)
             if d < 1e-9:
                 continue
             nx, ny = rx / d, ry / d
             wx, wy = vx - vox, vy - voy
             sig = nx * wx + ny * wy
             Dv = D0 + b
-            if prm.barrier == "braking":
+            if braking:
                 # n . p_ddot = m . (B tau + f), m = R^T n (n in the body frame).
                 mx, my = c * nx + s * ny, -s * nx + c * ny
                 # Braking authority along n at this heading (surge and sway shares).
-                ab = self._frac * (abs(mx) * self._a_u + abs(my) * self._a_v)
-                sc = max(-sig, 0.0)
+                ab = frac * (abs(mx) * a_u + abs(my) * a_v)
+                sc = -sig if sig < 0.0 else 0.0
                 h = d - Dv - sc * sc / (2.0 * ab)
-                sf = max(sc, prm.s_floor)
+                sf = sc if sc > s_floor else s_floor
                 tang = (wx * wx + wy * wy - sig * sig) / d
-                a_req = (ab / sf) * (-prm.alpha * h - sig) - tang
+                a_req = (ab / sf) * (-alpha * h - sig) - tang
             else:
                 # Collision cone: h = (rel . v_rel + |v_rel| q) / d, q = sqrt(d^2 - Dv^2):
                 # >= 0 iff the relative velocity points outside the cone the disc subtends.
-                w = max(math.hypot(wx, wy), prm.s_floor)
+                w = max(math.sqrt(wx * wx + wy * wy), s_floor)
                 q = math.sqrt(max(d * d - Dv * Dv, (prm.q_floor * Dv) ** 2))
                 h = sig + w * q / d
-                # h_dot = (n + (q / (w d)) v_rel) . a + (w^2 + w d sig / q - h d sig) / d ... (d h d)
                 gx, gy = nx + q / (w * d) * wx, ny + q / (w * d) * wy
                 hd0 = (w * w + w * d * sig / q) / d - h * sig / d
-                a_req = -prm.alpha * h - hd0
+                a_req = -alpha * h - hd0
                 mx, my = c * gx + s * gy, -s * gx + c * gy
-            g = [mx * B[0][j] + my * B[1][j] for j in range(3)]
+            g = (mx * B00 + my * B10, mx * B01 + my * B11, mx * B02 + my * B12)
             # Body-frame tangent towards the passing side (away from the extension e; for a
             # stand-on encounter, the side the relative motion already turns to).
             tx, ty = -ny, nx
-            ex, ey = self._side[i, 0], self._side[i, 1]
             pref = -(tx * ex + ty * ey) if (ex or ey) else (tx * wx + ty * wy)
             if pref < 0.0:
                 tx, ty = -tx, -ty
-            rows.append((h, g, a_req - (mx * fu + my * fv), i, c * tx + s * ty, -s * tx + c * ty))
+            rows.append((h, g, a_req - (mx * f0 + my * f1), i, c * tx + s * ty, -s * tx + c * ty))
         if not rows:
             return tau, info
-        rows.sort(key=lambda t: t[0])
-        rows = rows[:prm.max_barriers]
+        if len(rows) > 1:
+            rows.sort(key=lambda t: t[0])
+            rows = rows[:prm.max_barriers]
         info["cbf_n_barriers"] = float(len(rows))
         info["cbf_h_min"] = rows[0][0]
         info["cbf_side"] = float(self._code[rows[0][3]])
         lo, hi = self._lo, self._hi
-        t0 = [float(tau[0]), float(tau[1]), float(tau[2])]
-        sat = [min(max(t0[j], lo[j]), hi[j]) for j in range(3)]
-        if all(sum(g[j] * sat[j] for j in range(3)) >= cc for _, g, cc, *_ in rows):
-            return tau, info
+        t0, t1, t2 = tau.tolist() if isinstance(tau, np.ndarray) else (float(t) for t in tau)
+        sat = [min(max(t0, lo[0]), hi[0]), min(max(t1, lo[1]), hi[1]), min(max(t2, lo[2]), hi[2])]
+        for _, g, cc, *_ in rows:
+            if g[0] * sat[0] + g[1] * sat[1] + g[2] * sat[2] < cc:
+                break
+        else:
+            return tau, info  # already safe: never changed
         G = [rw[1] for rw in rows]
         cs = [rw[2] for rw in rows]
         target = sat
@@ -526,6 +545,6 @@ class CBFFilter:
                             v_dynamic=prm.v_dynamic, miss=miss)
         b = extension(px, py, side.ex, side.ey, D0, prm.side_offset)
         self._engaged[i] = True
-        self._side[i] = (side.ex, side.ey)
+        self._side[i] = (float(side.ex), float(side.ey))
         self._offset[i] = b
         self._code[i] = side.code
