@@ -27,6 +27,7 @@ import subprocess
 from typing import Any, ClassVar
 
 import casadi as ca
+import numpy as np
 
 from usvopt.apf import APFLayer, APFParams
 from usvopt.interface import Command, Observation, as_command
@@ -36,7 +37,7 @@ from .base import build_params, build_wrapped_tracker
 
 __all__ = [
     "APFWrapper", "CTPDAPF", "APTSMCAPF", "ASMCAPF", "NFTSMCAPF", "FSMCAPF", "RLAPF", "compiled",
-    "APTSMCAPFSide", "ASMCAPFSide", "NFTSMCAPFSide", "FSMCAPFSide", "RLAPFSide",
+    "APFSideWrapper", "PATH_HORIZON", "path_predictor", "APTSMCAPFSide", "ASMCAPFSide", "NFTSMCAPFSide", "FSMCAPFSide", "RLAPFSide",
 ]
 
 
@@ -181,36 +182,74 @@ class RLAPF(APFWrapper):
     tracker_name = "rl"
 
 
-class APTSMCAPFSide(APFWrapper):
+#: How far along its reference the USV's intended path is predicted for a side decision [s]
+#: (the passing-side rows here and the CBF rows, :mod:`controllers.cbf_wrap`).
+PATH_HORIZON = 30.0
+
+
+def path_predictor(obs: Observation, look: np.ndarray):
+    """``() -> (look, p (k, 2))``: the nominal reference's positions at ``obs.t + look``.
+
+    The intended path of a passing-side decision (:func:`usvopt.encounters.path_decision`),
+    sampled only when a decision is taken (an encounter starts), not every step.
+    """
+
+    def path():
+        return look, obs.reference.sample(obs.t + look).eta[:, :2]
+
+    return path
+
+
+class APFSideWrapper(APFWrapper):
+    """The APF layer with its passing side (``apf_defaults = {"passing": "colreg"}``).
+
+    The layer's side decisions take the miss vector and the course at the closest approach
+    along the nominal reference path (``APFLayer.side_path``), not along the straight line
+    of the reference velocity now: on the closed patrol a threat is often met just before a
+    corner, where the straight line decides the wrong side (a floating barrier's segments
+    extended towards each other, so the layer brakes as "boxed in"; a boat coming up the
+    next leg taken for a crossing one and its domain extended ahead of it, into the USV's
+    path), which is how these rows collided.
+    """
+
+    apf_defaults = {"passing": "colreg"}
+
+    def __init__(self, model: VesselModel, dt: float, *, tracker: dict | None = None,
+                 apf: dict | None = None):
+        super().__init__(model, dt, tracker=tracker, apf=apf)
+        self._look = np.linspace(0.0, PATH_HORIZON, int(PATH_HORIZON / 0.5) + 1)
+
+    def step(self, obs: Observation) -> Command:
+        """Hand the layer the intended path of this step, then step as the plain wrapper."""
+        self.layer.side_path = path_predictor(obs, self._look)
+        return super().step(obs)
+
+
+class APTSMCAPFSide(APFSideWrapper):
     """APTSMC behind the APF layer with its passing side (``aptsmc-apf-side``)."""
 
     tracker_name = "aptsmc"
-    apf_defaults = {"passing": "colreg"}
 
 
-class ASMCAPFSide(APFWrapper):
+class ASMCAPFSide(APFSideWrapper):
     """ASMC behind the APF layer with its passing side (``asmc-apf-side``)."""
 
     tracker_name = "asmc"
-    apf_defaults = {"passing": "colreg"}
 
 
-class NFTSMCAPFSide(APFWrapper):
+class NFTSMCAPFSide(APFSideWrapper):
     """NFTSMC behind the APF layer with its passing side (``nftsmc-apf-side``)."""
 
     tracker_name = "nftsmc"
-    apf_defaults = {"passing": "colreg"}
 
 
-class FSMCAPFSide(APFWrapper):
+class FSMCAPFSide(APFSideWrapper):
     """FSMC behind the APF layer with its passing side (``fsmc-apf-side``)."""
 
     tracker_name = "fsmc"
-    apf_defaults = {"passing": "colreg"}
 
 
-class RLAPFSide(APFWrapper):
+class RLAPFSide(APFSideWrapper):
     """The RL policy behind the APF layer with its passing side (``rl-apf-side``)."""
 
     tracker_name = "rl"
-    apf_defaults = {"passing": "colreg"}

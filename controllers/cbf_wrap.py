@@ -31,13 +31,10 @@ from usvopt.cbf import CBFFilter, CBFParams
 from usvopt.interface import Command, Observation, as_command
 from usvopt.model import VesselModel
 
+from .apf_wrap import PATH_HORIZON, path_predictor
 from .base import build_params, build_wrapped_tracker
 
 __all__ = ["CBFWrapper", "APTSMCCBF", "ASMCCBF", "NFTSMCCBF", "FSMCCBF", "CTPDCBF"]
-
-#: How far along its reference the USV's intended path is predicted for a side decision [s].
-PATH_HORIZON = 30.0
-
 
 class CBFWrapper:
     """A tracking controller behind the CBF safety filter.
@@ -88,13 +85,8 @@ class CBFWrapper:
     def step(self, obs: Observation) -> Command:
         """Let the tracker compute its force, then filter it."""
         cmd = as_command(self.inner.step(obs))
-
-        def path():
-            ref = obs.reference.sample(obs.t + self._look)
-            return self._look, ref.eta[:, :2]
-
         tau, finfo = self.filter.filter(cmd.tau, obs.x, obs.eta_d_dot[:2], obs.obstacles,
-                                        obs.tau_max, path)
+                                        obs.tau_max, path_predictor(obs, self._look))
         info = dict(cmd.info)
         info.update(finfo)
         return Command(tau, info)

@@ -120,7 +120,7 @@ from scipy.linalg import expm
 from .validation import check_choice, check_int, check_range
 from .angles import wrap
 from .fastcall import FastFunction
-from .encounters import ENCOUNTER_NAMES, STAND_ON, extension, passing_side
+from .encounters import ENCOUNTER_NAMES, STAND_ON, extension, passing_side, path_decision
 from .obstacles import ObstacleSnapshot
 from .scenarios import USV_RADIUS
 
@@ -636,7 +636,15 @@ class APFLayer:
                 for i in np.nonzero(self._side_on)[0]}
 
     def _decide_sides(self, x, eta_d_dot, obstacles: ObstacleSnapshot, n: int) -> float:
-        """Passing sides (held per encounter) and the braking flag; writes them into u."""
+        """Passing sides (held per encounter) and the braking flag; writes them into u.
+
+        A caller that knows the USV's intended path sets ``side_path`` on the layer, a
+        callable ``() -> (tau_s (k,), p (k, 2))`` like :meth:`usvopt.cbf.CBFFilter.filter`'s
+        ``path``: the decision then takes the miss vector and the course at the closest
+        approach along it (:func:`usvopt.encounters.path_decision`; the straight line along
+        the nominal velocity now decides the wrong side where a patrol's corner lies between
+        the USV and the threat). Without it, the straight line.
+        """
         prm = self.params
         N = prm.max_obstacles
         rel = x[:2] - obstacles.p
@@ -645,14 +653,20 @@ class APFLayer:
         on = self._side_on
         on[:n] &= clear <= prm.rho_detect + prm.side_release
         on[n:] = False
+        path = getattr(self, "side_path", None)
+        pred = None
         # Decide when the threat is close enough for the straight-line CPA to mean something
         # on a curved patrol (the predicted activation's influence radius), hold until
         # rho_detect + side_release.
         for i in np.nonzero((clear <= prm.rho0_pred) & ~on[:n])[0]:
-            side = passing_side(float(rel[i, 0]), float(rel[i, 1]), float(eta_d_dot[0]),
-                                float(eta_d_dot[1]), float(obstacles.v[i, 0]),
-                                float(obstacles.v[i, 1]), tie_band=prm.side_tie_band,
-                                v_dynamic=prm.v_dynamic)
+            miss, vi = None, (float(eta_d_dot[0]), float(eta_d_dot[1]))
+            if path is not None:
+                if pred is None:
+                    pred = path()
+                miss, vi = path_decision(pred[1], obstacles.p[i], obstacles.v[i], pred[0])
+            side = passing_side(float(rel[i, 0]), float(rel[i, 1]), vi[0], vi[1],
+                                float(obstacles.v[i, 0]), float(obstacles.v[i, 1]),
+                                tie_band=prm.side_tie_band, v_dynamic=prm.v_dynamic, miss=miss)
             on[i] = True
             self._side[i] = (side.ex, side.ey)
             self._side_b[i] = extension(float(rel[i, 0]), float(rel[i, 1]), side.ex, side.ey,

@@ -97,7 +97,7 @@ import casadi as ca
 import numpy as np
 
 from .validation import check_choice, check_int, check_range
-from .encounters import ENCOUNTER_NAMES, extension, passing_side, path_miss
+from .encounters import ENCOUNTER_NAMES, extension, passing_side, path_decision
 from .fastcall import FastFunction
 from .model import VesselModel
 from .obstacles import ObstacleSnapshot
@@ -390,8 +390,9 @@ class CBFFilter:
         path : callable, optional
             ``path() -> (tau_s (k,), p (k, 2))``: the USV's intended positions at look-ahead
             times from 0 [s, m] (its reference path), called only when an encounter starts;
-            its closest approach to the obstacle gives the miss vector of the side decision
-            (:func:`usvopt.encounters.path_miss`). None: the straight line along v_intent.
+            its closest approach to the obstacle gives the miss vector and the intended
+            velocity of the side decision (:func:`usvopt.encounters.path_decision`). None:
+            the straight line along v_intent.
 
         Returns
         -------
@@ -453,13 +454,13 @@ class CBFFilter:
             vox, voy = Vo[i]
             D0 = Rad[i] + usv_r + prm.margin
             if not engaged[i]:
-                miss = None
+                miss, (ix, iy) = None, (float(v_intent[0]), float(v_intent[1]))
                 if path is not None:
                     if pred is None:
                         pred = path()
-                    miss, _ = path_miss(pred[1], obstacles.p[i], obstacles.v[i], pred[0])
-                self._engage(i, px - ox, py - oy, float(v_intent[0]), float(v_intent[1]),
-                             vox, voy, D0, miss)
+                    miss, (ix, iy) = path_decision(pred[1], obstacles.p[i], obstacles.v[i],
+                                                   pred[0])
+                self._engage(i, px - ox, py - oy, ix, iy, vox, voy, D0, miss)
             b = self._offset[i]
             ex, ey = self._side[i]
             rx, ry = px - (ox + b * ex), py - (oy + b * ey)

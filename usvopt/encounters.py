@@ -14,7 +14,13 @@ until the encounter is over, which is the hysteresis)
    When |m| >= ``tie_band`` (any |m| > 0 for a static obstacle: passing it on the near side
    is always the least deviation) the encounter already has a side, and the decision keeps
    it: the obstacle's domain is extended on the other side, along -m/|m|. On a curved
-   path the caller gives m from the path itself (:func:`path_miss`).
+   path the caller gives m from the path itself (:func:`path_miss`), and with it the
+   USV's intended velocity at that closest approach (:func:`path_decision`): on a
+   closed patrol a threat is often first met just before a corner, where the straight
+   line along the velocity now passes the obstacle on the wrong side (or misses it) and
+   the course now misclassifies the encounter (a boat coming up the next leg head-on looks
+   like a crossing one); the course the USV will be on when it meets the obstacle is the
+   one COLREG's rules refer to.
    For a crossing vessel this is "cross ahead" when m points ahead of it (m . v_o > 0) and
    "pass astern" otherwise.
 2. COLREG as the tie-break (|m| < ``tie_band``: the obstacle is on a collision course, or a
@@ -58,7 +64,7 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = [
-    "Side", "passing_side", "path_miss", "extension", "ENCOUNTER_NAMES", "STAND_ON", "CROSS_AHEAD", "PASS_ASTERN",
+    "Side", "passing_side", "path_miss", "path_decision", "extension", "ENCOUNTER_NAMES", "STAND_ON", "CROSS_AHEAD", "PASS_ASTERN",
     "HEAD_ON", "OVERTAKING", "STATIC", "KEEP_SIDE",
 ]
 
@@ -203,3 +209,34 @@ def extension(px: float, py: float, ex: float, ey: float, D: float, b_max: float
     den = 2.0 * (px * ex + py * ey + D)
     lim = (px * px + py * py - D * D) / den if den > 0.0 else b_max
     return min(b_max, max(0.5 * lim, 0.0))
+
+
+def path_decision(p_path: np.ndarray, p_o: np.ndarray, v_o: np.ndarray, tau: np.ndarray
+                  ) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Miss vector and the USV's intended velocity at the closest approach along a path.
+
+    The inputs of :func:`passing_side` for a curved intended path (module docstring, step 1):
+    ``miss`` from :func:`path_miss` and, as the USV's velocity, the path's finite-difference
+    velocity around the closest sample.
+
+    Parameters
+    ----------
+    p_path : ndarray (k, 2), k >= 2
+        The USV's intended positions at the look-ahead times ``tau`` [m].
+    p_o, v_o : ndarray (2,)
+        The obstacle's position [m] and velocity [m/s] now.
+    tau : ndarray (k,)
+        Increasing look-ahead times [s], from 0.
+
+    Returns
+    -------
+    miss : tuple of 2 float
+        [m].
+    velocity : tuple of 2 float
+        [m/s].
+    """
+    m, j = path_miss(p_path, p_o, v_o, tau)
+    a, b = (j, j + 1) if j + 1 < len(tau) else (j - 1, j)
+    dt = float(tau[b] - tau[a])
+    vel = (p_path[b] - p_path[a]) / dt
+    return (float(m[0]), float(m[1])), (float(vel[0]), float(vel[1]))
