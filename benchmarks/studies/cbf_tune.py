@@ -1,0 +1,156 @@
+"""The avoidance rows on TUNE_SEED trials: ``python -m benchmarks.studies.cbf_tune``.
+
+The check behind the CBF filter's defaults and the passing-side fix (issue 18): runs the
+``<tracker>-cbf`` rows, the plain ``<tracker>-apf`` rows they sit on, and the
+``<tracker>-apf-side`` rows on the same TUNE_SEED trials of ``sports-boundary-v1`` (never
+EVAL_SEED: Table 5's), and reports per row the collisions (clearance < 0), the
+safety-violation rate (d_min < d_safe) [%], the mean e_RMS [m] and its ratio to the plain APF
+row of the same tracker over the same trials, and the cost per control step: the whole
+controller call and, inside the same calls, the CBF filter alone (``time.perf_counter``
+around ``CBFFilter.filter``; the simulator's own timer around ``controller.step``). Wall-clock
+numbers on a shared machine: compare the filter's with the controller's of the same row.
+Writes ``OUT/README.md`` and ``OUT/config.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.harness import seeds
+from benchmarks.harness.provenance import collect, finish, write_json
+
+__all__ = ["main", "build_parser", "run_row"]
+
+TRACKERS = ("asmc", "nftsmc", "fsmc", "aptsmc")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m benchmarks.studies.cbf_tune",
+                                description=__doc__.split("\n")[0])
+    p.add_argument("--trackers", default=",".join(TRACKERS),
+                   help="comma-separated trackers (rows <t>-apf, <t>-cbf; <t>-apf-side)")
+    p.add_argument("--side-trackers", default="asmc,nftsmc,fsmc,aptsmc,rl",
+                   help="trackers of the <t>-apf-side rows ('' for none)")
+    p.add_argument("--trials", type=int, default=8, help="TUNE_SEED trials 0..N-1 (<= 8)")
+    p.add_argument("--jobs", type=int, default=1, help="rows run in parallel processes")
+    p.add_argument("--out", default="results/table5/cbf/tune")
+    return p
+
+
+def run_row(name: str, trials: int) -> dict:
+    """Run one registered row on TUNE_SEED trials 0..trials-1; metrics and timings."""
+    import controllers
+    from usvopt import scenarios
+    from usvopt.metrics import evaluate
+    from usvopt.model import VesselModel
+    from usvopt.simulate import simulate
+
+    sc = scenarios.make("sports-boundary-v1")
+    out = {"name": name, "e_rms": [], "collision": [], "violation": [], "dmin": [],
+           "controller_ms": [], "filter_ms": [], "fallback_steps": 0, "active_pct": []}
+    for i in range(trials):
+        ctrl = controllers.make(name, VesselModel(), sc.dt)
+        acc: list[float] = []
+        filt = getattr(ctrl, "filter", None)
+        if filt is not None:
+            fn = filt.filter
+
+            def timed(*a, _fn=fn, _acc=acc, **k):
+                t0 = time.perf_counter()
+                res = _fn(*a, **k)
+                _acc.append(time.perf_counter() - t0)
+                return res
+
+            filt.filter = timed
+        r = simulate(sc, ctrl, seed=seeds.TUNE_SEED, index=i)
+        m = evaluate(r, sc)
+        for k in ("e_rms", "collision", "violation", "dmin"):
+            out[k].append(float(m[k]))
+        out["controller_ms"].append(1e3 * float(np.mean(r.compute_time)))
+        if acc:
+            out["filter_ms"].append(1e3 * float(np.mean(acc)))
+            out["fallback_steps"] += int(np.nansum(r.telemetry["cbf_fallback"]))
+            out["active_pct"].append(100.0 * float(np.nanmean(r.telemetry["cbf_active"])))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    import controllers
+
+    trackers = [t.strip() for t in args.trackers.split(",") if t.strip()]
+    side = [t.strip() for t in args.side_trackers.split(",") if t.strip()]
+    if not 1 <= args.trials <= 8:
+        parser.exit(2, f"cbf_tune: --trials must be in [1, 8]; got {args.trials}\n")
+    names = [f"{t}-{k}" for t in trackers for k in ("apf", "cbf")] + [f"{t}-apf-side" for t in side]
+    for n in names:
+        if n not in controllers.REGISTRY:
+            parser.exit(2, f"cbf_tune: unknown controller {n!r}\n")
+    info = collect("benchmarks.studies.cbf_tune", argv)
+    load = os.getloadavg()
+    if args.jobs > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
+            rows = dict(zip(names, pool.map(run_row, names, [args.trials] * len(names))))
+    else:
+        rows = {n: run_row(n, args.trials) for n in names}
+    from usvopt import scenarios
+
+    sc = scenarios.make("sports-boundary-v1")
+    head = ("| row | trials | collisions | violation [%] | e_RMS [m] | plain APF e_RMS [m] | ratio | "
+            "d_min mean [m] | controller [ms/step] | CBF filter [ms/step] | filter active [%] | "
+            "fallback steps |")
+    lines = [head, "|" + "---|" * 12]
+    summary = []
+    for n, r in rows.items():
+        base = n.replace("-cbf", "-apf").replace("-apf-side", "-apf")
+        ref = rows.get(base)
+        e = float(np.mean(r["e_rms"]))
+        e_ref = float(np.mean(ref["e_rms"])) if ref is not None and ref is not r else None
+        s = {"row": n, "trials": len(r["e_rms"]), "collisions": int(sum(r["collision"])),
+             "violation_pct": 100.0 * float(np.mean(r["violation"])), "e_rms": e,
+             "e_rms_plain_apf": e_ref, "ratio": e / e_ref if e_ref else None,
+             "dmin": float(np.mean(r["dmin"])), "controller_ms": float(np.mean(r["controller_ms"])),
+             "filter_ms": float(np.mean(r["filter_ms"])) if r["filter_ms"] else None,
+             "active_pct": float(np.mean(r["active_pct"])) if r["active_pct"] else None,
+             "fallback_steps": r["fallback_steps"] if r["filter_ms"] else None,
+             "per_trial": {k: r[k] for k in ("e_rms", "collision", "violation", "dmin")}}
+        summary.append(s)
+
+        def f(v, fmt):
+            return "" if v is None else format(v, fmt)
+
+        lines.append(f"| {n} | {s['trials']} | {s['collisions']} | {s['violation_pct']:.0f} | "
+                     f"{e:.3f} | {f(e_ref, '.3f')} | {f(s['ratio'], '.3f')} | {s['dmin']:.3f} | "
+                     f"{s['controller_ms']:.3f} | {f(s['filter_ms'], '.4f')} | "
+                     f"{f(s['active_pct'], '.1f')} | {f(s['fallback_steps'], 'd')} |")
+        print(lines[-1], flush=True)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "config.json", {
+        **finish(info), "seed": {"TUNE_SEED": seeds.TUNE_SEED, "indices": list(range(args.trials))},
+        "scenario": {"id": sc.id, "fingerprint": sc.fingerprint()},
+        "load_average_at_start": list(load), "cpu_count": os.cpu_count(), "rows": summary})
+    text = ["# The avoidance rows on TUNE_SEED trials", "",
+            f"Command: `{info['command']}` (git {info['git_revision']}). TUNE_SEED "
+            f"({seeds.TUNE_SEED}) trials 0..{args.trials - 1} of `{sc.id}` (fingerprint "
+            f"{sc.fingerprint()}), default parameters of every row. ratio: e_RMS over the "
+            "plain `<tracker>-apf` row's on the same trials. Times: mean per control step, "
+            "the whole controller call (the simulator's timer) and the CBF filter alone inside "
+            "the same calls (wall clock, shared machine: load average "
+            f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} over {os.cpu_count()} cores at the "
+            "start).", "", *lines]
+    (out / "README.md").write_text("\n".join(text) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
