@@ -201,3 +201,91 @@ def test_bad_parameters():
         CBFParams(barrier="ellipse")
     with pytest.raises(ValueError, match="CBFFilter.params"):
         CBFFilter({"margin": 0.5})
+
+
+# ---------------------------------------------------------------------- added with issue 18
+def _corner_path(t):
+    """North (+x) at 0.3 m/s for 5 s, then east (+y): a patrol's corner 1.5 m ahead."""
+    t = np.asarray(t, dtype=float)
+    return np.stack([0.3 * np.minimum(t, 5.0), 0.3 * np.maximum(t - 5.0, 0.0)], axis=1)
+
+
+def test_path_decision_takes_the_course_at_the_closest_approach():
+    # A boat coming down the leg after the corner, head-on once the USV has turned.
+    look = np.linspace(0.0, 30.0, 61)
+    p_o, v_o = np.array([1.5, 4.0]), np.array([0.0, -0.2])
+    straight = encounters.passing_side(-1.5, -4.0, 0.3, 0.0, 0.0, -0.2, tie_band=1.5)
+    assert straight.code == encounters.CROSS_AHEAD  # the straight line misreads it
+    miss, vel = encounters.path_decision(_corner_path(look), p_o, v_o, look)
+    assert math.hypot(*miss) < 0.2 and vel == pytest.approx((0.0, 0.3))
+    side = encounters.passing_side(-1.5, -4.0, *vel, 0.0, -0.2, tie_band=1.5, miss=miss)
+    assert side.code == encounters.HEAD_ON
+    # Port-to-port on the new leg (course +y, east): the domain grows to the USV's port
+    # (north, +x), so the USV turns to starboard.
+    assert (side.ex, side.ey) == pytest.approx((1.0, 0.0))
+
+
+def test_apf_side_decision_follows_the_reference_path():
+    from usvopt.apf import APFLayer, APFParams
+
+    look = np.linspace(0.0, 30.0, 61)
+    snap = _snap(((1.5, 4.0), (0.0, -0.2), 0.5))
+    x = np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0])
+    ref = (np.zeros(3), np.array([0.3, 0.0, 0.0]), np.zeros(3))
+    codes = {}
+    for with_path in (False, True):
+        layer = APFLayer(APFParams(passing="colreg"), 0.01)
+        if with_path:
+            layer.side_path = lambda: (look, _corner_path(look))
+        layer.step(x, *ref, snap)
+        codes[with_path] = layer.sides()[0][3]
+    assert codes == {False: "cross-ahead", True: "head-on"}
+
+
+def _random_encounter(rng):
+    """A USV at the origin (random heading and velocity) and one obstacle within detection."""
+    psi = rng.uniform(-math.pi, math.pi)
+    x = np.array([0.0, 0.0, psi, rng.uniform(0.0, 0.5), rng.uniform(-0.1, 0.1),
+                  rng.uniform(-0.1, 0.1)])
+    ang, d = rng.uniform(-math.pi, math.pi), rng.uniform(1.6, 4.0)
+    r = rng.choice([0.1, 0.2, 0.5, 0.7])
+    v = rng.uniform(-0.25, 0.25, 2) if rng.random() < 0.5 else np.zeros(2)
+    return x, _snap(((d * math.cos(ang), d * math.sin(ang)), tuple(v), r))
+
+
+def test_a_command_already_safe_is_never_changed_with_the_limits_on():
+    # Every command the filter changed is moved past its answer, away from the original:
+    # deeper inside the (single, affine) barrier constraint and kept in the actuator box,
+    # so safe; the filter must hand that one back untouched (the very object).
+    rng = np.random.default_rng(18)
+    f = CBFFilter(CBFParams(), MODEL)
+    checked = 0
+    for _ in range(3000):
+        x, snap = _random_encounter(rng)
+        tau = rng.uniform(-1.2, 1.2, 3) * TAU_MAX
+        out, info = f.filter(tau, x, np.array([0.3, 0.0]), snap, TAU_MAX)
+        if info["cbf_active"] == 0.0:
+            assert out is tau
+            continue
+        assert np.all(np.abs(out) <= TAU_MAX + 1e-12)
+        if info["cbf_fallback"]:
+            continue
+        # Each component moves the way the QP moved it (or stays at its bound), so the
+        # barrier's affine condition only gains.
+        safer = np.clip(out + 0.05 * (out - np.clip(tau, -TAU_MAX, TAU_MAX)), -TAU_MAX, TAU_MAX)
+        if np.array_equal(safer, out):
+            continue
+        again, info2 = f.filter(safer, x, np.array([0.3, 0.0]), snap, TAU_MAX)
+        assert again is safer and info2["cbf_active"] == 0.0
+        checked += 1
+    assert checked >= 60
+
+
+@pytest.mark.parametrize("name", sorted(ENCOUNTERS))
+def test_default_barrier_is_invariant_with_the_limits_on(name):
+    # The registered defaults (class-K gain, braking fraction, margin): the clearance stays
+    # at the margin the barriers keep, up to the discretisation of the 0.05 s loop.
+    loop = Loop(goal=(20.0, 0.0))
+    prm = CBFParams()
+    safe, _ = loop.run([0.0, 0.0, 0.0, 0.3, 0.0, 0.0], ENCOUNTERS[name], CBFFilter(prm, MODEL))
+    assert safe >= prm.margin - 0.05, f"{name}: clearance {safe:.3f} m"
