@@ -37,7 +37,8 @@ from .base import build_params, build_wrapped_tracker
 
 __all__ = [
     "APFWrapper", "CTPDAPF", "APTSMCAPF", "ASMCAPF", "NFTSMCAPF", "FSMCAPF", "RLAPF", "compiled",
-    "APFSideWrapper", "PATH_HORIZON", "path_predictor", "APTSMCAPFSide", "ASMCAPFSide", "NFTSMCAPFSide", "FSMCAPFSide", "RLAPFSide",
+    "APFSideWrapper", "PATH_HORIZON", "path_predictor", "APTSMCAPFSide", "ASMCAPFSide",
+    "NFTSMCAPFSide", "FSMCAPFSide", "RLAPFSide",
 ]
 
 

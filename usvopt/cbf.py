@@ -420,7 +420,8 @@ class CBFFilter:
             raise ValueError(f"CBFFilter: {n} obstacles exceed CBFParams.max_obstacles = "
                              f"{prm.max_obstacles}; raise it")
         # Plain floats from here on (the same IEEE operations, without NumPy's per-element
-        # overhead): the filter's cost per step is one of its targets (usvopt/README.md §5).
+        # overhead): the filter runs every control step of every row it guards, and its cost per
+        # step is one of its targets (results/table5/cbf/README.md).
         P = obstacles.p.tolist()
         Vo = obstacles.v.tolist()
         Rad = obstacles.radius.tolist()

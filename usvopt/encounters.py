@@ -64,7 +64,8 @@ from typing import NamedTuple
 import numpy as np
 
 __all__ = [
-    "Side", "passing_side", "path_miss", "path_decision", "extension", "ENCOUNTER_NAMES", "STAND_ON", "CROSS_AHEAD", "PASS_ASTERN",
+    "Side", "passing_side", "path_miss", "path_decision", "extension", "ENCOUNTER_NAMES",
+    "STAND_ON", "CROSS_AHEAD", "PASS_ASTERN",
     "HEAD_ON", "OVERTAKING", "STATIC", "KEEP_SIDE",
 ]
 

@@ -15,6 +15,7 @@ Writes ``OUT/README.md`` and ``OUT/config.json``.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -38,13 +39,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--side-trackers", default="asmc,nftsmc,fsmc,aptsmc,rl",
                    help="trackers of the <t>-apf-side rows ('' for none)")
     p.add_argument("--trials", type=int, default=8, help="TUNE_SEED trials 0..N-1 (<= 8)")
+    p.add_argument("--cbf", default=None, metavar="JSON",
+                   help="CBFParams fields for the <t>-cbf rows (default: the registered ones)")
     p.add_argument("--jobs", type=int, default=1, help="rows run in parallel processes")
     p.add_argument("--out", default="results/table5/cbf/tune")
     return p
 
 
-def run_row(name: str, trials: int) -> dict:
-    """Run one registered row on TUNE_SEED trials 0..trials-1; metrics and timings."""
+def run_row(name: str, trials: int, cbf: dict | None = None) -> dict:
+    """Run one registered row on TUNE_SEED trials 0..trials-1; metrics and timings
+    (``cbf``: CBFParams fields of a ``-cbf`` row)."""
     import controllers
     from usvopt import scenarios
     from usvopt.metrics import evaluate
@@ -55,7 +59,8 @@ def run_row(name: str, trials: int) -> dict:
     out = {"name": name, "e_rms": [], "collision": [], "violation": [], "dmin": [],
            "controller_ms": [], "filter_ms": [], "fallback_steps": 0, "active_pct": []}
     for i in range(trials):
-        ctrl = controllers.make(name, VesselModel(), sc.dt)
+        kw = {"cbf": cbf} if cbf and name.endswith("-cbf") else {}
+        ctrl = controllers.make(name, VesselModel(), sc.dt, **kw)
         acc: list[float] = []
         filt = getattr(ctrl, "filter", None)
         if filt is not None:
@@ -93,15 +98,22 @@ def main(argv: list[str] | None = None) -> int:
     for n in names:
         if n not in controllers.REGISTRY:
             parser.exit(2, f"cbf_tune: unknown controller {n!r}\n")
+    try:
+        cbf = json.loads(args.cbf) if args.cbf else None
+    except json.JSONDecodeError as exc:
+        parser.exit(2, f"cbf_tune: --cbf is not JSON: {exc}\n")
+    if cbf is not None and not isinstance(cbf, dict):
+        parser.exit(2, "cbf_tune: --cbf must be a JSON object of CBFParams fields\n")
     info = collect("benchmarks.studies.cbf_tune", argv)
     load = os.getloadavg()
     if args.jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            rows = dict(zip(names, pool.map(run_row, names, [args.trials] * len(names))))
+            rows = dict(zip(names, pool.map(run_row, names, [args.trials] * len(names),
+                                            [cbf] * len(names))))
     else:
-        rows = {n: run_row(n, args.trials) for n in names}
+        rows = {n: run_row(n, args.trials, cbf) for n in names}
     from usvopt import scenarios
 
     sc = scenarios.make("sports-boundary-v1")
@@ -142,7 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     text = ["# The avoidance rows on TUNE_SEED trials", "",
             f"Command: `{info['command']}` (git {info['git_revision']}). TUNE_SEED "
             f"({seeds.TUNE_SEED}) trials 0..{args.trials - 1} of `{sc.id}` (fingerprint "
-            f"{sc.fingerprint()}), default parameters of every row. ratio: e_RMS over the "
+            f"{sc.fingerprint()}), default parameters of every row"
+            + (f" except the CBF rows' `{json.dumps(cbf)}`" if cbf else "") + ". ratio: e_RMS over the "
             "plain `<tracker>-apf` row's on the same trials. Times: mean per control step, "
             "the whole controller call (the simulator's timer) and the CBF filter alone inside "
             "the same calls (wall clock, shared machine: load average "
