@@ -37,8 +37,8 @@ from .base import build_params, build_wrapped_tracker
 
 __all__ = [
     "APFWrapper", "CTPDAPF", "APTSMCAPF", "ASMCAPF", "NFTSMCAPF", "FSMCAPF", "RLAPF", "compiled",
-    "APFSideWrapper", "PATH_HORIZON", "path_predictor", "APTSMCAPFSide", "ASMCAPFSide",
-    "NFTSMCAPFSide", "FSMCAPFSide", "RLAPFSide",
+    "APFSideWrapper", "PATH_HORIZON", "look_ahead_times", "path_predictor", "APTSMCAPFSide",
+    "ASMCAPFSide", "NFTSMCAPFSide", "FSMCAPFSide", "RLAPFSide",
 ]
 
 
@@ -188,6 +188,11 @@ class RLAPF(APFWrapper):
 PATH_HORIZON = 30.0
 
 
+def look_ahead_times() -> np.ndarray:
+    """Look-ahead times of the intended path, 0 to :data:`PATH_HORIZON` every 0.5 s [s]."""
+    return np.linspace(0.0, PATH_HORIZON, int(PATH_HORIZON / 0.5) + 1)
+
+
 def path_predictor(obs: Observation, look: np.ndarray):
     """``() -> (look, p (k, 2))``: the nominal reference's positions at ``obs.t + look``.
 
@@ -218,7 +223,7 @@ class APFSideWrapper(APFWrapper):
     def __init__(self, model: VesselModel, dt: float, *, tracker: dict | None = None,
                  apf: dict | None = None):
         super().__init__(model, dt, tracker=tracker, apf=apf)
-        self._look = np.linspace(0.0, PATH_HORIZON, int(PATH_HORIZON / 0.5) + 1)
+        self._look = look_ahead_times()
 
     def step(self, obs: Observation) -> Command:
         """Hand the layer the intended path of this step, then step as the plain wrapper."""

@@ -25,13 +25,11 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, ClassVar
 
-import numpy as np
-
 from usvopt.cbf import CBFFilter, CBFParams
 from usvopt.interface import Command, Observation, as_command
 from usvopt.model import VesselModel
 
-from .apf_wrap import PATH_HORIZON, path_predictor
+from .apf_wrap import look_ahead_times, path_predictor
 from .base import build_params, build_wrapped_tracker
 
 __all__ = ["CBFWrapper", "APTSMCCBF", "ASMCCBF", "NFTSMCCBF", "FSMCCBF", "CTPDCBF"]
@@ -70,7 +68,7 @@ class CBFWrapper:
         self.filter = CBFFilter(self.cbf_params, model)
         self.dt = dt
         # Look-ahead times of the side decisions along the reference path [s].
-        self._look = np.linspace(0.0, PATH_HORIZON, int(PATH_HORIZON / 0.5) + 1)
+        self._look = look_ahead_times()
 
     @property
     def name(self) -> str:

@@ -155,10 +155,10 @@ def main(argv: list[str] | None = None) -> int:
             f"Command: `{info['command']}` (git {info['git_revision']}). TUNE_SEED "
             f"({seeds.TUNE_SEED}) trials 0..{args.trials - 1} of `{sc.id}` (fingerprint "
             f"{sc.fingerprint()}), default parameters of every row"
-            + (f" except the CBF rows' `{json.dumps(cbf)}`" if cbf else "") + ". ratio: e_RMS over the "
-            "plain `<tracker>-apf` row's on the same trials. Times: mean per control step, "
-            "the whole controller call (the simulator's timer) and the CBF filter alone inside "
-            "the same calls (wall clock, shared machine: load average "
+            + (f" except the CBF rows' `{json.dumps(cbf)}`" if cbf else "")
+            + ". ratio: e_RMS over the plain `<tracker>-apf` row's on the same trials. Times: "
+            "mean per control step, the whole controller call (the simulator's timer) and the "
+            "CBF filter alone inside the same calls (wall clock, shared machine: load average "
             f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} over {os.cpu_count()} cores at the "
             "start).", "", *lines]
     (out / "README.md").write_text("\n".join(text) + "\n")
