@@ -46,7 +46,9 @@ stays inside while the QP is feasible: clearance >= margin.
 Passing side fixed per encounter
 --------------------------------
 When an obstacle first enters the detection range its side is decided by
-:func:`usvopt.encounters.passing_side` (CPA geometry, COLREG rules 13-17 as the tie-break)
+:func:`usvopt.encounters.passing_side` (CPA geometry, COLREG rules 13-17 as the tie-break;
+with the caller's reference path, the miss vector and the intended course at the closest
+approach along it, :func:`usvopt.encounters.path_decision`)
 and its disc is extended by b <= ``side_offset`` towards the side not to be used, b chosen at
 that instant so that the USV starts outside the extended disc. The decision (e, b) is held
 until the obstacle leaves the range by ``release`` (hysteresis), so the side never flips
