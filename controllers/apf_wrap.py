@@ -35,7 +35,8 @@ from usvopt.model import VesselModel
 from .base import build_params, build_wrapped_tracker
 
 __all__ = [
-    "APFWrapper", "CTPDAPF", "APTSMCAPF", "ASMCAPF", "NFTSMCAPF", "FSMCAPF", "RLAPF", "compiled",
+    "APFWrapper", "CTPDAPF", "APTSMCAPF", "APTSMCTunedAPF", "ASMCAPF", "NFTSMCAPF", "FSMCAPF",
+    "RLAPF", "compiled",
     "APTSMCAPFSide", "ASMCAPFSide", "NFTSMCAPFSide", "FSMCAPFSide", "RLAPFSide",
 ]
 
@@ -155,6 +156,33 @@ class APTSMCAPF(APFWrapper):
     """APTSMC behind the APF layer (``aptsmc-apf``, the article's APTSMC-APF)."""
 
     tracker_name = "aptsmc"
+
+
+class APTSMCTunedAPF(APFWrapper):
+    """APTSMC with all its design parameters tuned, behind the APF layer (``aptsmc-tuned-apf``,
+    Table 5's "APTSMC-APF (tuned)").
+
+    The tracker's defaults, T1, T2 and kappa included, are the ``aptsmc-tuned`` entry's
+    (``controllers/data/aptsmc-tuned.json``, ``python -m benchmarks.training.tune``); the
+    user's ``tracker`` dict overrides them key by key.
+    """
+
+    tracker_name = "aptsmc"
+    #: The tuning entry whose winner is the tracker's default.
+    tuned_name: ClassVar[str] = "aptsmc-tuned"
+
+    def __init__(self, model: VesselModel, dt: float, *, tracker: dict | None = None,
+                 apf: dict | None = None):
+        from .smc import load_tuned
+
+        if tracker is None or isinstance(tracker, dict):   # anything else: the base's error
+            tracker = {**load_tuned(self.tuned_name), **(tracker or {})}
+        super().__init__(model, dt, tracker=tracker, apf=apf)
+
+    @property
+    def name(self) -> str:
+        """``aptsmc-tuned-apf``."""
+        return "aptsmc-tuned-apf"
 
 
 class ASMCAPF(APFWrapper):

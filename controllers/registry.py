@@ -24,6 +24,7 @@ REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "nftsmc": "controllers.nftsmc:NFTSMC",
     "fsmc": "controllers.fsmc:FSMC",
     "aptsmc-apf": "controllers.apf_wrap:APTSMCAPF",
+    "aptsmc-tuned-apf": "controllers.apf_wrap:APTSMCTunedAPF",
     "asmc-apf": "controllers.apf_wrap:ASMCAPF",
     "nftsmc-apf": "controllers.apf_wrap:NFTSMCAPF",
     "fsmc-apf": "controllers.apf_wrap:FSMCAPF",

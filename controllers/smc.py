@@ -94,15 +94,17 @@ BARE: MappingProxyType[str, Any] = MappingProxyType({
 })
 
 
-def load_tuned(name: str) -> dict:
-    """Tuned default gains of controller ``name`` from ``controllers/data/<name>.json``.
+def load_tuned(name: str, condition: str = "") -> dict:
+    """Tuned default gains of entry ``name`` from ``controllers/data/[<condition>/]<name>.json``.
 
     The files are written by ``python -m benchmarks.training.tune`` (the run's config, candidates and
-    scores are in ``results/tuning/``); an untuned controller gets an empty dict and keeps its
-    hand-set defaults.
+    scores are in ``results/tuning/<scenario>/``); ``condition`` "" is the realistic one (the
+    controllers' own defaults), ``"article"`` the article's setting. An untuned entry gets an
+    empty dict and keeps its hand-set defaults.
     """
+    pkg = f"controllers.data.{condition}" if condition else "controllers.data"
     try:
-        text = resources.files("controllers.data").joinpath(f"{name}.json").read_text()
+        text = resources.files(pkg).joinpath(f"{name}.json").read_text()
     except (FileNotFoundError, ModuleNotFoundError):
         return {}
     return dict(json.loads(text)["params"])

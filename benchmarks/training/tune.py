@@ -1,6 +1,7 @@
 """Fair gain tuning of the sliding-mode family: ``python -m benchmarks.training.tune``.
 
-One procedure and one budget for every controller (APTSMC, ASMC, NFTSMC, FSMC):
+One procedure and one budget for every entry (APTSMC twice, ASMC, NFTSMC, FSMC), in each
+condition (``--scenario``, see :data:`CONDITIONS`):
 
 1. Stage 1 - a Latin-hypercube sample (scipy.stats.qmc, seeded) of ``--candidates`` points in
    each controller's search box (log-uniform for gains), plus the hand-set starting point as
@@ -19,25 +20,40 @@ by the scenario (0.2-0.6 m), which no controller changes. (Round 1 used e_rms + 
 alone and picked ASMC and FSMC gains that settle in 30-40 s; ``results/tuning/summary.md``
 says why the T_s term was added and how its weight was chosen, before the rerun.)
 
-Scenario: ``sports-boundary-v1`` with ``obstacles=None`` (tracking only; avoidance is a separate
-layer, so the obstacle layout, which the avoidance engineer may still refine, does not enter),
-waves, bias, current, sensor noise, plant perturbation and actuator saturation as registered.
-Trials come from ``benchmarks.harness.seeds.TUNE_SEED`` only (indices 0.. for stage 1, the next ones
-for stage 2); Table 5's ``EVAL_SEED`` is never touched.
+Conditions (``--scenario``): ``sports-boundary-v1`` (the realistic one, the default: waves,
+bias, current, sensor noise, plant perturbation and actuator saturation as registered) or
+``sports-boundary-article-v1`` (the article's stated setting: the same draws without sensor
+noise and actuator limits, usvopt/scenarios.py), each with ``obstacles=None`` (tracking only;
+avoidance is a separate layer, so the obstacle layout does not enter). Same budget, objective
+and trials in both. Trials come from ``benchmarks.harness.seeds.TUNE_SEED`` only (indices 0..
+for stage 1, the next ones for stage 2); Table 5's ``EVAL_SEED`` is never touched.
 
 What is tuned: each baseline's gains and boundary layer, plus the shared options that act on
 its law: the regularisation radius ``delta`` of the fractional reaching powers (APTSMC, NFTSMC:
 the only two with such terms) and the adaptation dead-zone (APTSMC, ASMC: the two adaptive
-ones). For APTSMC only what the article leaves open (b, sigma, phi, delta, dead-zone); its
-T1 = T2 = 1, k1 = k2 = 0.3, a1 = a2 = 2, b1 = b2 = 1 stay at the article's nominal. The other
-options are the same for all (sat boundary layer, freeze while saturated, K_max). NFTSMC and
-FSMC keep the standard fixed switching gain (gamma = 0) and tune K.
+ones). APTSMC has two entries: ``aptsmc`` (Table 5's ``APTSMC-APF`` row, the article's
+design) tunes only what the article leaves open (b, sigma, phi, delta, dead-zone) and keeps
+T1 = T2 = 1, k1 = k2 = 0.3, a1 = a2 = 2, b1 = b2 = 1 at the article's nominal;
+``aptsmc-tuned`` (the ``APTSMC-APF (tuned)`` row, controller ``aptsmc-tuned-apf``) searches all
+of its design parameters, T1 and T2 on [0.8, 100] s (log), k1 and k2 on [0.1, 0.9], and the
+ratios a1 / b1, a2 / b2 (zeta and xi depend on a and b only through a / b: scaling both by the
+same factor leaves eq. 9 and 16 unchanged, so b1 = b2 = 1 and a1, a2 are searched), plus the
+five of ``aptsmc``; its candidate 0 is the committed ``aptsmc`` winner of the condition's
+realistic run at the article's T and kappa. The other options are the same for all (sat boundary
+layer, freeze while saturated, K_max). NFTSMC and FSMC keep the standard fixed switching gain
+(gamma = 0) and tune K.
 
-Writes ``--out`` (default ``results/tuning/``): ``config.json`` (command, seeds, budget, search
-spaces, scenario fingerprint, versions, git revision, winners and scores), ``evals.jsonl``
-(every (candidate, trial) evaluation; a rerun skips those already there), ``summary.md``; and
-with ``--write-defaults`` the winners to ``controllers/data/<name>.json``, which the
-controllers load as their defaults. Before any run, a file there that another command wrote
+Writes ``--out`` (default ``results/tuning/<scenario>/``): ``config.json`` (command, seeds,
+budget, search spaces, scenario fingerprint, versions, git revision, winners and scores; the
+results of entries not in this run's ``--controllers`` are kept from the folder's earlier
+config.json when its scenario, budget and objective are the same, each with the revision it ran
+at), ``evals.jsonl`` (every (candidate, trial) evaluation; a rerun skips those already there),
+``summary.md`` (winners, and the spread of each entry's stage-1 scores over its box); and with
+``--write-defaults`` the winners to the condition's data folder (:data:`CONDITIONS`:
+``controllers/data/<name>.json`` for the realistic condition, which the controllers load as
+their defaults; ``controllers/data/article/<name>.json`` for the article's, which
+``benchmarks.harness.rows.tuned_params`` gives the rows in that condition). Before any run, a
+file there that another command wrote
 (its provenance marker: the folder's config.json, or tune's records in evals.jsonl), and every
 committed default in ``controllers/data``, make it exit 2 unless ``--force`` is given.
 """
@@ -68,6 +84,11 @@ W_TS = 2e-3
 #: Score of a failed (diverged, non-finite) trial [m].
 FAIL_SCORE = 10.0
 SCENARIO_ID = "sports-boundary-v1"
+#: Tuning conditions: scenario id -> the subfolder of controllers/data holding its tuned
+#: defaults ("" = controllers/data itself, the controllers' own defaults).
+CONDITIONS: dict[str, str] = {"sports-boundary-v1": "", "sports-boundary-article-v1": "article"}
+#: Entries that are not registry names -> the controller they tune.
+CONTROLLER: dict[str, str] = {"aptsmc-tuned": "aptsmc"}
 
 #: Search boxes: name -> {param: (low, high, scale)}; scale "log" or "lin".
 SPACES: dict[str, dict[str, tuple[float, float, str]]] = {
@@ -79,6 +100,16 @@ SPACES: dict[str, dict[str, tuple[float, float, str]]] = {
     # of s, over the range of s's noise (mm/s to ~0.5 m/s, benchmarks.studies.smc_noise) and beyond.
     "aptsmc": {"b": (0.01, 10.0, "log"), "sigma": (1e-2, 0.1, "log"), "phi": (1e-3, 1.0, "log"),
                "delta": (1e-3, 1.0, "log"), "adapt_deadzone": (1e-3, 1.0, "log")},
+    # All of APTSMC's design parameters. T from 0.8 s (0.3 s no longer settles at h = 0.01 s,
+    # controllers/aptsmc.py) to 100 s, log; kappa inside (0, 1) away from the ends, where
+    # 1 / kappa blows c up (kappa -> 0) or the fractional power becomes linear (kappa -> 1);
+    # a / b (the only way a and b enter) a factor 8 either side of the article's 2.
+    "aptsmc-tuned": {"T1": (0.8, 100.0, "log"), "T2": (0.8, 100.0, "log"),
+                     "k1": (0.1, 0.9, "lin"), "k2": (0.1, 0.9, "lin"),
+                     "a1": (0.25, 16.0, "log"), "a2": (0.25, 16.0, "log"),
+                     "b": (0.01, 10.0, "log"), "sigma": (1e-2, 0.1, "log"),
+                     "phi": (1e-3, 1.0, "log"), "delta": (1e-3, 1.0, "log"),
+                     "adapt_deadzone": (1e-3, 1.0, "log")},
     "asmc": {"lam": (0.1, 3.0, "log"), "k": (0.1, 10.0, "log"), "gamma": (0.01, 10.0, "log"),
              "phi": (1e-3, 1.0, "log"), "adapt_deadzone": (1e-3, 1.0, "log")},
     "nftsmc": {"alpha": (0.1, 10.0, "log"), "beta": (0.1, 10.0, "log"), "g2": (1.1, 1.9, "lin"),
@@ -98,6 +129,7 @@ _NO_DELTA = {"delta": 0.05}
 BASE: dict[str, dict] = {
     "aptsmc": {"T1": 1.0, "T2": 1.0, "k1": 0.3, "k2": 0.3, "a1": 2.0, "a2": 2.0, "b1": 1.0,
                "b2": 1.0, "K0": 0.0, **_OPTIONS},
+    "aptsmc-tuned": {"b1": 1.0, "b2": 1.0, "K0": 0.0, **_OPTIONS},
     "asmc": {"K0": 0.0, **_OPTIONS, **_NO_DELTA},
     "nftsmc": {"g1": 2.0, "rho": 0.5, "gamma": 0.0, **_OPTIONS},
     "fsmc": {"gamma": 0.0, "memory": 5.0, **_OPTIONS, **_NO_DELTA},
@@ -109,6 +141,11 @@ DIAGNOSTIC_T = (1.0, 2.0, 5.0, 10.0, 20.0)
 #: Hand-set starting points (candidate 0).
 HAND: dict[str, dict] = {
     "aptsmc": {"b": 0.1, "sigma": 0.02, "phi": 0.05, "delta": 0.05, "adapt_deadzone": 0.0},
+    # The article's T, kappa, a with the realistic aptsmc winner (controllers/data/aptsmc.json,
+    # results/tuning/sports-boundary-v1/), written out so a rerun does not depend on that file.
+    "aptsmc-tuned": {"T1": 1.0, "T2": 1.0, "k1": 0.3, "k2": 0.3, "a1": 2.0, "a2": 2.0,
+                     "b": 0.02989, "sigma": 0.01003, "phi": 0.006232, "delta": 0.05854,
+                     "adapt_deadzone": 0.07093},
     "asmc": {"lam": 0.5, "k": 1.0, "gamma": 0.1, "phi": 0.05, "adapt_deadzone": 0.0},
     "nftsmc": {"alpha": 1.0, "beta": 1.0, "g2": 1.5, "k1": 0.5, "k2": 0.1, "K": 0.01, "phi": 0.05,
                "delta": 0.05},
@@ -116,14 +153,22 @@ HAND: dict[str, dict] = {
 }
 
 
-def scenario(duration: float | None = None):
-    """The tuning scenario (obstacles removed; optionally shortened)."""
+def scenario(duration: float | None = None, scenario_id: str = SCENARIO_ID):
+    """The tuning scenario of a condition (obstacles removed; optionally shortened)."""
     from usvopt import scenarios
 
     kw = {"obstacles": None}
     if duration is not None:
         kw["duration"] = duration
-    return scenarios.make(SCENARIO_ID, **kw)
+    return scenarios.make(scenario_id, **kw)
+
+
+def data_dir(scenario_id: str) -> Path:
+    """The folder of a condition's tuned defaults (:data:`CONDITIONS`)."""
+    from benchmarks.harness.provenance import COMMITTED_DATA
+
+    sub = CONDITIONS[scenario_id]
+    return COMMITTED_DATA / sub if sub else COMMITTED_DATA
 
 
 def candidates(name: str, n: int, seed: int) -> list[dict]:
@@ -177,18 +222,18 @@ def _evaluate(task: tuple) -> dict:
     from usvopt.model import VesselModel
     from usvopt.simulate import simulate
 
-    name, cid, params, index, duration = task
-    sc = _SC_CACHE.get(duration)
+    name, cid, params, index, duration, sid = task
+    sc = _SC_CACHE.get((duration, sid))
     if sc is None:
-        sc = _SC_CACHE[duration] = scenario(duration)
+        sc = _SC_CACHE[(duration, sid)] = scenario(duration, sid)
     t0 = time.perf_counter()
-    ctrl = controllers.make(name, VesselModel(), sc.dt, **params)
+    ctrl = controllers.make(CONTROLLER.get(name, name), VesselModel(), sc.dt, **params)
     res = simulate(sc, ctrl, seed=seeds.TUNE_SEED, index=index)
     m = metrics.evaluate(res, sc) if res.ok else None
     if m is not None:
         # Fraction of control steps whose command exceeded the limits (SMC telemetry).
         m["saturated"] = float(np.nanmean(res.telemetry["saturated"])) if "saturated" in res.telemetry else float("nan")
-    return {"controller": name, "candidate": cid, "key": _key(name, params, index, duration),
+    return {"controller": name, "candidate": cid, "key": _key(name, params, index, duration, sid),
             "index": index, "params": params, "status": res.status,
             "metrics": None if m is None else {k: m[k] for k in ("e_rms", "e_max", "ts", "settled", "j_ch", "j_tau", "saturated", "compute_ms_mean")},
             "score": score(m, sc.duration), "wall_s": time.perf_counter() - t0}
@@ -207,24 +252,33 @@ def code_hash() -> str:
 _CODE = code_hash()
 
 
-def _key(name: str, params: dict, index: int, duration: float | None) -> str:
-    blob = json.dumps([name, params, index, duration, _CODE], sort_keys=True)
+def _key(name: str, params: dict, index: int, duration: float | None,
+         scenario_id: str = SCENARIO_ID) -> str:
+    blob = json.dumps([name, params, index, duration, scenario_id, _CODE], sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m benchmarks.training.tune", description=__doc__.split("\n")[0])
-    p.add_argument("--controllers", default="aptsmc,asmc,nftsmc,fsmc",
+    p.add_argument("--controllers", default="aptsmc,aptsmc-tuned,asmc,nftsmc,fsmc",
                    help="comma-separated subset of: " + ", ".join(SPACES))
     p.add_argument("--candidates", type=int, default=40, help="Latin-hypercube points per controller")
     p.add_argument("--trials", type=int, default=3, help="tuning trials per candidate (stage 1)")
     p.add_argument("--refine", type=int, default=5, help="best candidates re-scored in stage 2")
     p.add_argument("--refine-trials", type=int, default=6, help="extra trials per refined candidate")
     p.add_argument("--duration", type=float, default=None, help="shorten the scenario [s]")
+    p.add_argument("--scenario", default=SCENARIO_ID,
+                   help="tuning condition, one of: " + ", ".join(CONDITIONS))
     p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--out", default="results/tuning")
+    p.add_argument("--out", default=None, help="output folder (default results/tuning/<scenario>)")
     p.add_argument("--write-defaults", action="store_true",
-                   help="write the winners to controllers/data/<name>.json (the controllers' defaults)")
+                   help="write the winners to the condition's controllers/data folder "
+                        "(<name>.json; article/<name>.json for the article's condition)")
+    p.add_argument("--verify", type=int, default=2,
+                   help="stage-1 trials of each kept earlier winner re-evaluated (bit for bit) "
+                        "before its result is kept")
+    p.add_argument("--diagnostic", action="store_true",
+                   help="also run the APTSMC T1 = T2 = T diagnostic (superseded by aptsmc-tuned)")
     p.add_argument("--quick", action="store_true",
                    help="smoke run: 2 candidates x 1 trial, 1 refined x 1 trial, 10 s scenario")
     p.add_argument("--force", action="store_true",
@@ -243,9 +297,10 @@ def _tune_log(path: Path) -> bool:
     return isinstance(rec, dict) and {"key", "score", "controller"} <= set(rec)
 
 
-def _check_outputs(out: Path, names: list[str], write_defaults: bool, force: bool) -> str | None:
+def _check_outputs(out: Path, names: list[str], write_defaults: bool, force: bool,
+                   scenario_id: str = SCENARIO_ID) -> str | None:
     """Why the outputs cannot be written (one line), found before any run; or None."""
-    from benchmarks.harness.provenance import COMMITTED_DATA, overwrite_refusal, unwritable, written_by
+    from benchmarks.harness.provenance import overwrite_refusal, unwritable, written_by
 
     marker = out / "config.json"
 
@@ -255,15 +310,15 @@ def _check_outputs(out: Path, names: list[str], write_defaults: bool, force: boo
     files = [out / f for f in ("config.json", "summary.md", "evals.jsonl")]
     why = unwritable(out, folder=True) or overwrite_refusal(files, "tune", force=force, ours=ours)
     if why is None and write_defaults:
-        why = (unwritable(COMMITTED_DATA, folder=True)
-               or overwrite_refusal([COMMITTED_DATA / f"{n}.json" for n in names], "tune",
-                                    force=force))
+        data = data_dir(scenario_id)
+        why = (unwritable(data, folder=True)
+               or overwrite_refusal([data / f"{n}.json" for n in names], "tune", force=force))
     return why
 
 
 def _run(tasks, workers, done, log_path):
     """Evaluate tasks not in ``done`` (dict key -> record), appending each to the log."""
-    todo = [t for t in tasks if _key(t[0], t[2], t[3], t[4]) not in done]
+    todo = [t for t in tasks if _key(t[0], t[2], t[3], t[4], t[5]) not in done]
     if not todo:
         return
     with open(log_path, "a") as log:
@@ -281,6 +336,28 @@ def _run(tasks, workers, done, log_path):
                 log.flush()
 
 
+def _prior_results(out: Path, cfg: dict) -> tuple[dict, dict]:
+    """Results (and the APTSMC diagnostic) of the folder's earlier config.json that this run
+    may keep: those of a run with the same scenario id, seeds, budget and objective; each result
+    carries the revision it ran at (``run``). :func:`main` keeps one only if its winner's
+    re-evaluated trials reproduce its records bit for bit (the fingerprint alone cannot tell:
+    its hashing changed, b533ae3, without the definition changing)."""
+    try:
+        prior = json.loads((out / "config.json").read_text())
+    except (OSError, ValueError):
+        return {}, {}
+    same = all(prior.get(k) == cfg[k] for k in ("objective", "seed")) and (
+        prior.get("scenario", {}).get("id") == cfg["scenario"]["id"]
+        and {k: v for k, v in prior.get("budget", {}).items() if k != "workers"}
+        == {k: v for k, v in cfg["budget"].items() if k != "workers"})
+    if not same:
+        return {}, {}
+    run = {k: prior.get(k) for k in ("command", "git_revision", "code_hash")}
+    kept = {n: {"run": r.get("run", run), **{k: v for k, v in r.items() if k != "run"}}
+            for n, r in prior.get("results", {}).items() if n in SPACES}
+    return kept, prior.get("aptsmc_T_diagnostic") or {}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -288,14 +365,17 @@ def main(argv: list[str] | None = None) -> int:
     bad = [n for n in names if n not in SPACES]
     if bad:
         parser.exit(2, f"tune: unknown controller {bad[0]!r}; choose from {', '.join(SPACES)}\n")
+    sid = args.scenario
+    if sid not in CONDITIONS:
+        parser.exit(2, f"tune: unknown --scenario {sid!r}; choose from {', '.join(CONDITIONS)}\n")
     if args.quick:
         args.candidates, args.trials, args.refine, args.refine_trials = 2, 1, 1, 1
         args.duration = args.duration or 10.0
     for flag in ("candidates", "trials", "refine", "refine_trials", "workers"):
         if getattr(args, flag) < (0 if flag == "refine_trials" else 1):
             parser.exit(2, f"tune: --{flag.replace('_', '-')} must be a positive integer\n")
-    out = Path(args.out)
-    why = _check_outputs(out, names, args.write_defaults, args.force)
+    out = Path(args.out if args.out is not None else f"results/tuning/{sid}")
+    why = _check_outputs(out, names, args.write_defaults, args.force, sid)
     if why:
         parser.exit(2, f"tune: {why}\n")
     out.mkdir(parents=True, exist_ok=True)
@@ -309,32 +389,38 @@ def main(argv: list[str] | None = None) -> int:
 
     t_start = time.perf_counter()
     info = collect("benchmarks.training.tune", argv)      # git revision of the code being tuned
+    dur = args.duration
     stage1 = list(range(args.trials))
     stage2 = list(range(args.trials, args.trials + args.refine_trials))
     cands = {n: candidates(n, args.candidates, seeds.TUNE_SEED) for n in names}
     full = {n: [{**BASE[n], **c} for c in cands[n]] for n in names}
-    tasks = [(n, i, p, k, args.duration) for n in names for i, p in enumerate(full[n]) for k in stage1]
+    tasks = [(n, i, p, k, dur, sid) for n in names for i, p in enumerate(full[n]) for k in stage1]
     _run(tasks, args.workers, done, log_path)
 
+    def rec(n, p, k):
+        return done[_key(n, p, k, dur, sid)]
+
     def mean_score(n, i, trials):
-        return float(np.mean([done[_key(n, full[n][i], k, args.duration)]["score"] for k in trials]))
+        return float(np.mean([rec(n, full[n][i], k)["score"] for k in trials]))
 
     best = {}
     for n in names:
         s1 = [mean_score(n, i, stage1) for i in range(len(full[n]))]
         best[n] = [int(i) for i in np.argsort(s1, kind="stable")[:args.refine]]
-    tasks = [(n, i, full[n][i], k, args.duration) for n in names for i in best[n] for k in stage2]
+    tasks = [(n, i, full[n][i], k, dur, sid) for n in names for i in best[n] for k in stage2]
     _run(tasks, args.workers, done, log_path)
 
+    run = {"command": info.get("command"), "git_revision": info.get("git_revision"),
+           "code_hash": _CODE}
     summary = {}
     for n in names:
         allk = stage1 + stage2
         ranked = sorted(best[n], key=lambda i: (mean_score(n, i, allk), i))
         win = ranked[0]
-        recs = [done[_key(n, full[n][win], k, args.duration)] for k in allk]
+        recs = [rec(n, full[n][win], k) for k in allk]
         ok = [r["metrics"] for r in recs if r["metrics"] is not None]
         summary[n] = {
-            "winner": win, "params": cands[n][win], "full_params": full[n][win],
+            "run": run, "winner": win, "params": cands[n][win], "full_params": full[n][win],
             "score": mean_score(n, win, allk),
             "hand_score_stage1": mean_score(n, 0, stage1),
             "stage1_scores": [mean_score(n, i, stage1) for i in range(len(full[n]))],
@@ -343,33 +429,32 @@ def main(argv: list[str] | None = None) -> int:
             "mean_metrics": _means(ok),
         }
     diagnostic = {}
-    if "aptsmc" in names and not args.quick:
+    if "aptsmc" in names and args.diagnostic and not args.quick:
         # How far the article's T1 = T2 = 1 is from what the tuning scenario would pick: the
         # winner with T1 = T2 = T on the stage-1 trials. Reported only; the defaults keep T = 1.
         win = full["aptsmc"][summary["aptsmc"]["winner"]]
         diag = {T: {**win, "T1": T, "T2": T} for T in DIAGNOSTIC_T}
-        _run([("aptsmc", -1, p, k, args.duration) for p in diag.values() for k in stage1],
+        _run([("aptsmc", -1, p, k, dur, sid) for p in diag.values() for k in stage1],
              args.workers, done, log_path)
         for T, p in diag.items():
-            recs = [done[_key("aptsmc", p, k, args.duration)] for k in stage1]
+            recs = [rec("aptsmc", p, k) for k in stage1]
             ok = [r["metrics"] for r in recs if r["metrics"] is not None]
             diagnostic[str(T)] = {"score": float(np.mean([r["score"] for r in recs])), **_means(ok)}
         # At T = 1 every candidate saturates, so the winner's options are picked from a flat
         # landscape and need not suit another T: also re-run stage 1 (same candidates, same
         # trials) at each T and report its best, i.e. what the design can do at that T.
         retune = {T: [{**c, "T1": T, "T2": T} for c in full["aptsmc"]] for T in DIAGNOSTIC_T if T != 1.0}
-        _run([("aptsmc", i, c, k, args.duration) for cs in retune.values() for i, c in enumerate(cs)
+        _run([("aptsmc", i, c, k, dur, sid) for cs in retune.values() for i, c in enumerate(cs)
               for k in stage1], args.workers, done, log_path)
         for T, cs in retune.items():
-            s1 = [float(np.mean([done[_key("aptsmc", c, k, args.duration)]["score"] for k in stage1]))
-                  for c in cs]
+            s1 = [float(np.mean([rec("aptsmc", c, k)["score"] for k in stage1])) for c in cs]
             i = int(np.argmin(s1))
-            ok = [done[_key("aptsmc", cs[i], k, args.duration)]["metrics"] for k in stage1]
+            ok = [rec("aptsmc", cs[i], k)["metrics"] for k in stage1]
             diagnostic[str(T)]["retuned"] = {"candidate": i, "params": cands["aptsmc"][i],
                                              "score": s1[i], **_means([m for m in ok if m is not None])}
     wall = time.perf_counter() - t_start
 
-    sc = scenario(args.duration)
+    sc = scenario(dur, sid)
     config = {
         **info,
         "seed": {"TUNE_SEED": seeds.TUNE_SEED, "stage1_trials": stage1, "stage2_trials": stage2},
@@ -378,20 +463,46 @@ def main(argv: list[str] | None = None) -> int:
                    "runs_per_controller": (args.candidates + 1) * args.trials + args.refine * args.refine_trials},
         "objective": (f"mean over trials of e_rms + {W_CH:g} * j_ch + {W_TS:g} * T_s (T_s = duration "
                       f"if not settled); failed trial = {FAIL_SCORE:g}"),
-        "scenario": {"id": SCENARIO_ID, "overrides": {"obstacles": None, "duration": args.duration},
-                     "fingerprint": sc.fingerprint()},
-        "spaces": SPACES, "base": {n: BASE[n] for n in names}, "hand": {n: HAND[n] for n in names},
-        "results": summary, "aptsmc_T_diagnostic": diagnostic, "code_hash": _CODE,
-        "wall_time_s": wall,
+        "scenario": {"id": sid, "overrides": {"obstacles": None, "duration": dur},
+                     "fingerprint": sc.fingerprint(), "noise": sc.noise is not None,
+                     "saturation": bool(sc.saturation)},
+        "code_hash": _CODE,
     }
+    kept, kept_diag = _prior_results(out, config)
+    kept = {n: r for n, r in kept.items() if n not in names}
+    for n in list(kept):
+        # Re-evaluate the kept winner's first trials now; keep it only if bit-identical.
+        p, ks = kept[n]["full_params"], stage1[:args.verify]
+        old = {r["index"]: r for r in done.values()
+               if r["controller"] == n and r["params"] == p and r["index"] in ks
+               and r["key"] != _key(n, p, r["index"], dur, sid)}   # records of the earlier run
+        _run([(n, kept[n]["winner"], p, k, dur, sid) for k in ks], args.workers, done, log_path)
+        same = [k in old and rec(n, p, k)["score"] == old[k]["score"]
+                and rec(n, p, k)["metrics"] == old[k]["metrics"] for k in ks]
+        if all(same) and ks:
+            kept[n]["verified"] = {"trials": ks, "code_hash": _CODE, "bit_identical": True}
+        else:
+            print(f"tune: {n}'s earlier result does not reproduce (trials {ks}); dropped, rerun it",
+                  file=sys.stderr)
+            del kept[n]
+    order = [n for n in SPACES if n in names or n in kept]
+    results = {n: summary[n] if n in summary else kept[n] for n in order}
+    config.update({
+        "spaces": {n: SPACES[n] for n in order}, "base": {n: BASE[n] for n in order},
+        "hand": {n: HAND[n] for n in order}, "results": results,
+        "aptsmc_T_diagnostic": diagnostic or ({} if "aptsmc" in names else kept_diag),
+        "wall_time_s": wall,
+    })
     write_json(out / "config.json", finish(config))
-    _write_summary(out / "summary.md", config, names)
+    _write_summary(out / "summary.md", config, order)
     if args.write_defaults:
-        data = Path(__file__).resolve().parents[2] / "controllers" / "data"
+        data = data_dir(sid)
+        data.mkdir(parents=True, exist_ok=True)
         for n in names:
             write_json(data / f"{n}.json", {
-                "controller": n, "params": summary[n]["params"],
-                "source": "python -m benchmarks.training.tune (results/tuning/config.json)",
+                "controller": CONTROLLER.get(n, n), "params": summary[n]["params"],
+                "condition": sid,
+                "source": f"python -m benchmarks.training.tune ({out.as_posix()}/config.json)",
                 "score": summary[n]["score"], "git_revision": config["git_revision"],
             })
     for n in names:
