@@ -52,6 +52,7 @@ from .harness import (
     parse_params, plan_records, pm, prepare, report_incomplete, resolve_plan, run, summarize,
     summarize_tracking, write_csv, write_json,
 )
+from .harness.rows import tuned_params
 
 __all__ = ["FACTORS", "Cell", "cells", "cell_plans", "DEFAULT_CONTROLLERS", "METRICS",
            "main_effects", "build_parser", "main"]
@@ -179,7 +180,7 @@ def main(argv: list[str] | None = None) -> int:
         if off:
             raise UsageError(f"scenario {sc.id} has {', '.join(off)} off already; the grid "
                              "needs a scenario with every factor on (e.g. sports-boundary-v1)")
-        specs = [prepare(n, params.get(n), dt=sc.dt) for n in names]
+        specs = [prepare(n, tuned_params(n, sc.id, params.get(n)), dt=sc.dt) for n in names]
         plans = cell_plans(base)
         for _c, cp in plans:
             try:

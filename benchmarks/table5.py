@@ -57,6 +57,7 @@ from .harness import (
     summarize_tracking, table5_names, write_csv, write_json,
 )
 from .harness import MAX_JOBS, hold_out_dir, report_warnings, run_settings, write_started_config
+from .harness.rows import tuned_params
 
 __all__ = [
     "main", "build_parser", "CSV_COLUMNS", "TIMING_COLUMNS", "summarize", "write_csv",
@@ -177,6 +178,18 @@ def build_md(specs: list[ControllerSpec], recs: dict) -> list[str]:
             "CasADi's virtual machine."]
 
 
+def bound_note(spec: ControllerSpec) -> str:
+    """The note ``" (T1 + 2 T2 = <b> s)"`` beside a row whose tracker has predefined-time
+    constants T1, T2 [s] (the APTSMC rows: the article's bound on the settling time, Theorem 1),
+    else ``""``."""
+    used = spec.used.get("tracker", spec.used) if isinstance(spec.used, dict) else {}
+    while isinstance(used, dict) and "tracker" in used:       # a wrapper of a wrapper
+        used = used["tracker"]
+    if not isinstance(used, dict) or not {"T1", "T2"} <= set(used):
+        return ""
+    return f" (T1 + 2 T2 = {float(used['T1']) + 2.0 * float(used['T2']):.3g} s)"
+
+
 def table5_md(config: dict, specs: list[ControllerSpec], recs: dict, stats: dict,
               norm_label: str | None, paired: dict | None, ref: ControllerSpec, ref_note: str,
               dt: float) -> str:
@@ -207,7 +220,7 @@ def table5_md(config: dict, specs: list[ControllerSpec], recs: dict, stats: dict
         period = (f"{s.period_steps * dt * 1e3:g}" if s.period_steps else "n/a")
         jd = 2 if norm_label else 3
         L.append(
-            f"| {s.label} | {pm(st['e_rms_mean'], st['e_rms_std'], 3)} | "
+            f"| {s.label}{bound_note(s)} | {pm(st['e_rms_mean'], st['e_rms_std'], 3)} | "
             f"{pm(st['e_max_mean'], st['e_max_std'], 3)} | {pm(st['ts_mean'], st['ts_std'], 2)} | "
             f"{st['n_settled']}/{st['n_ok']} | {pm(st['dmin_mean'], st['dmin_std'], 2)} | "
             f"{num(st['violation_pct'], 0)} | {num(st['j_ch'], jd)} | {num(st['j_tau'], jd)} | "
@@ -380,7 +393,7 @@ def main(argv: list[str] | None = None) -> int:
         extra = sorted(set(params) - set(names))
         if extra:
             raise UsageError(f"--params given for {extra[0]!r}, which is not in --controllers")
-        specs = [prepare(n, params.get(n), dt=sc.dt) for n in names]
+        specs = [prepare(n, tuned_params(n, sc.id, params.get(n)), dt=sc.dt) for n in names]
         out = check_out_dir(out_dir(args, default_out(args.scenario)))
     except UsageError as exc:
         print(f"{parser.prog}: error: {exc}", file=sys.stderr)

@@ -209,8 +209,10 @@ def hold_out_dir(out: Path) -> OutDirLock:
 
 def run_settings(args, jobs: int) -> dict:
     """The harness settings of a run, for its ``config.json``."""
+    from .rows import tuned_folder
+
     return {"trial_timeout_s": None if args.executor else float(args.trial_timeout),
-            "jobs_requested": jobs}
+            "jobs_requested": jobs, "tuned_defaults": tuned_folder(args.scenario)}
 
 
 def report_warnings(prog: str, outcome) -> None:

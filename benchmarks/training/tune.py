@@ -471,6 +471,8 @@ def main(argv: list[str] | None = None) -> int:
     kept, kept_diag = _prior_results(out, config)
     kept = {n: r for n, r in kept.items() if n not in names}
     for n in list(kept):
+        if kept[n]["run"].get("code_hash") == _CODE:
+            continue            # run by this code: its records are this code's
         # Re-evaluate the kept winner's first trials now; keep it only if bit-identical.
         p, ks = kept[n]["full_params"], stage1[:args.verify]
         old = {r["index"]: r for r in done.values()
