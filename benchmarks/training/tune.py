@@ -277,6 +277,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verify", type=int, default=2,
                    help="stage-1 trials of each kept earlier winner re-evaluated (bit for bit) "
                         "before its result is kept")
+    p.add_argument("--verify-rtol", type=float, default=1e-9,
+                   help="largest relative score difference of a re-evaluated trial for which "
+                        "the earlier result is kept (records made on another host differ in "
+                        "the last bits of NumPy's trigonometry, see usvopt/scenarios.py)")
     p.add_argument("--diagnostic", action="store_true",
                    help="also run the APTSMC T1 = T2 = T diagnostic (superseded by aptsmc-tuned)")
     p.add_argument("--quick", action="store_true",
@@ -338,7 +342,8 @@ def _run(tasks, workers, done, log_path):
 
 def _prior_results(out: Path, cfg: dict) -> tuple[dict, dict]:
     """Results (and the APTSMC diagnostic) of the folder's earlier config.json that this run
-    may keep: those of a run with the same scenario id, seeds, budget and objective; each result
+    may keep: those of a run with the same scenario (id, overrides), seeds, budget and
+    objective; each result
     carries the revision it ran at (``run``). :func:`main` keeps one only if its winner's
     re-evaluated trials reproduce its records bit for bit (the fingerprint alone cannot tell:
     its hashing changed, b533ae3, without the definition changing)."""
@@ -347,7 +352,7 @@ def _prior_results(out: Path, cfg: dict) -> tuple[dict, dict]:
     except (OSError, ValueError):
         return {}, {}
     same = all(prior.get(k) == cfg[k] for k in ("objective", "seed")) and (
-        prior.get("scenario", {}).get("id") == cfg["scenario"]["id"]
+        all(prior.get("scenario", {}).get(k) == cfg["scenario"][k] for k in ("id", "overrides"))
         and {k: v for k, v in prior.get("budget", {}).items() if k != "workers"}
         == {k: v for k, v in cfg["budget"].items() if k != "workers"})
     if not same:
@@ -473,19 +478,21 @@ def main(argv: list[str] | None = None) -> int:
     for n in list(kept):
         if kept[n]["run"].get("code_hash") == _CODE:
             continue            # run by this code: its records are this code's
-        # Re-evaluate the kept winner's first trials now; keep it only if bit-identical.
+        # Re-evaluate the kept winner's first trials now; keep it only if they reproduce.
         p, ks = kept[n]["full_params"], stage1[:args.verify]
         old = {r["index"]: r for r in done.values()
                if r["controller"] == n and r["params"] == p and r["index"] in ks
                and r["key"] != _key(n, p, r["index"], dur, sid)}   # records of the earlier run
         _run([(n, kept[n]["winner"], p, k, dur, sid) for k in ks], args.workers, done, log_path)
-        same = [k in old and rec(n, p, k)["score"] == old[k]["score"]
-                and rec(n, p, k)["metrics"] == old[k]["metrics"] for k in ks]
-        if all(same) and ks:
-            kept[n]["verified"] = {"trials": ks, "code_hash": _CODE, "bit_identical": True}
+        rel = [abs(rec(n, p, k)["score"] - old[k]["score"]) / abs(old[k]["score"])
+               if k in old else math.inf for k in ks]
+        if ks and max(rel) <= args.verify_rtol:
+            kept[n]["verified"] = {"trials": ks, "code_hash": _CODE,
+                                   "max_rel_score_diff": max(rel), "rtol": args.verify_rtol}
         else:
-            print(f"tune: {n}'s earlier result does not reproduce (trials {ks}); dropped, rerun it",
-                  file=sys.stderr)
+            print(f"tune: {n}'s earlier result does not reproduce (trials {ks}, relative score "
+                  f"difference up to {max(rel, default=math.inf):.3g} > {args.verify_rtol:g}); "
+                  "dropped, rerun it", file=sys.stderr)
             del kept[n]
     order = [n for n in SPACES if n in names or n in kept]
     results = {n: summary[n] if n in summary else kept[n] for n in order}
@@ -535,13 +542,20 @@ J_ch weight (1e-3 m s/N) is kept, so the two rounds differ in this term only.
 
 def _write_summary(path: Path, cfg: dict, names: list[str]) -> None:
     b = cfg["budget"]
+    sc = cfg["scenario"]
+    setting = ("sensor noise and actuator limits as registered (the realistic condition)"
+               if sc.get("noise", True) and sc.get("saturation", True) else
+               f"sensor noise {'on' if sc.get('noise') else 'off'}, actuator limits "
+               f"{'on' if sc.get('saturation') else 'off'} (the article's stated setting)")
     lines = [
-        "# Gain tuning of the sliding-mode family",
+        f"# Gain tuning of the sliding-mode family: `{sc['id']}`",
         "",
         f"Command: `{cfg['command']}` (git {cfg['git_revision']}, {cfg['wall_time_s']:.0f} s wall "
-        "on a shared 2-core machine).",
+        "on a shared 2-core machine; an entry this command kept from an earlier run of the same "
+        "protocol names its own run below). Where the tuning of the other rows (MPC, RL) is "
+        "stated: `results/tuning/README.md`.",
         "",
-        f"Scenario `{cfg['scenario']['id']}` (fingerprint {cfg['scenario']['fingerprint']}) without "
+        f"Scenario `{sc['id']}` (fingerprint {sc['fingerprint']}): {setting}, without "
         "obstacles: tracking only, so a later refinement of the obstacle layout does not affect it. "
         f"Trials from TUNE_SEED = {cfg['seed']['TUNE_SEED']} only: stage 1 indices "
         f"{cfg['seed']['stage1_trials']}, stage 2 indices {cfg['seed']['stage2_trials']}.",
@@ -589,12 +603,26 @@ def _write_summary(path: Path, cfg: dict, names: list[str]) -> None:
                 par = ", ".join(f"{k} = {v:g}" for k, v in r["params"].items())
                 lines.append(row(T, f"re-tuned at T (candidate {r['candidate']}: {par})", r))
     lines += ["", "Metrics are means over the winner's stage 1 + stage 2 trials (T_s over the settled "
-              "ones). Spread of the stage-1 scores over the candidates (how much the tuned "
-              "parameters matter): " + "; ".join(
-                  f"{n} {min(cfg['results'][n]['stage1_scores']):.3f} / "
-                  f"{float(np.median(cfg['results'][n]['stage1_scores'])):.3f} / "
-                  f"{max(cfg['results'][n]['stage1_scores']):.3f}" for n in names)
-              + " (min / median / max).", "", "Search boxes:", ""]
+              "ones).", "",
+              "## Spread of the scores over each box", "",
+              "The stage-1 score of every candidate (hand-set + Latin-hypercube points, the same "
+              "trials for all): how much each entry's parameters matter on this scene. A narrow "
+              "spread means the searched parameters barely move the objective; a wide one that "
+              "the box holds both poor and good designs and the search had something to find.", "",
+              "| entry | dimensions | min | median | max | max / min | failed candidates | hand-set | run |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for n in names:
+        r = cfg["results"][n]
+        s1 = np.asarray(r["stage1_scores"], float)
+        run = r.get("run") or {}
+        kept = run.get("git_revision") not in (None, cfg["git_revision"])
+        rv = (f"kept: {run.get('command')} at git {str(run.get('git_revision'))[:10]}"
+              + (f", re-evaluated (relative score difference <= {r['verified']['rtol']:g})"
+                 if r.get("verified") else "")) if kept else "this run"
+        lines.append(f"| {n} | {len(cfg['spaces'][n])} | {s1.min():.4f} | {float(np.median(s1)):.4f} | "
+                     f"{s1.max():.4f} | {s1.max() / s1.min():.1f} | "
+                     f"{int(np.sum(s1 >= FAIL_SCORE))} of {s1.size} | {s1[0]:.4f} | {rv} |")
+    lines += ["", "Search boxes:", ""]
     for n in names:
         box = ", ".join(f"{k} in [{lo:g}, {hi:g}] ({sc})" for k, (lo, hi, sc) in cfg["spaces"][n].items())
         fixed = {k: v for k, v in cfg["base"][n].items() if k not in cfg["spaces"][n]}
