@@ -38,8 +38,8 @@ T1 = T2 = 1, k1 = k2 = 0.3, a1 = a2 = 2, b1 = b2 = 1 at the article's nominal;
 of its design parameters, T1 and T2 on [0.8, 100] s (log), k1 and k2 on [0.1, 0.9], and the
 ratios a1 / b1, a2 / b2 (zeta and xi depend on a and b only through a / b: scaling both by the
 same factor leaves eq. 9 and 16 unchanged, so b1 = b2 = 1 and a1, a2 are searched), plus the
-five of ``aptsmc``; its candidate 0 is the committed ``aptsmc`` winner of the condition's
-realistic run at the article's T and kappa. The other options are the same for all (sat boundary
+five of ``aptsmc``; its candidate 0 is the article's T, kappa, a with the committed realistic
+``aptsmc`` winner, in both conditions. The other options are the same for all (sat boundary
 layer, freeze while saturated, K_max). NFTSMC and FSMC keep the standard fixed switching gain
 (gamma = 0) and tune K.
 
