@@ -615,12 +615,13 @@ def _write_summary(path: Path, cfg: dict, names: list[str]) -> None:
         r = cfg["results"][n]
         s1 = np.asarray(r["stage1_scores"], float)
         run = r.get("run") or {}
-        kept = run.get("git_revision") not in (None, cfg["git_revision"])
+        kept = bool(run) and (run.get("git_revision"), run.get("command")) != (
+            cfg["git_revision"], cfg["command"])
         rv = (f"kept: {run.get('command')} at git {str(run.get('git_revision'))[:10]}"
               + (f", re-evaluated (relative score difference <= {r['verified']['rtol']:g})"
                  if r.get("verified") else "")) if kept else "this run"
         lines.append(f"| {n} | {len(cfg['spaces'][n])} | {s1.min():.4f} | {float(np.median(s1)):.4f} | "
-                     f"{s1.max():.4f} | {s1.max() / s1.min():.1f} | "
+                     f"{s1.max():.4f} | {s1.max() / s1.min():.3g} | "
                      f"{int(np.sum(s1 >= FAIL_SCORE))} of {s1.size} | {s1[0]:.4f} | {rv} |")
     lines += ["", "Search boxes:", ""]
     for n in names:
