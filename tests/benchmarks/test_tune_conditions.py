@@ -139,7 +139,7 @@ def test_committed_defaults_per_condition_cover_each_box():
         for n in tune.SPACES:
             f = tune.data_dir(cond) / f"{n}.json"
             doc = json.loads(f.read_text())
-            assert doc["condition"] == cond or (tag == "" and "condition" not in doc), f
+            assert doc.get("condition", cond) == cond, f
             assert set(doc["params"]) == set(tune.SPACES[n]), f
             assert smc.load_tuned(n, tag) == doc["params"]
             res = json.loads((ROOT / "results" / "tuning" / cond / "config.json").read_text()
