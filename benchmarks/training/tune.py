@@ -17,7 +17,7 @@ as 2 mm; a trial that never settles into the scenario's band counts T_s = its du
 for the 120 s course: not doing the job costs more than any controller's RMS error); a failed
 trial scores ``FAIL_SCORE``. e_max is left out: on this course it is the initial offset drawn
 by the scenario (0.2-0.6 m), which no controller changes. (Round 1 used e_rms + W_CH J_ch
-alone and picked ASMC and FSMC gains that settle in 30-40 s; ``results/tuning/summary.md``
+alone and picked ASMC and FSMC gains that settle in 30-40 s; ``results/tuning/sports-boundary-v1/summary.md``
 says why the T_s term was added and how its weight was chosen, before the rerun.)
 
 Conditions (``--scenario``): ``sports-boundary-v1`` (the realistic one, the default: waves,
