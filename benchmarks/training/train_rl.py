@@ -1,7 +1,7 @@
 """Train the RL-based controller with Augmented Random Search (ARS V2-t).
 
     python -m benchmarks.training.train_rl [--iterations N] [--seed S] [--jobs J] [--out DIR]
-                                            [--policy-out FILE] [--force]
+                                            [--policy-out FILE] [--force] [--no-avoidance]
 
 Algorithm: Mania, Guy & Recht, "Simple random search provides a competitive approach to
 reinforcement learning", NeurIPS 2018, Algorithm 2 (V2-t): per iteration, N random directions
@@ -14,11 +14,16 @@ embarrassingly parallel rollouts (the two cores here), and linear policies that 
 on continuous-control benchmarks; the tracking task is close to linear around the reference, so
 a linear policy over body-frame features with drag-shaped terms (``controllers.rl``) suffices.
 
-Environment: the ``sports-boundary-v1`` plant (perturbed hydrodynamics, JONSWAP waves, bias,
-current, sensor noise, saturation) without obstacles (avoidance comes from the shared APF
-layer), episodes of ``episode`` seconds starting at several points of the course, with a wider
-initial error than the evaluation scenario (0-1 m, +-0.5 rad) so the policy has seen the larger
-errors that avoidance manoeuvres cause. Episode draws come from ``benchmarks.harness.seeds.RL_TRAIN_SEED``
+Environment (``avoidance=True``, the default): what the policy meets in Table 5's ``rl-apf``
+row. The ``sports-boundary-v1`` plant (perturbed hydrodynamics, JONSWAP waves, bias, current,
+sensor noise, saturation) WITH its obstacles, and the policy acting as the tracker inside the
+row's own avoidance layer (:class:`controllers.apf_wrap.RLAPF`, the same APFWrapper/APFLayer code
+and parameters), so the observation the policy sees is built from the layer's corrected
+reference. Episodes of ``episode`` seconds start at several points of the course; episode k is
+the window [offset, offset + episode] of the scene (the reference shifted by ``time_offset``, the
+moving obstacles shifted in time with it, :func:`window_obstacles`), with a wider initial error
+than the evaluation scenario (0-1 m, +-0.5 rad). ``avoidance=False`` is the former environment:
+no obstacles, no layer, the nominal reference (the moving obstacles' schedule is then moot). Episode draws come from ``benchmarks.harness.seeds.RL_TRAIN_SEED``
 only; the learning curve and the recorded evaluation use ``RL_CHECK_SEED``; Table 5 evaluates on
 ``EVAL_SEED``, which training never sees.
 
@@ -26,6 +31,13 @@ Reward per second of episode (return = minus its integral, true state):
 
     c = w_pos |p - p_d| + w_psi |wrap(psi - psi_d)| + w_tau |tau / tau_max|^2
         + w_dtau |d tau / tau_max|^2 / T_c          (d tau: change between control updates)
+        + w_clear max(0, d_safe - d) / d_safe       (d: clearance to the nearest obstacle)
+
+where (p_d, psi_d) is the reference the policy was given: the layer's corrected one with
+avoidance (``usvopt.metrics.tracked_reference_error``, the ``e_rms_track`` error; the heading
+correction held the same way), the nominal one without. Rewarding the error to the nominal path
+would teach the policy to fight the detours. d is the clearance of ``usvopt.metrics.min_clearance``
+(centre distance minus both radii) per step; why a clearance term: controllers/README.md, "RL".
 
 and an episode that diverges (position error > ``divergence_limit``) ends, paying
 w_pos * divergence_limit for every remaining second. The error terms are absolute values, not
@@ -53,8 +65,12 @@ from pathlib import Path
 
 import numpy as np
 
+from controllers.apf_wrap import RLAPF
+from controllers.base import BaseController
 from controllers.rl import DEFAULT_POLICY, N_FEATURES, RL, LinearPolicy
 from usvopt import scenarios
+from usvopt.metrics import CORRECTION_KEYS, tracked_reference_error
+from usvopt.obstacles import MovingObstacle, StaticObstacle
 from usvopt.validation import check_int, check_range, check_vector
 from usvopt.angles import wrap
 from usvopt.model import VesselModel
@@ -62,7 +78,7 @@ from usvopt.simulate import simulate
 
 from benchmarks.harness.seeds import RL_CHECK_SEED, RL_TRAIN_SEED
 
-__all__ = ["ARSConfig", "train", "evaluate_policy", "episode_return", "main"]
+__all__ = ["ARSConfig", "train", "evaluate_policy", "episode_return", "window_obstacles", "main"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -91,8 +107,11 @@ class ARSConfig:
     eval_every : int
         Iterations between learning-curve points.
     seed, eval_seed : int
-    w_pos, w_psi, w_tau, w_dtau : float
-        Reward weights [1/(m s), 1/(rad s), 1/s, 1].
+    avoidance : bool
+        Episodes with the scene's obstacles and the policy inside the ``rl-apf`` row's
+        avoidance layer (True), or obstacle-free on the nominal reference (False).
+    w_pos, w_psi, w_tau, w_dtau, w_clear : float
+        Reward weights [1/(m s), 1/(rad s), 1/s, 1, 1/s].
     divergence_limit : float
         [m].
     """
@@ -109,10 +128,12 @@ class ARSConfig:
     eval_every: int = 10
     seed: int = RL_TRAIN_SEED
     eval_seed: int = RL_CHECK_SEED
+    avoidance: bool = True
     w_pos: float = 10.0
     w_psi: float = 1.0
     w_tau: float = 0.05
     w_dtau: float = 0.01
+    w_clear: float = 20.0
     divergence_limit: float = 5.0
 
     def __post_init__(self):
@@ -130,13 +151,19 @@ class ARSConfig:
         check_int(self, "eval_every", low=1)
         check_int(self, "seed", low=0)
         check_int(self, "eval_seed", low=0)
-        for w in ("w_pos", "w_psi", "w_tau", "w_dtau"):
+        if not isinstance(self.avoidance, bool):
+            raise ValueError(f"ARSConfig.avoidance must be True or False; got {self.avoidance!r}")
+        for w in ("w_pos", "w_psi", "w_tau", "w_dtau", "w_clear"):
             check_range(self, w, low=0.0)
         check_range(self, "divergence_limit", low=0.0, low_open=True)
 
     def reward_definition(self) -> str:
+        ref = ("the avoidance layer's corrected reference, obstacles in the scene" if self.avoidance
+               else "the nominal reference, no obstacles")
         return (f"return = -integral of [{self.w_pos:g} |p - p_d| + {self.w_psi:g} |wrap(psi - psi_d)| "
-                f"+ {self.w_tau:g} |tau/tau_max|^2 + {self.w_dtau:g} |dtau/tau_max|^2 / T_c] dt; "
+                f"+ {self.w_tau:g} |tau/tau_max|^2 + {self.w_dtau:g} |dtau/tau_max|^2 / T_c"
+                + (f" + {self.w_clear:g} max(0, d_safe - d)/d_safe" if self.avoidance else "")
+                + f"] dt, (p_d, psi_d) {ref}; "
                 f"divergence (> {self.divergence_limit:g} m) pays {self.w_pos:g} * limit per remaining second")
 
 
@@ -144,14 +171,44 @@ class ARSConfig:
 _WORKER: dict = {}
 
 
+def window_obstacles(layout, offset: float):
+    """The obstacle layout seen from ``offset`` seconds into the scene.
+
+    Static obstacles are unchanged; a moving obstacle not yet started starts ``offset`` earlier;
+    one under way starts at once from where it is at ``offset`` (its remaining waypoints); one
+    that has stopped at its last waypoint becomes a static obstacle there. The jitter ranges
+    are kept. Looping obstacles keep their schedule (none in the registered scenes).
+    """
+    if layout is None or offset == 0.0:
+        return layout
+    static, moving = list(layout.static), []
+    for ob in layout.moving:
+        if ob.loop:
+            moving.append(ob)
+        elif ob.t_start >= offset:
+            moving.append(dataclasses.replace(ob, t_start=ob.t_start - offset))
+        else:
+            wp = np.asarray(ob.waypoints)
+            cum = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(wp, axis=0).T))])
+            s = (offset - ob.t_start) * ob.speed
+            if s >= cum[-1]:
+                static.append(StaticObstacle(position=tuple(wp[-1]), radius=ob.radius, kind=ob.kind))
+                continue
+            here = ob.path(np.array([offset]))[0][0]
+            rest = [tuple(w) for w, c in zip(wp, cum) if c > s]
+            moving.append(dataclasses.replace(ob, waypoints=(tuple(here), *rest), t_start=0.0))
+    return dataclasses.replace(layout, static=tuple(static), moving=tuple(moving))
+
+
 def _scenario(cfg: ARSConfig, offset: float):
-    """Training scenario starting ``offset`` seconds into the course (cached per worker)."""
-    key = (cfg.episode, cfg.divergence_limit, offset)
+    """Training scenario: the window from ``offset`` seconds into the scene (cached per worker)."""
+    key = (cfg.episode, cfg.divergence_limit, cfg.avoidance, offset)
     sc = _WORKER.get(key)
     if sc is None:
         base = scenarios.make("sports-boundary-v1")
         sc = base.replace(
-            obstacles=None, duration=cfg.episode, divergence_limit=cfg.divergence_limit,
+            obstacles=window_obstacles(base.obstacles, offset) if cfg.avoidance else None,
+            duration=cfg.episode, divergence_limit=cfg.divergence_limit,
             reference=dataclasses.replace(base.reference, time_offset=offset),
             initial_error={"position_radius": (0.0, 1.0), "heading_range": 0.5},
         )
@@ -159,19 +216,63 @@ def _scenario(cfg: ARSConfig, offset: float):
     return sc
 
 
-def _controller(cfg: ARSConfig, dt: float) -> RL:
-    ctrl = _WORKER.get(("ctrl", cfg.period_steps, dt))
-    if ctrl is None:
-        ctrl = RL.from_policy(VesselModel(), dt, LinearPolicy.zeros(), cfg.period_steps)
-        _WORKER[("ctrl", cfg.period_steps, dt)] = ctrl
-    return ctrl
+class _CandidateRL(RL):
+    """The RL tracker around an in-memory policy (zero until :meth:`RL.set_weights`).
+
+    What :class:`_TrainingRLAPF` puts behind the layer, so training needs no policy file.
+    """
+
+    def __init__(self, model, dt, **params):
+        BaseController.__init__(self, model, dt, **params)
+        self._use(LinearPolicy.zeros())
 
 
-def episode_return(result, cfg: ARSConfig, tau_max: np.ndarray) -> float:
-    """The episode's return from a SimResult (see the module docstring)."""
+class _TrainingRLAPF(RLAPF):
+    """Table 5's ``rl-apf`` (its layer, its APF parameters) around a candidate policy."""
+
+    tracker_name = "benchmarks.training.train_rl:_CandidateRL"
+
+
+def _controller(cfg: ARSConfig, dt: float):
+    """The controller of the episodes: (what simulate steps, the RL tracker inside it)."""
+    key = ("ctrl", cfg.period_steps, cfg.avoidance, dt)
+    pair = _WORKER.get(key)
+    if pair is None:
+        if cfg.avoidance:
+            outer = _TrainingRLAPF(VesselModel(), dt, tracker={"period_steps": cfg.period_steps})
+            pair = (outer, outer.inner)
+        else:
+            ctrl = RL.from_policy(VesselModel(), dt, LinearPolicy.zeros(), cfg.period_steps)
+            pair = (ctrl, ctrl)
+        _WORKER[key] = pair
+    return pair
+
+
+def _held(t: np.ndarray, t_ctrl: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Per-call ``values`` held from each call to the next on the base grid (0 before the first)."""
+    j = np.searchsorted(t_ctrl, t + 1e-9, side="right") - 1
+    out = np.zeros(len(t))
+    out[j >= 0] = np.nan_to_num(values[j[j >= 0]])
+    return out
+
+
+def episode_return(result, cfg: ARSConfig, tau_max: np.ndarray, d_safe: float = 0.5,
+                   usv_radius: float = 0.0) -> float:
+    """The episode's return from a SimResult (see the module docstring).
+
+    ``d_safe`` and ``usv_radius`` [m] are the scenario's (the clearance term).
+    """
     dt = result.dt
-    e = result.position_error[:-1]
-    epsi = np.abs(wrap(result.x[:-1, 2] - result.eta_d[:-1, 2]))
+    t = result.t[:-1]
+    tel = result.telemetry
+    psi_d = result.eta_d[:-1, 2]
+    if cfg.avoidance and all(k in tel for k in CORRECTION_KEYS):
+        delta = np.column_stack([np.asarray(tel[k], dtype=float) for k in CORRECTION_KEYS])
+        e = tracked_reference_error(t, result.x[:-1, :2], result.eta_d[:-1, :2], result.t_ctrl, delta)
+        psi_d = psi_d + _held(t, np.asarray(result.t_ctrl), np.asarray(tel["apf_delta_psi"], dtype=float))
+    else:
+        e = result.position_error[:-1]
+    epsi = np.abs(wrap(result.x[:-1, 2] - psi_d))
     tn = result.tau / tau_max
     jumps = np.zeros(len(tn))
     jumps[1:] = np.square(np.diff(tn, axis=0)).sum(axis=1)
@@ -179,6 +280,13 @@ def episode_return(result, cfg: ARSConfig, tau_max: np.ndarray) -> float:
     cost = (cfg.w_pos * e + cfg.w_psi * epsi + cfg.w_tau * np.square(tn).sum(axis=1)) * dt \
         + cfg.w_dtau * jumps / T_c
     total = float(cost.sum())
+    obs_p = result.obstacles.p
+    if cfg.avoidance and cfg.w_clear > 0 and len(result.obstacles.radius) and d_safe > 0:
+        # Per-step clearance as in usvopt.metrics.min_clearance (which returns its minimum).
+        p = result.x[:-1, :2]
+        d = np.hypot(obs_p[:, :-1, 0] - p[None, :, 0], obs_p[:, :-1, 1] - p[None, :, 1])
+        clear = np.min(d - np.asarray(result.obstacles.radius)[:, None], axis=0) - usv_radius
+        total += cfg.w_clear * float(np.maximum(d_safe - clear, 0.0).sum()) * dt / d_safe
     if not result.ok:
         remaining = cfg.episode - (result.t[-1] - result.t[0])
         total += cfg.w_pos * cfg.divergence_limit * max(remaining, 0.0)
@@ -189,26 +297,27 @@ def _rollout(task):
     """Worker: one episode of a policy; returns (return, count, sum phi, sum phi^2)."""
     cfg, W, w0, mu, std, seed, index, offset = task
     sc = _scenario(cfg, offset)
-    ctrl = _controller(cfg, sc.dt)
-    ctrl.set_weights(W, w0, mu, std)
+    outer, rl = _controller(cfg, sc.dt)
+    rl.set_weights(W, w0, mu, std)
     stats = [0, np.zeros(N_FEATURES), np.zeros(N_FEATURES)]
 
     class Recorder:
-        period_steps = ctrl.period_steps
+        period_steps = outer.period_steps
 
         def reset(self, *, seed=None):
-            ctrl.reset(seed=seed)
+            outer.reset(seed=seed)
 
         def step(self, obs):
-            cmd = ctrl.step(obs)
-            phi = ctrl.last_features
+            cmd = outer.step(obs)
+            phi = rl.last_features
             stats[0] += 1
             stats[1] += phi
             stats[2] += phi * phi
             return cmd
 
     res = simulate(sc, Recorder(), seed=seed, index=index)
-    return episode_return(res, cfg, sc.plant.tau_max_array), stats[0], stats[1], stats[2]
+    return (episode_return(res, cfg, sc.plant.tau_max_array, sc.d_safe, sc.usv_radius),
+            stats[0], stats[1], stats[2])
 
 
 def _offset(cfg: ARSConfig, index: int) -> float:
@@ -223,11 +332,14 @@ def evaluate_policy(policy: LinearPolicy, cfg: ARSConfig, *, seed: int, n: int, 
 
 
 # ---------------------------------------------------------------------- ARS
-def train(cfg: ARSConfig, *, jobs: int = 1, progress=None) -> tuple[LinearPolicy, dict]:
+def train(cfg: ARSConfig, *, jobs: int = 1, progress=None,
+          max_wall: float | None = None) -> tuple[LinearPolicy, dict]:
     """Run ARS V2-t; returns the final policy and the learning record.
 
     Deterministic for a given config whatever ``jobs``: rollouts are mapped in order and their
-    statistics merged in that order.
+    statistics merged in that order. ``max_wall`` [s]: stop after the first iteration that ends
+    past it (the record's ``iterations`` says how many ran; the policy is then the one
+    ``iterations`` = that number gives).
     """
     P = 3 * N_FEATURES + 3
     theta = np.zeros(P)
@@ -247,7 +359,9 @@ def train(cfg: ARSConfig, *, jobs: int = 1, progress=None) -> tuple[LinearPolicy
     t0 = time.perf_counter()
     try:
         for it in range(cfg.iterations + 1):
-            if it % cfg.eval_every == 0 or it == cfg.iterations:
+            stop = it == cfg.iterations or (
+                max_wall is not None and it > 0 and time.perf_counter() - t0 > max_wall)
+            if it % cfg.eval_every == 0 or stop:
                 ret = evaluate_policy(policy_of(theta, mu, std), cfg, seed=cfg.eval_seed,
                                       n=cfg.eval_episodes, executor=executor)
                 curve.append({"iteration": it, "episodes": it * 2 * cfg.n_directions,
@@ -255,7 +369,7 @@ def train(cfg: ARSConfig, *, jobs: int = 1, progress=None) -> tuple[LinearPolicy
                               "wall_s": time.perf_counter() - t0})
                 if progress:
                     progress(curve[-1])
-            if it == cfg.iterations:
+            if stop:
                 break
             deltas = rng.standard_normal((cfg.n_directions, P))
             tasks = []
@@ -283,7 +397,7 @@ def train(cfg: ARSConfig, *, jobs: int = 1, progress=None) -> tuple[LinearPolicy
             executor.shutdown()
     wall = time.perf_counter() - t0
     final = policy_of(theta, mu, std)
-    record = {"curve": curve, "train_wall_s": wall, "states_seen": int(count)}
+    record = {"curve": curve, "train_wall_s": wall, "states_seen": int(count), "iterations": it}
     return final, record
 
 
@@ -297,6 +411,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--directions", type=int, default=d.n_directions)
     p.add_argument("--top", type=int, default=d.top_directions)
     p.add_argument("--episode", type=float, default=d.episode, help="episode length [s]")
+    p.add_argument("--no-avoidance", action="store_true",
+                   help="the former environment: no obstacles, no avoidance layer, nominal reference")
+    p.add_argument("--max-wall", type=float, default=None,
+                   help="stop after the first iteration ending past this many seconds; the record "
+                        "states the iterations run (rerun with --iterations that number)")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     p.add_argument("--policy-out", default=str(DEFAULT_POLICY),
                    help="where to write the policy (the committed default, controllers/data/"
@@ -329,8 +448,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         check_int("train_rl", "--iterations", args.iterations, low=1)
         cfg = ARSConfig(iterations=args.iterations, seed=args.seed, n_directions=args.directions,
-                        top_directions=min(args.top, args.directions), episode=args.episode)
+                        top_directions=min(args.top, args.directions), episode=args.episode,
+                        avoidance=not args.no_avoidance)
         check_int("train_rl", "--jobs", args.jobs, low=1)
+        if args.max_wall is not None:
+            check_range("train_rl", "--max-wall", args.max_wall, low=0.0, low_open=True)
         why = _check_outputs(args)
         if why:
             raise ValueError(why)
@@ -340,12 +462,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 
-    def progress(pt):
-        if sys.stderr.isatty():
-            print(f"iter {pt['iteration']:4d}  eval return {pt['eval_return_mean']:9.3f} "
-                  f"+- {pt['eval_return_std']:.3f}  ({pt['wall_s']:.0f} s)", file=sys.stderr)
+    def progress(pt):  # on stderr, so a background run's log shows the curve as it grows
+        print(f"iter {pt['iteration']:4d}  eval return {pt['eval_return_mean']:9.3f} "
+              f"+- {pt['eval_return_std']:.3f}  ({pt['wall_s']:.0f} s)", file=sys.stderr, flush=True)
 
-    policy, record = train(cfg, jobs=args.jobs, progress=progress)
+    policy, record = train(cfg, jobs=args.jobs, progress=progress, max_wall=args.max_wall)
+    requested = cfg.iterations
+    cfg = dataclasses.replace(cfg, iterations=record["iterations"])
     ret = evaluate_policy(policy, cfg, seed=cfg.eval_seed, n=cfg.eval_episodes)
     meta = {
         "algorithm": "ARS V2-t (Mania, Guy & Recht 2018), linear policy, tanh-bounded output",
@@ -353,6 +476,8 @@ def main(argv: list[str] | None = None) -> int:
         "period_steps": cfg.period_steps,
         "reward": cfg.reward_definition(),
         "iterations": cfg.iterations,
+        "iterations_requested": requested,
+        "max_wall_s": args.max_wall,
         "train_seed": cfg.seed,
         "eval_seed": cfg.eval_seed,
         "eval_indices": list(range(cfg.eval_episodes)),
