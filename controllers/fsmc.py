@@ -14,8 +14,10 @@ over the last ``memory`` seconds of error samples (Podlubny's short-memory princ
     D^q f(t_n) ~ h^-q sum_{j=0}^{L} w_j^(q) f(t_{n-j}),   w_0 = 1,  w_j = w_{j-1} (1 - (q + 1) / j)
 
 with h the control period and the history before the first sample taken as zero (lower
-terminal at the start of the run). The L past samples live in a fixed-length ring buffer
-(:class:`GLMemory`; no growing history) and the weights are computed once. K_hat starts at K;
+terminal at the start of the run). The L past samples are an explicit state of the law, a
+shift register beside K_hat (:class:`GLMemory`; no growing history), the sums SX expressions
+in a fixed order and the weights computed once, so :meth:`FSMC.step` and the closed-loop
+rollout evaluate one Function (usvopt/README.md §3, "The symbolic step"). K_hat starts at K;
 gamma > 0 makes it adaptive under the shared options.
 
 References
@@ -28,8 +30,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
+from usvopt.fastcall import FastFunction
 from usvopt.validation import check_int, check_range
 
 from .smc import SMCController, SMCOptions, load_tuned, switch
@@ -54,8 +58,11 @@ def gl_weights(q: float, n: int) -> np.ndarray:
 class GLMemory:
     """Fixed-length Grunwald-Letnikov memory of a vector signal, for several orders at once.
 
-    Keeps the last ``n`` samples in a doubled ring buffer (each sample written twice, so the
-    window is always one contiguous slice: O(1) push, one matrix product per query).
+    The memory is an explicit state: the last ``n`` samples, oldest first (``n dim`` values),
+    shifted by one sample per push (a shift register; no growing history). The past sums
+    are SX expressions of that state, summed oldest to newest in one fixed order
+    (:meth:`sums`), so evaluated here (:meth:`push`, :meth:`past_of`) or inlined in a larger
+    graph (FSMC's symbolic step, usvopt/README.md §3) they give the same bits.
 
     Parameters
     ----------
@@ -77,25 +84,44 @@ class GLMemory:
         w = [gl_weights(q, self.n + 1) for q in self.orders]
         #: h^-q w_0 per order: the weight of the current sample.
         self.w0 = np.array([self.h ** (-q) * wq[0] for q, wq in zip(self.orders, w)])
-        # Past weights h^-q w_j for j = n..1, matching the window's oldest-to-newest order.
+        # Past weights h^-q w_j for j = n..1, matching the state's oldest-to-newest order.
         self._w_past = np.array([self.h ** (-q) * wq[1:][::-1] for q, wq in zip(self.orders, w)])
-        self._buf = np.zeros((2 * self.n, self.dim))
-        self._pos = 0
+        buf = ca.SX.sym("buf", self.size)
+        self._past_of = FastFunction(ca.Function("gl_past", [buf], [ca.horzcat(*self.sums(buf)).T]))
+        self.state = np.zeros(self.size)
         self._hist = np.zeros((len(self.orders), self.dim))
+
+    @property
+    def size(self) -> int:
+        """Length of the state (n samples of dim values)."""
+        return self.n * self.dim
+
+    def sums(self, buf) -> list:
+        """Per order, the SX (dim,) sum over j >= 1 of h^-q w_j x_{n-j} of the state ``buf``
+        (the past part of D^q at the next sample), accumulated oldest to newest."""
+        # CasADi's SX product: one scalar multiply-add chain per entry, j = n..1 in order.
+        S = ca.mtimes(ca.reshape(buf, self.dim, self.n), ca.DM(self._w_past.T))
+        return [S[:, i] for i in range(len(self.orders))]
+
+    def shifted(self, buf, x):
+        """The state after pushing sample ``x`` (SX or NumPy): the oldest sample drops out."""
+        if isinstance(buf, np.ndarray):
+            return np.concatenate([buf[self.dim:], np.asarray(x, dtype=float).reshape(-1)])
+        return ca.vertcat(buf[self.dim:], x)
+
+    def past_of(self, buf) -> np.ndarray:
+        """(n_orders, dim): :meth:`sums` of the state ``buf`` evaluated (a new array)."""
+        return self._past_of(buf).reshape(len(self.orders), self.dim).copy()
 
     def reset(self) -> None:
         """Forget the history (zero past: lower terminal at the next sample)."""
-        self._buf[:] = 0.0
-        self._pos = 0
-        self._hist[:] = 0.0
+        self.state = np.zeros(self.size)
+        self._hist = np.zeros((len(self.orders), self.dim))
 
     def push(self, x) -> None:
         """Append one sample and update the past sums for the next query."""
-        i = self._pos
-        self._buf[i] = x
-        self._buf[i + self.n] = x
-        self._pos = (i + 1) % self.n
-        np.matmul(self._w_past, self._buf[self._pos:self._pos + self.n], out=self._hist)
+        self.state = self.shifted(self.state, x)
+        self._hist = self.past_of(self.state)
 
     @property
     def past(self) -> np.ndarray:
@@ -105,10 +131,6 @@ class GLMemory:
     def derivative(self, x) -> np.ndarray:
         """D^q x at the current sample x (not pushed), per order (n_orders, dim)."""
         return self._hist + self.w0[:, None] * np.asarray(x)[None, :]
-
-    @property
-    def buffer_shape(self) -> tuple[int, int]:
-        return self._buf.shape
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -130,7 +152,7 @@ class FSMCParams(SMCOptions):
     gamma : float
         Adaptation gain (0: fixed K) [1/s].
     memory : float
-        Grunwald-Letnikov memory length [s] (ring buffer of memory / period samples).
+        Grunwald-Letnikov memory length [s] (a state of memory / period samples).
     """
 
     l1: float = TUNED.get("l1", 0.5)
@@ -159,7 +181,8 @@ class FSMC(SMCController):
     Attributes
     ----------
     memory : GLMemory
-        The error history (orders alpha - 1 and alpha).
+        The error history's weights and sums (orders alpha - 1 and alpha); the history itself
+        is the controller's memory state ``mem`` (the last L errors x1, oldest first).
     """
 
     Params = FSMCParams
@@ -173,14 +196,17 @@ class FSMC(SMCController):
     def _extra_inputs(self):
         return [("hist_int", 3), ("hist_der", 3)]
 
+    def _memory_size(self) -> int:
+        return self.memory.size
+
+    def _memory_args(self, mem):
+        return tuple(self.memory.sums(mem))
+
+    def _memory_next(self, mem, x1):
+        return self.memory.shifted(mem, x1)
+
     def _extra_args(self):
-        return (self.memory.past[0], self.memory.past[1])
-
-    def _after_step(self, x1):
-        self.memory.push(x1)
-
-    def _reset_memory(self):
-        self.memory.reset()
+        return tuple(self.memory.past_of(self.mem))
 
     def _terms(self, x1, x2, K, hist_int, hist_der):
         p = self.params

@@ -84,6 +84,9 @@ __all__ = [
 #: Realisations of sgn(s).
 BOUNDARIES = ("none", "sat", "tanh")
 
+#: The symbolic step's (empty) obstacle input, as :meth:`SMCController.step` passes it.
+_NO_OBSTACLES = np.zeros(0)
+
 #: Channel suffixes of the telemetry keys.
 CHANNELS = ("x", "y", "psi")
 
@@ -268,7 +271,9 @@ class SMCController(BaseController):
     Subclasses set ``Params`` (a subclass of :class:`SMCOptions`) and implement
     :meth:`_terms` (the virtual acceleration's additive terms and the sliding variable), and :meth:`_adapt_gain`,
     :meth:`_K_init`; controllers with memories (FSMC) override :meth:`_extra_inputs`,
-    :meth:`_extra_args` and :meth:`_after_step`.
+    :meth:`_extra_args` and the memory hooks :meth:`_memory_size`, :meth:`_memory_args`,
+    :meth:`_memory_next`: the memory is then an explicit state ``mem`` beside K_hat, and
+    :meth:`step` evaluates the symbolic step's Function itself (the rollout's law, bit for bit).
 
     Attributes
     ----------
@@ -283,6 +288,8 @@ class SMCController(BaseController):
         saturated)``.
     K_hat : ndarray (3,)
         Current switching-gain estimate per channel [m/s^2, m/s^2, rad/s^2].
+    mem : ndarray
+        Current memory state (size :meth:`_memory_size`; empty for a law without memory).
     """
 
     name = "smc"
@@ -332,7 +339,10 @@ class SMCController(BaseController):
         self.K_hat = self._K0.copy()
         self._keys = ([f"s_{c}" for c in CHANNELS] + [f"K_{c}" for c in CHANNELS]
                       + ["saturated"])
+        self._mem0 = np.zeros(self._memory_size())
+        self.mem = self._mem0.copy()
         self._symbolic = None
+        self._step_fast = None
 
     # ------------------------------------------------------------------ subclass hooks
     def _terms(self, x1, x2, K, *extra):  # pragma: no cover - abstract
@@ -357,40 +367,47 @@ class SMCController(BaseController):
         """Their current numeric values, in order."""
         return ()
 
-    def _after_step(self, x1: np.ndarray) -> None:
-        """Update memories with this step's error x1."""
+    def _memory_size(self) -> int:
+        """Length of the memory state ``mem`` (0: none)."""
+        return 0
 
-    def _reset_memory(self) -> None:
-        """Clear memories."""
+    def _memory_args(self, mem) -> tuple:
+        """The extra inputs of the law as SX expressions of the memory state ``mem``."""
+        return ()
+
+    def _memory_next(self, mem, x1):
+        """The memory state after this step, as SX of ``mem`` and this step's error x1."""
+        return mem
 
     # ------------------------------------------------------------------ protocol
     def reset(self, *, seed: int | None = None) -> None:
         """Restore K_hat to its initial value and clear memories (the laws are deterministic)."""
         self.K_hat = self._K0.copy()
-        self._reset_memory()
+        self.mem = self._mem0.copy()
 
     def symbolic_step(self) -> SymbolicStep | None:
         """:meth:`step` as one CasADi Function (usvopt/README.md §3, "The symbolic step").
 
-        State z = K_hat; info = [s (3), K_hat before the update (3), saturated]: the law
-        :attr:`law` itself, so its tau and K_next are :meth:`step`'s. None for a law with
-        memories (FSMC: its Grunwald-Letnikov sums are BLAS products in Python, whose
-        rounding an SX graph does not repeat).
+        State z = [K_hat (3), mem]; info = [s (3), K_hat before the update (3), saturated]:
+        the law :attr:`law` itself, its extra inputs the memory's expressions
+        (:meth:`_memory_args`), so its tau and K_next are :meth:`step`'s (a law with memory
+        steps through this very Function).
         """
-        if self._extra_inputs():
-            return None
         if self._symbolic is None:
             from .apf_wrap import compiled  # the one compile-once helper of the package
 
-            K = ca.SX.sym("z", 3)
+            z = ca.SX.sym("z", 3 + self._mem0.size)
+            K, mem = z[:3], z[3:]
             x, eta_d, eta_d_dot, eta_d_ddot = (ca.SX.sym(n, 3 if n != "x" else 6)
                                                for n in ("x", "eta_d", "eta_d_dot", "eta_d_ddot"))
             obstacles = ca.SX.sym("obstacles", 0)
             tau_applied, tau_max = ca.SX.sym("tau_applied", 3), ca.SX.sym("tau_max", 3)
-            tau, K_next, s, _, sat = self.law(x, eta_d, eta_d_dot, eta_d_ddot, tau_max, K)
+            tau, K_next, s, x1, sat = self.law(x, eta_d, eta_d_dot, eta_d_ddot, tau_max, K,
+                                               *self._memory_args(mem))
+            z_next = ca.vertcat(K_next, self._memory_next(mem, x1)) if self._mem0.size else K_next
             fun = ca.Function(f"{self.name}_symbolic_step",
-                              [K, x, eta_d, eta_d_dot, eta_d_ddot, obstacles, tau_applied, tau_max],
-                              [K_next, tau, ca.vertcat(s, K, sat)],
+                              [z, x, eta_d, eta_d_dot, eta_d_ddot, obstacles, tau_applied, tau_max],
+                              [z_next, tau, ca.vertcat(s, K, sat)],
                               ["z", "x", "eta_d", "eta_d_dot", "eta_d_ddot", "obstacles",
                                "tau_applied", "tau_max"], ["z_next", "tau", "info"])
             keys = tuple(self._keys)
@@ -399,17 +416,22 @@ class SMCController(BaseController):
                 return {key: info[:, c].copy() for c, key in enumerate(keys)}
 
             self._symbolic = SymbolicStep(
-                function=fun, z0=self._K0.copy(),
+                function=fun, z0=np.concatenate([self._K0, self._mem0]),
                 obstacle_inputs=lambda trajectories: np.zeros((trajectories.p.shape[1], 0)),
                 telemetry=telemetry, compiler=lambda f: compiled(f)[0])
         return self._symbolic
 
     def step(self, obs: Observation) -> Command:
+        if self._mem0.size:
+            if self._step_fast is None:
+                self._step_fast = FastFunction(self.symbolic_step().function)
+            z_next, tau, info = self._step_fast(
+                np.concatenate([self.K_hat, self.mem]), obs.x, obs.eta_d, obs.eta_d_dot,
+                obs.eta_d_ddot, _NO_OBSTACLES, obs.tau_applied, obs.tau_max)
+            self.K_hat, self.mem = z_next[:3].copy(), z_next[3:].copy()
+            return Command(tau.copy(), dict(zip(self._keys, info.tolist())))
         tau, K_next, s, x1, sat = self._fast(
-            obs.x, obs.eta_d, obs.eta_d_dot, obs.eta_d_ddot, obs.tau_max, self.K_hat,
-            *self._extra_args(),
-        )
+            obs.x, obs.eta_d, obs.eta_d_dot, obs.eta_d_ddot, obs.tau_max, self.K_hat)
         info = dict(zip(self._keys, (*s.tolist(), *self.K_hat.tolist(), float(sat[0]))))
         self.K_hat = K_next.copy()
-        self._after_step(x1)
         return Command(tau.copy(), info)

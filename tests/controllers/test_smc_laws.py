@@ -231,7 +231,7 @@ def test_bare_fsmc_matches_numpy_transcription():
     rng = np.random.default_rng(3)
     n_mem = ctrl.memory.n
     past = []                                   # newest first
-    for step in range(3 * n_mem):               # through several wraps of the ring buffer
+    for step in range(3 * n_mem):               # past the memory's length, several times
         x1, x2 = random_states(rng, 1)[0] * 0.3
         K = rng.uniform(0, 0.2, 3)
         a, s, K_next = (np.asarray(v).ravel() for v in ctrl.error_law(x1, x2, K, 0.0, *ctrl._extra_args()))
@@ -239,9 +239,9 @@ def test_bare_fsmc_matches_numpy_transcription():
         np.testing.assert_allclose(s, s_ref, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(a, a_ref, rtol=1e-9, atol=1e-11)
         np.testing.assert_allclose(K_next, K + DT * gain * np.abs(s_ref), rtol=1e-12)
-        ctrl._after_step(x1)
+        ctrl.mem = ctrl.memory.shifted(ctrl.mem, x1)
         past.insert(0, x1)
-    assert ctrl.memory.buffer_shape == (2 * n_mem, 3)
+    assert ctrl.mem.shape == (3 * n_mem,)
 
 
 @pytest.mark.parametrize("name", list(CASES) + ["fsmc"])
@@ -332,7 +332,7 @@ def test_gl_memory_fractional_derivative_and_integral_of_t(alpha):
     assert d[1] == pytest.approx(t ** (1 - alpha) / Gamma(2 - alpha), rel=2e-3)
 
 
-def test_gl_ring_buffer_is_a_fixed_short_memory():
+def test_gl_memory_is_a_fixed_short_memory():
     rng = np.random.default_rng(0)
     n, h, q = 37, 0.01, -0.4
     mem = GLMemory((q,), h, n=n, dim=3)
@@ -340,7 +340,7 @@ def test_gl_ring_buffer_is_a_fixed_short_memory():
     w = gl_weights(q, n + 1)
     for k, x in enumerate(xs):
         mem.push(x)
-        assert mem.buffer_shape == (2 * n, 3)
+        assert mem.state.shape == (3 * n,)
         last = xs[max(0, k - n + 1):k + 1][::-1]              # newest first, at most n
         expect = h ** (-q) * (w[1:1 + len(last)] @ last)
         np.testing.assert_allclose(mem.past[0], expect, rtol=1e-12, atol=1e-13)
@@ -423,10 +423,11 @@ def test_reset_restores_K_and_memory():
     c = FSMC(MODEL, DT, gamma=1.0, K=0.02, adapt_freeze=False)
     for _ in range(5):
         c.step(_obs([1.0, 1.0, 0.3, 0, 0, 0], [np.inf] * 3))
-    assert np.all(c.K_hat > 0.02) and c.memory.past.any()
+    assert np.all(c.K_hat > 0.02) and c.mem.any() and np.any(c._extra_args())
+    np.testing.assert_array_equal(c.mem[-6:], np.tile([1.0, 1.0, 0.3], 2))  # the last errors
     c.reset(seed=3)
     np.testing.assert_array_equal(c.K_hat, 0.02)
-    assert not c.memory.past.any()
+    assert not c.mem.any() and not np.any(c._extra_args())
 
 
 # ---------------------------------------------------------------- parameters
