@@ -15,8 +15,8 @@ over the last ``memory`` seconds of error samples (Podlubny's short-memory princ
 
 with h the control period and the history before the first sample taken as zero (lower
 terminal at the start of the run). The L past samples are an explicit state of the law, a
-shift register beside K_hat (:class:`GLMemory`; no growing history), the sums SX expressions
-in a fixed order and the weights computed once, so :meth:`FSMC.step` and the closed-loop
+shift register beside K_hat (:class:`GLMemory`; no growing history), the sums one CasADi
+matrix product in a fixed order and the weights computed once, so :meth:`FSMC.step` and the closed-loop
 rollout evaluate one Function (usvopt/README.md §3, "The symbolic step"). K_hat starts at K;
 gamma > 0 makes it adaptive under the shared options.
 
@@ -60,8 +60,8 @@ class GLMemory:
 
     The memory is an explicit state: the last ``n`` samples, oldest first (``n dim`` values),
     shifted by one sample per push (a shift register; no growing history). The past sums
-    are SX expressions of that state, summed oldest to newest in one fixed order
-    (:meth:`sums`), so evaluated here (:meth:`push`, :meth:`past_of`) or inlined in a larger
+    are one CasADi Function of that state, a matrix product in one fixed order
+    (:meth:`sums`), so evaluated here (:meth:`push`, :meth:`past_of`) or called from a larger
     graph (FSMC's symbolic step, usvopt/README.md §3) they give the same bits.
 
     Parameters
@@ -86,8 +86,15 @@ class GLMemory:
         self.w0 = np.array([self.h ** (-q) * wq[0] for q, wq in zip(self.orders, w)])
         # Past weights h^-q w_j for j = n..1, matching the state's oldest-to-newest order.
         self._w_past = np.array([self.h ** (-q) * wq[1:][::-1] for q, wq in zip(self.orders, w)])
-        buf = ca.SX.sym("buf", self.size)
-        self._past_of = FastFunction(ca.Function("gl_past", [buf], [ca.horzcat(*self.sums(buf)).T]))
+        # The sums as one matrix product, called (never inlined) from the law's SX graph: its
+        # generated code is a loop (casadi_mtimes), not L dim n_orders straight-line products,
+        # which a C compiler would take minutes over.
+        buf = ca.MX.sym("buf", self.size)
+        self._sums = ca.Function(
+            f"gl_past_{self.n}x{self.dim}", [buf],
+            [ca.mtimes(ca.reshape(buf, self.dim, self.n), ca.DM(self._w_past.T))],
+            {"never_inline": True})
+        self._past_of = FastFunction(self._sums)
         self.state = np.zeros(self.size)
         self._hist = np.zeros((len(self.orders), self.dim))
 
@@ -97,10 +104,10 @@ class GLMemory:
         return self.n * self.dim
 
     def sums(self, buf) -> list:
-        """Per order, the SX (dim,) sum over j >= 1 of h^-q w_j x_{n-j} of the state ``buf``
-        (the past part of D^q at the next sample), accumulated oldest to newest."""
-        # CasADi's SX product: one scalar multiply-add chain per entry, j = n..1 in order.
-        S = ca.mtimes(ca.reshape(buf, self.dim, self.n), ca.DM(self._w_past.T))
+        """Per order, the (dim,) sum over j >= 1 of h^-q w_j x_{n-j} of the state ``buf`` (SX or
+        MX; the past part of D^q at the next sample): one call of CasADi's matrix product,
+        a fixed order of operations wherever it is evaluated (VM or generated C)."""
+        S = self._sums(buf)
         return [S[:, i] for i in range(len(self.orders))]
 
     def shifted(self, buf, x):
@@ -111,7 +118,8 @@ class GLMemory:
 
     def past_of(self, buf) -> np.ndarray:
         """(n_orders, dim): :meth:`sums` of the state ``buf`` evaluated (a new array)."""
-        return self._past_of(buf).reshape(len(self.orders), self.dim).copy()
+        out = self._past_of(buf)  # (dim, n_orders), or flat if either is 1
+        return out.reshape(self.dim, len(self.orders), order="F").T.copy()
 
     def reset(self) -> None:
         """Forget the history (zero past: lower terminal at the next sample)."""
