@@ -61,8 +61,8 @@ def compare(new: str, *olds: str) -> None:
         print(f"{row}, trials 0-{n - 1}: {new} against {old}")
         print("| metric | max abs change | max rel change |\n|---|---|---|")
         for key in a[0]["metrics"]:
-            if key in skip:
-                continue
+            if key in skip or any(key not in b[i]["metrics"] for i in a):
+                continue  # a timing, or a metric the older record does not have
             da = dr = 0.0
             for i in a:
                 x, y = a[i]["metrics"][key], b[i]["metrics"][key]
