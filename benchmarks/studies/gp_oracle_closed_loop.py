@@ -23,7 +23,7 @@ best the learner's model class can be at the linearisation point (value and firs
 derivatives exact), held over the horizon as the learner's W is; it does not know the waves.
 
 Needing each trial's truth, it is a study, not a registered Table 5 row. Per trial records go
-to ``trials.jsonl`` in ``--out`` (default ``results/gpmpc/oracle_nmpc``), appended as they
+to ``oracle_trials.jsonl`` (not a harness records file) in ``--out`` (default ``results/gpmpc/oracle_nmpc``), appended as they
 finish, so a run resumes where it stopped; ``summary.md`` / ``summary.json`` pair them by trial
 index with the committed Table 5 records of ``nmpc`` and ``gpmpc``
 (``results/table5/trials.jsonl``): mean e_RMS, paired difference, Wilcoxon signed-rank p.
@@ -260,7 +260,7 @@ def _time_md(t: dict) -> str:
 
 def _summary_md(s: dict, command: str, total: int) -> str:
     m, P = s["mean"], s["pairs"]
-    lines = [f"Written by `{command}` (records: `trials.jsonl`, each trial run once, resumed "
+    lines = [f"Written by `{command}` (records: `oracle_trials.jsonl`, each trial run once, resumed "
              f"across calls; provenance of every call in `config.json`); {s['n']} of {total} "
              f"EVAL_SEED trials of `{SCENARIO}` paired by trial index with the committed "
              f"Table 5 records (`{TABLE5}`).", "",
@@ -310,7 +310,7 @@ def main(argv: list[str] | None = None) -> int:
     info = collect(MODULE, argv)
     sc = scenarios.make(SCENARIO)
     args.out.mkdir(parents=True, exist_ok=True)
-    path = args.out / "trials.jsonl"
+    path = args.out / "oracle_trials.jsonl"
     done = _records(path)
     todo = [i for i in range(args.trials) if i not in done]
     ctrl = None

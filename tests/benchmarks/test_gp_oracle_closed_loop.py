@@ -134,7 +134,7 @@ def test_summary_only_pairs_records_and_writes_the_table(tmp_path):
     t5.write_text("".join(json.dumps(r) + "\n" for r in lines))
     out = tmp_path / "out"
     out.mkdir()
-    (out / "trials.jsonl").write_text(
+    (out / "oracle_trials.jsonl").write_text(
         "".join(json.dumps(_rec(i, v)) + "\n" for i, v in ((0, 0.8), (1, 0.9), (5, 0.1))))
     assert study.main(["--trials", "2", "--summary-only", "--out", str(out),
                        "--table5", str(t5)]) == 0
