@@ -541,10 +541,11 @@ def _simulate_symbolic(scenario: Scenario, controller, trial: Trial) -> SimResul
     its state in arrays). The rollout of an instance runs in CasADi's VM on its first trial and
     compiled (``step.compiler``) from its second, or from the first after :func:`prepare`.
 
-    ``compute_time`` is real: after the rollout, each controller call is replayed on the
-    inputs it had (its state, measurement, reference, obstacles, last applied force, limits)
-    through the controller's step Function alone, compiled as the rollout is, and
-    ``time.perf_counter`` brackets each evaluation (not the copy of its inputs).
+    ``compute_time`` is real: right after each chunk, each of its controller calls is
+    replayed on the inputs it had (its state, measurement, reference, obstacles, last applied
+    force, limits) through the controller's step Function alone, compiled as the rollout is,
+    and ``time.perf_counter`` brackets each evaluation (not the copy of its inputs); see
+    :class:`_Replay`. Only the chunk's controller states are held, never all calls'.
     """
     offer = getattr(controller, "symbolic_step", None)
     step = offer() if callable(offer) else None
@@ -576,13 +577,16 @@ def _simulate_symbolic(scenario: Scenario, controller, trial: Trial) -> SimResul
     U[15:15 + no, :m] = obs_in[idx].T
     U[15 + no:, :m] = trial.W.reshape(m, W_SIZE * k).T
     tau_max = np.array(scenario.tau_max, dtype=float)
+    # Kept for the outputs: Y and the applied force of every call. The controller's state is
+    # kept only per chunk, for that chunk's replay (below), then dropped.
     Y = np.empty((ro.ny, mp))
-    Z = np.empty((nz, mp))
     A = np.empty((3, mp))
     xs, zs, ts = np.array(trial.x0, dtype=float), np.array(step.z0, dtype=float), np.zeros(3)
+    replay = _Replay(ro.replay, nz, no, tau_max, m)
     fail = None
     done = 0
     o_tau = 6 * k
+    o_meas = o_tau + 3
     # Screen for failure per chunk: the positions' squared error against a limit a little
     # below the divergence limit, and no huge or non-finite state or command; a chunk that
     # fails the screen gets the exact checks (_first_failure).
@@ -591,21 +595,27 @@ def _simulate_symbolic(scenario: Scenario, controller, trial: Trial) -> SimResul
     lim2 = scenario.divergence_limit * scenario.divergence_limit * (1.0 - 1e-6)
     for b in range(n_chunks):
         sl = slice(b * C, (b + 1) * C)
+        z_in, t_in = zs, ts  # the state and applied force before the chunk's first call
         X_b, Z_b, A_b, Y_b = ro.chunk(xs, zs, ts, U[:, sl], c, tau_max)
-        # (FastFunction hands back a one-row or one-column output flat.)
-        Y[:, sl], Z[:, sl], A[:, sl] = (a.reshape(r, C) for a, r in ((Y_b, ro.ny), (Z_b, nz),
-                                                                      (A_b, 3)))
+        # (FastFunction hands back a one-row or one-column output flat, and its own buffers.)
+        Z_b = Z_b.reshape(nz, C)
+        Y[:, sl], A[:, sl] = Y_b.reshape(ro.ny, C), A_b.reshape(3, C)
         xs = X_b.reshape(6, C)[:, -1].copy()
-        zs, ts = Z[:, sl.stop - 1].copy(), A[:, sl.stop - 1].copy()
+        zs, ts = Z_b[:, -1].copy(), A[:, sl.stop - 1].copy()
         done = min((b + 1) * C, m)
         j0 = b * C
         e = Y[6 * (k - 1):6 * k, j0:done]
         with np.errstate(invalid="ignore", over="ignore"):
             d = e[0:2] - ref_end[:, j0:done]
-            if (np.abs(e).max() < 1e300 and np.abs(Y[o_tau:o_tau + 3, j0:done]).max() < 1e300
-                    and (d * d).sum(axis=0).max() < lim2):
-                continue
-        fail = _first_failure(scenario, e.T, Y[o_tau:o_tau + 3, j0:done].T, j0, k)
+            screened = (np.abs(e).max() < 1e300
+                        and np.abs(Y[o_tau:o_tau + 3, j0:done]).max() < 1e300
+                        and (d * d).sum(axis=0).max() < lim2)
+        if not screened:
+            fail = _first_failure(scenario, e.T, Y[o_tau:o_tau + 3, j0:done].T, j0, k)
+        # The calls the result keeps (m_done below): the chunk's, up to the failing one.
+        calls = done if fail is None else fail[0] + (fail[1] == "state")
+        replay.chunk(j0, calls - j0, z_in, Z_b, Y[o_meas:o_meas + 6, j0:calls],
+                     U[6:15 + no, j0:calls], t_in, A[:, j0:calls])
         if fail is not None:
             break
     if fail is None:
@@ -622,16 +632,7 @@ def _simulate_symbolic(scenario: Scenario, controller, trial: Trial) -> SimResul
     o_info = o_tau + 9
     info = np.ascontiguousarray(Y[o_info:o_info + ni, :m_done].T)
     telemetry = step.telemetry(info, trial.obstacles) if m_done else {}
-    # The replay: each call's inputs as one row (z, x, eta_d, eta_d_dot, eta_d_ddot, obstacles,
-    # tau_applied, tau_max), the layout of ro.replay's input.
-    R = np.empty((m_done, nz + 21 + no))
-    R[:, 0:nz] = np.vstack([step.z0[None, :], Z[:, :m_done].T])[:m_done]
-    R[:, nz:nz + 6] = Y[o_tau + 3:o_tau + 9, :m_done].T
-    R[:, nz + 6:nz + 15] = U[6:15, :m_done].T
-    R[:, nz + 15:nz + 15 + no] = U[15:15 + no, :m_done].T
-    R[:, nz + 15 + no:nz + 18 + no] = np.vstack([np.zeros((1, 3)), A[:, :m_done].T])[:m_done]
-    R[:, nz + 18 + no:] = tau_max
-    compute = _replay_times(ro.replay, R)
+    compute = replay.times[:m_done].copy()
     return SimResult(
         scenario_id=scenario.id, controller=_controller_name(controller), seed=trial.seed,
         index=trial.index, dt=scenario.dt, period_steps=k,
@@ -642,18 +643,52 @@ def _simulate_symbolic(scenario: Scenario, controller, trial: Trial) -> SimResul
     )
 
 
-def _replay_times(fun: ca.Function, R: np.ndarray) -> np.ndarray:
-    """Wall time [s] of one evaluation of ``fun`` on each row of R (time.perf_counter)."""
-    out = np.zeros(fun.numel_out(0))
-    arg = np.zeros(R.shape[1])
-    buf, evaluate = fun.buffer()
-    buf.set_arg(0, memoryview(arg))
-    buf.set_res(0, memoryview(out))
-    times = np.empty(len(R))
-    pc = _perf_counter
-    for j, row in enumerate(R):
-        arg[:] = row
-        t0 = pc()
-        evaluate()
-        times[j] = pc() - t0
-    return times
+class _Replay:
+    """The time column of a rollout: each controller call replayed and timed, chunk by chunk.
+
+    Right after a chunk is computed, each of its calls is evaluated again on the inputs it had
+    (its state, measurement, reference, obstacles, last applied force, limits) through the
+    controller's step Function alone (``fun``: those inputs flattened into one vector, in that
+    order), and ``time.perf_counter`` brackets each evaluation, not the copy of its inputs. The
+    chunk's arrays are then dropped, so a trial never holds the state history of all calls.
+    """
+
+    def __init__(self, fun: ca.Function, nz: int, no: int, tau_max: np.ndarray, m: int):
+        self.nz, self.no = nz, no
+        self.arg = np.zeros(fun.numel_in(0))
+        self.arg[nz + 18 + no:] = tau_max
+        self._out = np.zeros(fun.numel_out(0))
+        buf, self._evaluate = fun.buffer()
+        buf.set_arg(0, memoryview(self.arg))
+        buf.set_res(0, memoryview(self._out))
+        self._buf = buf  # the buffer holds pointers into arg and _out: keep all three alive
+        self.times = np.empty(m)
+
+    def chunk(self, j0: int, count: int, z_in: np.ndarray, Z: np.ndarray, meas: np.ndarray,
+              refobs: np.ndarray, t_in: np.ndarray, A: np.ndarray) -> None:
+        """Replay calls j0 .. j0 + count - 1, a chunk's first ``count``.
+
+        ``z_in``, ``t_in``: the state and applied force before the chunk's first call;
+        ``Z`` (nz, >= count - 1), ``A`` (3, >= count - 1): those after each of its calls;
+        ``meas`` (6, count): the measurements; ``refobs`` (9 + no, count): the reference and
+        obstacle inputs of each call.
+        """
+        if count <= 0:
+            return
+        nz, no = self.nz, self.no
+        # The small inputs of each call as one C-ordered row: x, reference, obstacles, tau_applied.
+        R = np.empty((count, 18 + no))
+        R[:, 0:6] = meas.T
+        R[:, 6:15 + no] = refobs.T
+        R[0, 15 + no:] = t_in
+        R[1:, 15 + no:] = A[:, :count - 1].T
+        z, small = self.arg[0:nz], self.arg[nz:nz + 18 + no]
+        times, evaluate, pc = self.times, self._evaluate, _perf_counter
+        z[:] = z_in
+        for j in range(count):
+            if j:
+                z[:] = Z[:, j - 1]
+            small[:] = R[j]
+            t0 = pc()
+            evaluate()
+            times[j0 + j] = pc() - t0
