@@ -139,3 +139,36 @@ def test_parametric_plant_is_the_plant_bit_for_bit():
 def test_parametric_plant_checks_its_pattern():
     with pytest.raises(ValueError, match="zeros must have"):
         parametric_plant_step(0.01, 1, (False,))
+
+
+def test_time_column_replays_each_call_on_its_own_inputs(short, monkeypatch):
+    """The replay (usvopt/README.md §3) evaluates, per kept call, exactly the inputs the step
+    loop's call had: state z (the call count), measurement, reference, last applied force,
+    limits; across chunks and up to a failure in the middle of one."""
+    import usvopt.simulate as sim
+
+    seen = []
+
+    class Recording(sim._Replay):
+        def __init__(self, *args):
+            super().__init__(*args)
+            evaluate = self._evaluate
+            self._evaluate = lambda: seen.append(self.arg.copy()) or evaluate()
+
+    monkeypatch.setattr(sim, "_Replay", Recording)
+    calls = []
+    loop_ctrl = ToyPD(n_fail=234)
+    step = loop_ctrl.step
+    loop_ctrl.step = lambda obs: calls.append(obs) or step(obs)
+    b = simulate(short, loop_ctrl, seed=0, symbolic=False)
+    a = simulate(short, ToyPD(n_fail=234), seed=0)
+    assert_same_run(a, b)
+    assert len(seen) == len(a.t_ctrl) == 234 and len(calls) == 235  # the failing call: no time
+    calls = calls[:234]
+    R = np.array(seen)
+    assert np.array_equal(R[:, 0], np.arange(234.0))
+    for name, cols in (("x", slice(1, 7)), ("eta_d", slice(7, 10)),
+                       ("eta_d_dot", slice(10, 13)), ("eta_d_ddot", slice(13, 16)),
+                       ("tau_applied", slice(16, 19)), ("tau_max", slice(19, 22))):
+        assert np.array_equal(_bits(R[:, cols]), _bits([getattr(o, name) for o in calls])), name
+    assert np.array_equal(_bits(R[1:, 16:19]), _bits(a.tau[:-1]))
