@@ -242,7 +242,10 @@ def _spawn_run(out, *args):
         [sys.executable, "-m", "benchmarks.table5", "--out", str(out), "--quick", "--trials", "1",
          "--jobs", "1", "--no-companion", "--controllers", f"ctpd,{ME}:Hangs",
          "--trial-timeout", "600", *args],
-        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+        # A shell without job control starts background commands with SIGINT ignored, and
+        # Python then installs no KeyboardInterrupt handler: give the run the terminal's default.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def _children(pid):
