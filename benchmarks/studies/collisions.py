@@ -107,7 +107,9 @@ def layer_time(rec: dict) -> dict:
             _timed(node.layer, "step", apf)
         node = getattr(node, "inner", None)
     _timed(ctrl, "step", total)
-    simulate(sc, ctrl, seed=rec["seed"], index=rec["index"])
+    # The step-by-step path: the compiled rollout of the symbolic rows (usvopt/README.md §3)
+    # calls neither step nor the layer from Python, so there is nothing to time inside it.
+    simulate(sc, ctrl, seed=rec["seed"], index=rec["index"], symbolic=False)
     n = max(len(total), 1)
     return {"controller_ms": 1e3 * sum(total) / n, "apf_ms": 1e3 * sum(apf) / n,
             "cbf_ms": 1e3 * sum(cbf) / n, "calls": len(total)}
