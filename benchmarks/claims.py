@@ -47,6 +47,7 @@ NOT_YET = "not yet run"
 TABLE5 = "results/table5/table5.csv"
 TABLE5_ARTICLE = "results/table5-article/table5.csv"
 TABLE4 = "results/table4/table4.csv"
+TABLE4_ARTICLE = "results/table4-article/table4.csv"
 PREDEFINED = "results/predefined_time/summary.json"
 SECTIONS = "results/figures/sections.json"
 APF_NUMBERS = "results/figures/apf_numbers.json"
@@ -278,25 +279,33 @@ TABLE4_TRENDS = (
 )
 
 
+def _trend(rows, par: str, metric: str, sign: int) -> tuple[str, str]:
+    """(measured cell, verdict) of one Table 4 trend on one table's rows (None: not run)."""
+    if rows is None:
+        return NOT_YET, "n/a"
+    sel = [r for r in rows if r["parameter"] == par]
+    x = [float(r["value"]) for r in sel]
+    y = [float(r[metric]) for r in sel]
+    rho = spearman(x, y)
+    if not math.isfinite(rho):
+        return f"{metric} constant over {len(x)} values", "no effect"
+    return (f"Spearman ρ({par}, {metric}) = {rho:+.2f} over {len(x)} values",
+            "holds" if rho * sign >= 0.5 else "not reproduced")
+
+
 def claims_table4(src: Sources) -> list[Row]:
-    rows = src.rows(TABLE4)
+    rows, rows_art = src.rows(TABLE4), src.rows(TABLE4_ARTICLE)
     out = []
     for par, metric, sign, words in TABLE4_TRENDS:
-        if rows is None:
-            real, verdict = NOT_YET, "n/a"
+        real, verdict = _trend(rows, par, metric, sign)
+        art, verdict_art = _trend(rows_art, par, metric, sign)
+        if rows_art is None:
+            art, verdict_txt, cmd = f"{NOT_YET} (`{CMD_T4_ARTICLE}`)", f"realistic: {verdict}", f"`{CMD_T4}`"
         else:
-            sel = [r for r in rows if r["parameter"] == par]
-            x = [float(r["value"]) for r in sel]
-            y = [float(r[metric]) for r in sel]
-            rho = spearman(x, y)
-            if not math.isfinite(rho):
-                real, verdict = f"{metric} constant over {len(x)} values", "no effect"
-            else:
-                real = f"Spearman ρ({par}, {metric}) = {rho:+.2f} over {len(x)} values"
-                verdict = "holds" if rho * sign >= 0.5 else "not reproduced"
+            verdict_txt = f"realistic: {verdict}; article's condition: {verdict_art}"
+            cmd = f"`{CMD_T4}`; `{CMD_T4_ARTICLE}`"
         out.append(Row(f"Table 4 trend: {words}", "Section 4.1, Table 4", "trend, no numbers",
-                       real, f"{NOT_YET} (`{CMD_T4_ARTICLE}`)", f"realistic: {verdict}",
-                       f"`{CMD_T4}`"))
+                       real, art, verdict_txt, cmd))
     return out
 
 
