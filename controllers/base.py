@@ -13,7 +13,11 @@ simulator needs it and the library does not import this package. Here:
 
 from __future__ import annotations
 
+import casadi as ca
+
 import dataclasses
+import os
+import shutil
 import json
 from typing import Any
 
@@ -118,3 +122,32 @@ class BaseController:
 
     def step(self, obs: Observation) -> Command:  # pragma: no cover - abstract
         raise NotImplementedError
+
+
+def compiled(fun: ca.Function) -> tuple[ca.Function, bool]:
+    """``fun`` as C compiled once per machine and code hash, or ``fun`` itself (CasADi's VM).
+
+    The library comes from :func:`controllers.ocp.compile_cached` (``$USVOPT_CACHE``; built by
+    the first process that needs it, loaded by the others). The VM is kept where no C compiler
+    is found, where compiling fails, or when the environment sets ``USVOPT_COMPILE=0``. The
+    generated code performs the VM's operations in the VM's order with the same libm calls, so
+    the outputs are the same bit for bit on x86-64 (whose baseline has no fused multiply-add to
+    contract into; tests/controllers/test_compiled_apf.py checks it). Worth it where a Function
+    is costly and built from few distinct parameter sets (the APF layer's step); a small law
+    rebuilt for every tuning candidate would spend more compiling than it saves.
+
+    Returns
+    -------
+    (casadi.Function, bool)
+        The Function to evaluate and whether it is the compiled one.
+    """
+    if os.environ.get("USVOPT_COMPILE", "1") == "0" or shutil.which("gcc") is None:
+        return fun, False
+    from .ocp.codegen import compile_cached, write_functions
+
+    try:
+        so = compile_cached(lambda path: write_functions(path, fun),
+                            f"usvopt_{fun.name()}")
+        return ca.external(fun.name(), str(so)), True
+    except (OSError, RuntimeError, subprocess.SubprocessError):
+        return fun, False

@@ -396,7 +396,7 @@ class SMCController(BaseController):
         steps through this very Function).
         """
         if self._symbolic is None:
-            from .apf_wrap import compiled  # the one compile-once helper of the package
+            from .base import compiled  # the one compile-once helper of the package
 
             z = ca.SX.sym("z", 3 + self._mem0.size)
             K, mem = z[:3], z[3:]
