@@ -15,8 +15,8 @@ over the last ``memory`` seconds of error samples (Podlubny's short-memory princ
 
 with h the control period and the history before the first sample taken as zero (lower
 terminal at the start of the run). The L past samples are an explicit state of the law, a
-shift register beside K_hat (:class:`GLMemory`; no growing history), the sums one CasADi
-matrix product in a fixed order and the weights computed once, so :meth:`FSMC.step` and the closed-loop
+shift register beside K_hat (:class:`GLMemory`; no growing history), the sums CasADi dot
+products in a fixed order and the weights computed once, so :meth:`FSMC.step` and the closed-loop
 rollout evaluate one Function (usvopt/README.md §3, "The symbolic step"). K_hat starts at K;
 gamma > 0 makes it adaptive under the shared options.
 
@@ -58,11 +58,13 @@ def gl_weights(q: float, n: int) -> np.ndarray:
 class GLMemory:
     """Fixed-length Grunwald-Letnikov memory of a vector signal, for several orders at once.
 
-    The memory is an explicit state: the last ``n`` samples, oldest first (``n dim`` values),
-    shifted by one sample per push (a shift register; no growing history). The past sums
-    are one CasADi Function of that state, a matrix product in one fixed order
-    (:meth:`sums`), so evaluated here (:meth:`push`, :meth:`past_of`) or called from a larger
-    graph (FSMC's symbolic step, usvopt/README.md §3) they give the same bits.
+    The memory is an explicit state: the last ``n`` samples of each channel, oldest first,
+    channel after channel (``dim n`` values), shifted by one sample per push (a shift
+    register; no growing history). The past sums are one CasADi Function of that state, a dot
+    product per channel and order over a contiguous block, each accumulated from the oldest
+    sample to the newest (:meth:`sums`), so evaluated here (:meth:`push`, :meth:`past_of`) or
+    called from a larger graph (FSMC's symbolic step, usvopt/README.md §3) they give the same
+    bits.
 
     Parameters
     ----------
@@ -86,14 +88,17 @@ class GLMemory:
         self.w0 = np.array([self.h ** (-q) * wq[0] for q, wq in zip(self.orders, w)])
         # Past weights h^-q w_j for j = n..1, matching the state's oldest-to-newest order.
         self._w_past = np.array([self.h ** (-q) * wq[1:][::-1] for q, wq in zip(self.orders, w)])
-        # The sums as one matrix product, called (never inlined) from the law's SX graph: its
-        # generated code is a loop (casadi_mtimes), not L dim n_orders straight-line products,
-        # which a C compiler would take minutes over.
+        # The sums as dim x n_orders dot products, called (never inlined) from the law's SX
+        # graph: the generated code is a dense loop per sum (casadi_dot, contiguous operands),
+        # not L dim n_orders straight-line products, which a C compiler would take minutes
+        # over, nor the sparse-indexed loop of a matrix product. Each sum runs from the oldest
+        # sample to the newest, as CasADi's matrix product of the samples with the weights
+        # would, so both give the same bits.
         buf = ca.MX.sym("buf", self.size)
-        self._sums = ca.Function(
-            f"gl_past_{self.n}x{self.dim}", [buf],
-            [ca.mtimes(ca.reshape(buf, self.dim, self.n), ca.DM(self._w_past.T))],
-            {"never_inline": True})
+        blocks = [buf[c * self.n:(c + 1) * self.n] for c in range(self.dim)]
+        cols = [ca.vertcat(*[ca.dot(b, ca.DM(wq)) for b in blocks]) for wq in self._w_past]
+        self._sums = ca.Function(f"gl_sums_{self.n}x{self.dim}", [buf], [ca.horzcat(*cols)],
+                                 {"never_inline": True})
         self._past_of = FastFunction(self._sums)
         self.state = np.zeros(self.size)
         self._hist = np.zeros((len(self.orders), self.dim))
@@ -105,16 +110,24 @@ class GLMemory:
 
     def sums(self, buf) -> list:
         """Per order, the (dim,) sum over j >= 1 of h^-q w_j x_{n-j} of the state ``buf`` (SX or
-        MX; the past part of D^q at the next sample): one call of CasADi's matrix product,
+        MX; the past part of D^q at the next sample): one call of the dot products,
         a fixed order of operations wherever it is evaluated (VM or generated C)."""
         S = self._sums(buf)
         return [S[:, i] for i in range(len(self.orders))]
 
     def shifted(self, buf, x):
-        """The state after pushing sample ``x`` (SX or NumPy): the oldest sample drops out."""
+        """The state after pushing sample ``x`` (SX or NumPy): each channel's oldest sample
+        drops out."""
+        n = self.n
         if isinstance(buf, np.ndarray):
-            return np.concatenate([buf[self.dim:], np.asarray(x, dtype=float).reshape(-1)])
-        return ca.vertcat(buf[self.dim:], x)
+            x = np.asarray(x, dtype=float).reshape(self.dim, 1)
+            return np.concatenate([buf.reshape(self.dim, n)[:, 1:], x], axis=1).ravel()
+        return ca.vertcat(*[e for c in range(self.dim)
+                            for e in (buf[c * n + 1:(c + 1) * n], x[c])])
+
+    def samples(self, buf) -> np.ndarray:
+        """(n, dim): the samples of the state ``buf``, oldest first (a NumPy view)."""
+        return np.asarray(buf).reshape(self.dim, self.n).T
 
     def past_of(self, buf) -> np.ndarray:
         """(n_orders, dim): :meth:`sums` of the state ``buf`` evaluated (a new array)."""
@@ -190,7 +203,8 @@ class FSMC(SMCController):
     ----------
     memory : GLMemory
         The error history's weights and sums (orders alpha - 1 and alpha); the history itself
-        is the controller's memory state ``mem`` (the last L errors x1, oldest first).
+        is the controller's memory state ``mem`` (the last L errors x1 per channel, oldest first;
+        :meth:`GLMemory.samples`).
     """
 
     Params = FSMCParams

@@ -424,7 +424,7 @@ def test_reset_restores_K_and_memory():
     for _ in range(5):
         c.step(_obs([1.0, 1.0, 0.3, 0, 0, 0], [np.inf] * 3))
     assert np.all(c.K_hat > 0.02) and c.mem.any() and np.any(c._extra_args())
-    np.testing.assert_array_equal(c.mem[-6:], np.tile([1.0, 1.0, 0.3], 2))  # the last errors
+    np.testing.assert_array_equal(c.memory.samples(c.mem)[-2:], [[1.0, 1.0, 0.3]] * 2)  # the last errors
     c.reset(seed=3)
     np.testing.assert_array_equal(c.K_hat, 0.02)
     assert not c.mem.any() and not np.any(c._extra_args())
@@ -460,3 +460,14 @@ def test_bad_parameters_raise_naming_field_range_value(name, kw, msg):
 def test_unknown_parameter_lists_valid_ones():
     with pytest.raises(ValueError, match=r"APTSMC: unknown parameter 'kappa1'; valid parameters: .*T1, T2, k1"):
         controllers.make("aptsmc", MODEL, DT, kappa1=0.3)
+
+
+def test_gl_sums_equal_the_matrix_product_of_samples_and_weights_bit_for_bit():
+    """The dot products accumulate from the oldest sample to the newest, as CasADi's matrix
+    product does, so replacing one by the other never changes a closed loop's bits."""
+    mem = GLMemory((-0.7, 0.3), 0.01, n=50, dim=3)
+    buf = np.random.default_rng(5).standard_normal(mem.size)
+    X = ca.MX.sym("X", mem.n, mem.dim)
+    product = ca.Function("p", [X], [ca.mtimes(X.T, ca.DM(mem._w_past.T))])
+    expect = np.array(product(mem.samples(buf))).T          # (n_orders, dim)
+    np.testing.assert_array_equal(mem.past_of(buf), expect)
