@@ -85,6 +85,31 @@ def test_table4_trends(root):
     assert t1[1].verdict == "realistic: not reproduced"
 
 
+def _table4(path: Path, j_ch_of_t1) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["parameter", "value", "j_ch", "ts_mean", "e_rms_mean", "dmin_mean", "e_max_mean"])
+        for v in (0.8, 1.0, 1.5):
+            w.writerow(["T1", v, j_ch_of_t1(v), 1.0, 0.5, 0.6, 1.0])
+
+
+def test_table4_trends_in_both_conditions(root):
+    """The article's-condition column reads results/table4-article on its own: a trend can
+    hold in one condition and not in the other, and a constant metric is 'no effect'."""
+    _table4(root / claims.TABLE4, lambda v: 2 / v)             # J_ch falls with T1: holds
+    _table4(root / claims.TABLE4_ARTICLE, lambda v: v)         # rises: not reproduced
+    t1 = [r for r in claims.claims_table4(claims.Sources(root)) if "T1" in r.claim]
+    jch = [r for r in t1 if "J_ch" in r.claim][0]
+    assert jch.realistic == "Spearman ρ(T1, j_ch) = -1.00 over 3 values"
+    assert jch.article_condition == "Spearman ρ(T1, j_ch) = +1.00 over 3 values"
+    assert jch.verdict == "realistic: holds; article's condition: not reproduced"
+    assert claims.CMD_T4_ARTICLE in jch.command
+    ts = [r for r in t1 if "T_s" in r.claim or "settl" in r.claim.lower()][0]
+    assert ts.article_condition == "ts_mean constant over 3 values"
+    assert ts.verdict.endswith("article's condition: no effect")
+
+
 def test_command_writes_ledger_and_config(root, capsys):
     assert claims.main(["--root", str(root)]) == 0
     md = (root / claims.DEFAULT_OUT).read_text()
