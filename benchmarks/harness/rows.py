@@ -30,12 +30,17 @@ TABLE5_ROWS: MappingProxyType[str, str] = MappingProxyType({
     "aptsmc-tuned-apf": "APTSMC-APF (tuned)",
     "nmpc-rti": "NMPC-RTI",
     # Beyond the article: the APF rows behind the CBF safety filter (controllers/cbf_wrap.py).
-    # The *-apf-side controllers (the layer with a passing side) are registered but not rows:
-    # they have no Table 5 records yet (results/table5/cbf/README.md).
     "asmc-cbf": "ASMC-CBF",
     "nftsmc-cbf": "NFTSMC-CBF",
     "fsmc-cbf": "FSMC-CBF",
     "aptsmc-cbf": "APTSMC-CBF",
+    # The article's APF with a passing side per threat (issue 18 item 1,
+    # controllers/apf_wrap.py APFSideWrapper); the plain rows above keep the article's layer.
+    "asmc-apf-side": "ASMC-side",
+    "nftsmc-apf-side": "NFTSMC-side",
+    "fsmc-apf-side": "FSMC-side",
+    "aptsmc-apf-side": "APTSMC-APF-side",
+    "rl-apf-side": "RL-side",
 })
 
 

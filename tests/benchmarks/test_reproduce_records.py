@@ -20,8 +20,8 @@ fields (status, steps and parameters included) must still be equal; the closed-l
 are then not comparable bit for bit (a last-bit difference grows along a switching closed
 loop, to percent level in d_min over 120 s), and the test is skipped with the reason.
 
-The sliding-mode, RL and NMPC-RTI rows and two Table 4 points run in the default suite; the
-IPOPT rows (nmpc, gpmpc) and the other Table 4 points are ``slow``.
+The sliding-mode, CBF, RL and NMPC-RTI rows and two Table 4 points run in the default suite;
+the IPOPT rows (nmpc, gpmpc), the passing-side rows and the other Table 4 points are ``slow``.
 """
 
 from __future__ import annotations
@@ -52,8 +52,10 @@ EXCLUDED = (
 #: Fields that must be equal on any machine: what a trial is, and how it ended.
 IDENTITY = ("controller", "params_hash", "scenario", "scenario_version", "seed", "index",
             "status", "steps", "period_steps", "control_period", "t_end", "params")
-#: Table 5 rows whose two trials take tens of seconds (IPOPT every step).
-SLOW_ROWS = ("nmpc", "gpmpc")
+#: Table 5 rows whose two trials take tens of seconds (IPOPT every step) or several (the
+#: passing-side layer steps in Python).
+SLOW_ROWS = ("nmpc", "gpmpc", "asmc-apf-side", "nftsmc-apf-side", "fsmc-apf-side",
+             "aptsmc-apf-side", "rl-apf-side")
 #: Table 4 points in the default suite (the nominal is Table 5's aptsmc-apf row): the lowest T1
 #: and the highest gamma of the article's sweeps.
 QUICK_POINTS = (("T1", 0), ("gamma", -1))
