@@ -38,7 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated trackers (rows <t>-apf, <t>-cbf; <t>-apf-side)")
     p.add_argument("--side-trackers", default="asmc,nftsmc,fsmc,aptsmc,rl",
                    help="trackers of the <t>-apf-side rows ('' for none)")
-    p.add_argument("--trials", type=int, default=8, help="TUNE_SEED trials 0..N-1 (<= 8)")
+    p.add_argument("--trials", type=int, default=8, help="TUNE_SEED trials 0..N-1 (<= 100)")
     p.add_argument("--cbf", default=None, metavar="JSON",
                    help="CBFParams fields for the <t>-cbf rows (default: the registered ones)")
     p.add_argument("--jobs", type=int, default=1, help="rows run in parallel processes")
@@ -57,7 +57,8 @@ def run_row(name: str, trials: int, cbf: dict | None = None) -> dict:
 
     sc = scenarios.make("sports-boundary-v1")
     out = {"name": name, "e_rms": [], "collision": [], "violation": [], "dmin": [],
-           "controller_ms": [], "filter_ms": [], "fallback_steps": 0, "active_pct": []}
+           "controller_ms": [], "filter_ms": [], "fallback_steps": 0, "active_pct": [],
+           "fallback": []}
     for i in range(trials):
         kw = {"cbf": cbf} if cbf and name.endswith("-cbf") else {}
         ctrl = controllers.make(name, VesselModel(), sc.dt, **kw)
@@ -80,7 +81,8 @@ def run_row(name: str, trials: int, cbf: dict | None = None) -> dict:
         out["controller_ms"].append(1e3 * float(np.mean(r.compute_time)))
         if acc:
             out["filter_ms"].append(1e3 * float(np.mean(acc)))
-            out["fallback_steps"] += int(np.nansum(r.telemetry["cbf_fallback"]))
+            out["fallback"].append(int(np.nansum(r.telemetry["cbf_fallback"])))
+            out["fallback_steps"] += out["fallback"][-1]
             out["active_pct"].append(100.0 * float(np.nanmean(r.telemetry["cbf_active"])))
     return out
 
@@ -92,8 +94,8 @@ def main(argv: list[str] | None = None) -> int:
 
     trackers = [t.strip() for t in args.trackers.split(",") if t.strip()]
     side = [t.strip() for t in args.side_trackers.split(",") if t.strip()]
-    if not 1 <= args.trials <= 8:
-        parser.exit(2, f"cbf_tune: --trials must be in [1, 8]; got {args.trials}\n")
+    if not 1 <= args.trials <= 100:
+        parser.exit(2, f"cbf_tune: --trials must be in [1, 100]; got {args.trials}\n")
     names = [f"{t}-{k}" for t in trackers for k in ("apf", "cbf")] + [f"{t}-apf-side" for t in side]
     for n in names:
         if n not in controllers.REGISTRY:
@@ -134,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
              "filter_ms": float(np.mean(r["filter_ms"])) if r["filter_ms"] else None,
              "active_pct": float(np.mean(r["active_pct"])) if r["active_pct"] else None,
              "fallback_steps": r["fallback_steps"] if r["filter_ms"] else None,
-             "per_trial": {k: r[k] for k in ("e_rms", "collision", "violation", "dmin")}}
+             "per_trial": {k: r[k] for k in ("e_rms", "collision", "violation", "dmin", "fallback",
+                                              "active_pct") if r[k]}}
         summary.append(s)
 
         def f(v, fmt):
