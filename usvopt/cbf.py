@@ -37,11 +37,44 @@ n_v the components of n on the body axes and a_u, a_v the surge and sway authori
 [M^-1]_ii tau_max_i (:func:`authority`, from the model's M and the plant's tau_max;
 CyberShip II, Set B: about 0.078 m/s^2 in surge, 0.044 m/s^2 in sway), the rest of the
 authority left for the drift and the unmeasured disturbance. a_b is evaluated at the
-current heading; its variation with the heading is slow next to the braking and is
-neglected in h_dot. Where s = 0 (receding) h's derivative does not depend on tau; the
+current heading; its variation with the heading is neglected in h_dot (on the TUNE_SEED
+trials of results/table5/cbf/README.md, "Third pass", it is not what makes the QP
+infeasible). Where s = 0 (receding) h's derivative does not depend on tau; the
 closing speed is floored at ``s_floor`` in the constraint so it stays a (never binding away
 from contact) constraint on tau. A state inside every such set (h >= 0 for all barriers)
 stays inside while the QP is feasible: clearance >= margin.
+
+Moving obstacles (``escape_drag``)
+----------------------------------
+An obstacle whose velocity has a component v_e = v_o . n > 0 along n closes on its own:
+braking the closing speed ends with the USV moving away along n at v_e, where the hull's
+damping (m . M^-1 (-C(nu) nu - D(nu) nu) at nu = v_e m, r = 0) takes part of the thrust; at
+the instructor boats' speed along the sway axis it takes more than the sway thrust gives.
+The drift in the condition is the present one, so a barrier that counts on the thrust
+alone holds h ~ 0 while the constraint becomes infeasible as the USV speeds up along n (the
+hand-made encounter of tests/usvopt/test_cbf.py and the fallback episodes of the TUNE
+trials): a_b is reduced by that damping (floored at 5 % of the thrust share), so the
+braking barrier is honest about an obstacle that chases the USV, and gives way to the
+miss barrier where braking cannot end the closing.
+
+Miss barrier (``miss``)
+-----------------------
+The braking barrier treats every closing as one to be braked, also one that the present
+relative velocity already turns into a pass clear of the disc (the APF layer in front of
+the registered rows plans its passes that way, crossing ahead of a boat); braking then
+puts the USV into the obstacle's path. With m_c = |rel x v_rel| / |v_rel| the straight-line
+miss distance (the closest approach at constant v_rel, for a closing obstacle) the second
+barrier is h_m = m_c - D, whose derivative does not depend on the position (the closest
+approach does not move at constant v_rel) but only on the relative acceleration::
+
+    h_m_dot = k . p_ddot,  k = d m_c / d v_rel = sign(c) (-rel_y, rel_x) / |v_rel| - m_c v_rel / |v_rel|^2
+
+(c = rel x v_rel), an affine constraint on tau like the braking one. The safe set of an
+obstacle is the union {h >= 0} u {h_m >= 0}: the larger of the two is the barrier of the
+step (a max of barriers, enforced through its active piece), so a pass that clears the
+disc is left alone, and one that does not is corrected through whichever of braking and
+widening the miss is nearer to being met. Receding (sigma >= 0) the miss distance is d itself and the braking
+barrier (h = d - D) is used.
 
 Passing side fixed per encounter
 --------------------------------
@@ -98,7 +131,7 @@ from dataclasses import asdict, dataclass
 import casadi as ca
 import numpy as np
 
-from .validation import check_choice, check_int, check_range
+from .validation import check_bool, check_choice, check_int, check_range
 from .encounters import ENCOUNTER_NAMES, extension, passing_side, path_decision
 from .fastcall import FastFunction
 from .model import VesselModel
@@ -139,6 +172,15 @@ class CBFParams:
         leaves the command alone until the braking distance is actually about to be used.
         Much larger gains make the constraint chatter at h = 0 against the tracker's
         bang-bang force (APTSMC) and end in the fallback.
+    miss : bool
+        With the braking barrier: also count as safe a state whose straight-line closest
+        approach (at the present relative velocity) clears the disc, and enforce whichever of
+        the two barriers is larger (module docstring, "Miss barrier"). False: the braking
+        barrier alone.
+    escape_drag : bool
+        With the braking barrier: subtract from a_b the hull's damping at the speed the USV
+        must reach along n to stop the closing of an obstacle that moves towards it
+        (module docstring, "Moving obstacles"). False: a_b from the thrust alone.
     brake_fraction : float
         Fraction of the axis authorities the barrier counts on for braking, in (0, 1). The
         barrier's condition already contains the drift (the hull's damping, which brakes
@@ -187,6 +229,8 @@ class CBFParams:
     usv_radius: float = 0.65
     alpha: float = 1.0
     brake_fraction: float = 0.95
+    miss: bool = True
+    escape_drag: bool = True
     detect: float = 3.0
     release: float = 1.0
     max_barriers: int = 3
@@ -212,6 +256,8 @@ class CBFParams:
         check_range(self, "side_offset", low=0.0)
         check_range(self, "tie_band", low=0.0)
         check_choice(self, "barrier", ("cone", "braking"))
+        check_bool(self, "miss")
+        check_bool(self, "escape_drag")
         check_range(self, "s_floor", **pos)
         check_range(self, "q_floor", **pos, high=1.0)
         check_range(self, "circulation", low=0.0)
@@ -330,6 +376,15 @@ class CBFFilter:
         # Body-frame translational drift plus the rotation term r [-v, u] (p_ddot = R (...)).
         drift = ca.vertcat(acc[0] - nu[2] * nu[1], acc[1] + nu[2] * nu[0])
         self._drift = FastFunction(ca.Function("cbf_drift", [nu], [drift], ["nu"], ["f"]))
+        # The hull's deceleration along a body direction m when moving along it at speed w
+        # (r = 0): m . M^-1 (-C(nu) nu - D(nu) nu) at nu = w m ("Moving obstacles" in the
+        # module docstring).
+        m = ca.SX.sym("m", 2)
+        w = ca.SX.sym("w")
+        nu_e = ca.vertcat(w * m[0], w * m[1], 0)
+        acc_e = self.model.nu_dot_expr(nu_e, ca.SX.zeros(3), ca.SX.zeros(3))
+        self._escape_drag = FastFunction(ca.Function(
+            "cbf_escape_drag", [m, w], [m[0] * acc_e[0] + m[1] * acc_e[1]], ["m", "w"], ["a"]))
         self._B = [[float(v) for v in row] for row in self.model.Minv_num[:2, :]]
         self._M = (float(self.model.M_num[0, 0]), float(self.model.M_num[1, 1]))
         self._tau_max = None
@@ -450,6 +505,9 @@ class CBFFilter:
         (B00, B01, B02), (B10, B11, B12) = self._B
         braking = prm.barrier == "braking"
         alpha, s_floor = prm.alpha, prm.s_floor
+        use_miss = prm.miss
+        escape = prm.escape_drag
+        brake_floor = 0.05
         rows = []
         pred = None
         for i in near:
@@ -479,11 +537,41 @@ class CBFFilter:
                 mx, my = c * nx + s * ny, -s * nx + c * ny
                 # Braking authority along n at this heading (surge and sway shares).
                 ab = frac * (abs(mx) * a_u + abs(my) * a_v)
+                ve = vox * nx + voy * ny
+                if escape and ve > 0.0:
+                    # The obstacle closes on its own at ve along n: braking the closing
+                    # speed ends with the USV moving away along n at ve, where the hull's
+                    # damping takes part of the thrust (the drift of the condition is the
+                    # present one, not that one).
+                    ab += float(self._escape_drag((mx, my), ve)[0])
+                    abf = brake_floor * frac * (abs(mx) * a_u + abs(my) * a_v)
+                    if ab < abf:
+                        ab = abf
                 sc = -sig if sig < 0.0 else 0.0
                 h = d - Dv - sc * sc / (2.0 * ab)
-                sf = sc if sc > s_floor else s_floor
-                tang = (wx * wx + wy * wy - sig * sig) / d
-                a_req = (ab / sf) * (-alpha * h - sig) - tang
+                w2 = wx * wx + wy * wy
+                hm = -math.inf
+                if use_miss and sig < 0.0:
+                    # Straight-line miss distance (closest approach at the present relative
+                    # velocity) minus D: the safe set is the union of the two barriers' sets
+                    # and the larger one is enforced (module docstring, "Miss barrier").
+                    cr = rx * wy - ry * wx
+                    wn = math.sqrt(w2)
+                    acr = cr if cr >= 0.0 else -cr
+                    hm = acr / wn - Dv
+                if hm > h:
+                    # Gradient of the miss distance in v_rel (its derivative along rel is
+                    # zero: the closest approach does not move at constant v_rel).
+                    sg = 1.0 if cr >= 0.0 else -1.0
+                    kx = -sg * ry / wn - acr * wx / (wn * w2)
+                    ky = sg * rx / wn - acr * wy / (wn * w2)
+                    h = hm
+                    mx, my = c * kx + s * ky, -s * kx + c * ky
+                    a_req = -alpha * hm
+                else:
+                    sf = sc if sc > s_floor else s_floor
+                    tang = (w2 - sig * sig) / d
+                    a_req = (ab / sf) * (-alpha * h - sig) - tang
             else:
                 # Collision cone: h = (rel . v_rel + |v_rel| q) / d, q = sqrt(d^2 - Dv^2):
                 # >= 0 iff the relative velocity points outside the cone the disc subtends.

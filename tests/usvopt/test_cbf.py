@@ -289,3 +289,76 @@ def test_default_barrier_is_invariant_with_the_limits_on(name):
     prm = CBFParams()
     safe, _ = loop.run([0.0, 0.0, 0.0, 0.3, 0.0, 0.0], ENCOUNTERS[name], CBFFilter(prm, MODEL))
     assert safe >= prm.margin - 0.05, f"{name}: clearance {safe:.3f} m"
+
+
+# ---------------------------------------------------------------------- third pass (issue 18)
+def _run_counting(loop, x0, obstacles, filt, T=40.0):
+    """The closed loop of :class:`Loop`, also counting the filter's active and fallback steps."""
+    x = np.asarray(x0, dtype=float)
+    worst, active, fallback = math.inf, 0, 0
+    for k in range(int(T / DT)):
+        snap = _snap(*[(np.add(p0, np.multiply(v, k * DT)), v, r) for p0, v, r in obstacles])
+        worst = min(worst, float((np.hypot(*(x[:2] - snap.p).T) - snap.radius - 0.65).min()))
+        tau = loop.autopilot(x)
+        v_int = loop.speed * (loop.goal - x[:2]) / max(np.linalg.norm(loop.goal - x[:2]), 1e-9)
+        tau, info = filt.filter(tau, x, v_int, snap, TAU_MAX)
+        active += int(info["cbf_active"])
+        fallback += int(info["cbf_fallback"])
+        tau = np.clip(tau, -TAU_MAX, TAU_MAX)
+        x = np.asarray(loop.step_fn(x, tau, np.zeros(3), np.zeros(2))).ravel()
+    return worst, active, fallback
+
+
+#: A boat crossing from starboard at an instructor boat's speed (0.26 m/s, westward, -y)
+#: towards a USV running north (+x) at 0.45 m/s: it closes along n on its own, faster than
+#: the hull lets the USV move away in sway.
+BOAT_SPEED, USV_SPEED = 0.26, 0.45
+OLD = dict(miss=False, escape_drag=False)
+
+
+def test_chasing_boat_keeps_the_qp_feasible():
+    # The braking barrier that counts on the thrust alone holds h ~ 0 while the USV sways
+    # away from the boat, until the hull's damping at that sway speed takes more than the
+    # thrust gives: the QP becomes infeasible (the fallback). With a_b reduced by the damping
+    # at the boat's speed along n (escape_drag) the barrier brakes in time.
+    loop = Loop(goal=(30.0, 0.0), speed=USV_SPEED)
+    x0 = [0.0, 0.0, 0.0, USV_SPEED, 0.0, 0.0]
+    obs = [((5.0, 4.5), (0.0, -BOAT_SPEED), 0.5)]
+    prm = CBFParams()
+    worst, active, fallback = _run_counting(loop, x0, obs, CBFFilter(prm, MODEL))
+    assert active > 0 and fallback == 0
+    assert worst >= prm.margin - 0.05
+    _, _, fallback_old = _run_counting(loop, x0, obs, CBFFilter(CBFParams(**OLD), MODEL))
+    assert fallback_old > 0
+
+
+def test_a_pass_that_clears_the_disc_is_left_alone():
+    # The same boat, met later: the straight-line closest approach clears the disc
+    # (clearance above the margin), so the miss barrier is non-negative throughout and the
+    # filter never changes the command; the braking barrier alone braked for it.
+    loop = Loop(goal=(30.0, 0.0), speed=USV_SPEED)
+    x0 = [0.0, 0.0, 0.0, USV_SPEED, 0.0, 0.0]
+    obs = [((5.0, 5.0), (0.0, -BOAT_SPEED), 0.5)]
+    prm = CBFParams()
+    worst, active, _ = _run_counting(loop, x0, obs, CBFFilter(prm, MODEL))
+    assert worst >= prm.margin and active == 0
+    _, active_old, _ = _run_counting(loop, x0, obs, CBFFilter(CBFParams(**OLD), MODEL))
+    assert active_old > 0
+
+
+def test_barrier_value_is_the_larger_of_braking_and_miss():
+    # The boat of the tests above, just detected off the starboard bow: its straight-line
+    # closest approach clears the disc by about 1 m, while braking the closing speed (with
+    # the hull's damping at the boat's speed along n) would not stop in time.
+    x = np.array([0.0, 0.0, 0.0, USV_SPEED, 0.0, 0.0])
+    snap = _snap(((1.4, 3.9), (0.0, -BOAT_SPEED), 0.5))
+    prm = CBFParams()
+    rel, w = -snap.p[0], np.array([USV_SPEED, BOAT_SPEED])
+    D = 0.5 + prm.usv_radius + prm.margin
+    miss = abs(rel[0] * w[1] - rel[1] * w[0]) / np.linalg.norm(w) - D
+    tau = np.array([1.0, 0.0, 0.0])
+    v_int = np.array([USV_SPEED, 0.0])
+    _, info = CBFFilter(prm, MODEL).filter(tau, x, v_int, snap, TAU_MAX)
+    assert info["cbf_h_min"] == pytest.approx(miss, rel=1e-12) and miss > 0.9
+    _, info_b = CBFFilter(CBFParams(miss=False), MODEL).filter(tau, x, v_int, snap, TAU_MAX)
+    assert info_b["cbf_h_min"] < 0.0 and info_b["cbf_active"] == 1.0
