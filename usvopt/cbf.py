@@ -52,10 +52,12 @@ damping (m . M^-1 (-C(nu) nu - D(nu) nu) at nu = v_e m, r = 0) takes part of the
 the instructor boats' speed along the sway axis it takes more than the sway thrust gives.
 The drift in the condition is the present one, so a barrier that counts on the thrust
 alone holds h ~ 0 while the constraint becomes infeasible as the USV speeds up along n (the
-hand-made encounter of tests/usvopt/test_cbf.py and the fallback episodes of the TUNE
-trials): a_b is reduced by that damping (floored at 5 % of the thrust share), so the
-braking barrier is honest about an obstacle that chases the USV, and gives way to the
-miss barrier where braking cannot end the closing.
+hand-made encounter of tests/usvopt/test_cbf.py and most fallback episodes of the TUNE
+trials). With ``escape_drag`` a_b is reduced by that damping (floored at 5 % of the thrust
+share), so the braking barrier is honest about an obstacle that chases the USV and gives
+way to the miss barrier where braking cannot end the closing; it is off by default: it
+brakes earlier for every crossing boat, and braking in front of one is what leaves the USV
+in its path (results/table5/cbf/README.md, "Third pass").
 
 Miss barrier (``miss``)
 -----------------------
@@ -180,7 +182,10 @@ class CBFParams:
     escape_drag : bool
         With the braking barrier: subtract from a_b the hull's damping at the speed the USV
         must reach along n to stop the closing of an obstacle that moves towards it
-        (module docstring, "Moving obstacles"). False: a_b from the thrust alone.
+        (module docstring, "Moving obstacles"). False (the default): a_b from the thrust
+        alone; the honest a_b brakes earlier for a crossing boat, which on the TUNE_SEED
+        trials more often stopped the USV in the boat's path than it kept the QP feasible
+        (results/table5/cbf/README.md, "Third pass").
     brake_fraction : float
         Fraction of the axis authorities the barrier counts on for braking, in (0, 1). The
         barrier's condition already contains the drift (the hull's damping, which brakes
@@ -230,7 +235,7 @@ class CBFParams:
     alpha: float = 1.0
     brake_fraction: float = 0.95
     miss: bool = True
-    escape_drag: bool = True
+    escape_drag: bool = False
     detect: float = 3.0
     release: float = 1.0
     max_barriers: int = 3

@@ -42,6 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cbf", default=None, metavar="JSON",
                    help="CBFParams fields for the <t>-cbf rows (default: the registered ones)")
     p.add_argument("--jobs", type=int, default=1, help="rows run in parallel processes")
+    p.add_argument("--plain-from", default=None, metavar="DIR",
+                   help="take the plain <t>-apf rows from DIR/config.json of an earlier run on the "
+                        "same trials and scenario fingerprint instead of rerunning them (their "
+                        "closed loops do not depend on the CBF parameters)")
     p.add_argument("--out", default="results/table5/cbf/tune")
     return p
 
@@ -106,19 +110,36 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, f"cbf_tune: --cbf is not JSON: {exc}\n")
     if cbf is not None and not isinstance(cbf, dict):
         parser.exit(2, "cbf_tune: --cbf must be a JSON object of CBFParams fields\n")
+    from usvopt import scenarios
+
+    sc = scenarios.make("sports-boundary-v1")
+    reused = {}
+    if args.plain_from:
+        try:
+            prev = json.loads((Path(args.plain_from) / "config.json").read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            parser.exit(2, f"cbf_tune: --plain-from: cannot read config.json: {exc}\n")
+        if (prev.get("scenario", {}).get("fingerprint") != sc.fingerprint()
+                or prev.get("seed", {}).get("indices") != list(range(args.trials))):
+            parser.exit(2, "cbf_tune: --plain-from: that run's scenario fingerprint or trials differ\n")
+        for row in prev["rows"]:
+            if row["row"].endswith("-apf") and row["row"] in names:
+                pt = row["per_trial"]
+                reused[row["row"]] = {"name": row["row"], **{k: pt[k] for k in (
+                    "e_rms", "collision", "violation", "dmin")}, "controller_ms": [row["controller_ms"]],
+                    "filter_ms": [], "fallback_steps": 0, "active_pct": [], "fallback": []}
     info = collect("benchmarks.studies.cbf_tune", argv)
     load = os.getloadavg()
+    todo = [n for n in names if n not in reused]
     if args.jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            rows = dict(zip(names, pool.map(run_row, names, [args.trials] * len(names),
-                                            [cbf] * len(names))))
+            rows = dict(zip(todo, pool.map(run_row, todo, [args.trials] * len(todo),
+                                           [cbf] * len(todo))))
     else:
-        rows = {n: run_row(n, args.trials, cbf) for n in names}
-    from usvopt import scenarios
-
-    sc = scenarios.make("sports-boundary-v1")
+        rows = {n: run_row(n, args.trials, cbf) for n in todo}
+    rows = {n: reused[n] if n in reused else rows[n] for n in names}
     head = ("| row | trials | collisions | violation [%] | e_RMS [m] | plain APF e_RMS [m] | ratio | "
             "d_min mean [m] | controller [ms/step] | CBF filter [ms/step] | filter active [%] | "
             "fallback steps |")
@@ -159,6 +180,8 @@ def main(argv: list[str] | None = None) -> int:
             f"({seeds.TUNE_SEED}) trials 0..{args.trials - 1} of `{sc.id}` (fingerprint "
             f"{sc.fingerprint()}), default parameters of every row"
             + (f" except the CBF rows' `{json.dumps(cbf)}`" if cbf else "")
+            + (f"; the plain APF rows {sorted(reused)} (their times too) taken from "
+               f"`{args.plain_from}`" if reused else "")
             + ". ratio: e_RMS over the plain `<tracker>-apf` row's on the same trials. Times: "
             "mean per control step, the whole controller call (the simulator's timer) and the "
             "CBF filter alone inside the same calls (wall clock, shared machine: load average "

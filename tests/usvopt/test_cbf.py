@@ -319,17 +319,19 @@ OLD = dict(miss=False, escape_drag=False)
 def test_chasing_boat_keeps_the_qp_feasible():
     # The braking barrier that counts on the thrust alone holds h ~ 0 while the USV sways
     # away from the boat, until the hull's damping at that sway speed takes more than the
-    # thrust gives: the QP becomes infeasible (the fallback). With a_b reduced by the damping
-    # at the boat's speed along n (escape_drag) the barrier brakes in time.
+    # thrust gives: the QP becomes infeasible (the fallback), with or without the miss
+    # barrier (the straight-line pass does not clear the disc here). With a_b reduced by
+    # the damping at the boat's speed along n (escape_drag) the barrier brakes in time.
     loop = Loop(goal=(30.0, 0.0), speed=USV_SPEED)
     x0 = [0.0, 0.0, 0.0, USV_SPEED, 0.0, 0.0]
     obs = [((5.0, 4.5), (0.0, -BOAT_SPEED), 0.5)]
-    prm = CBFParams()
+    prm = CBFParams(escape_drag=True)
     worst, active, fallback = _run_counting(loop, x0, obs, CBFFilter(prm, MODEL))
     assert active > 0 and fallback == 0
     assert worst >= prm.margin - 0.05
-    _, _, fallback_old = _run_counting(loop, x0, obs, CBFFilter(CBFParams(**OLD), MODEL))
-    assert fallback_old > 0
+    for other in (CBFParams(**OLD), CBFParams()):
+        _, _, fallback_other = _run_counting(loop, x0, obs, CBFFilter(other, MODEL))
+        assert fallback_other > 0
 
 
 def test_a_pass_that_clears_the_disc_is_left_alone():
@@ -338,7 +340,7 @@ def test_a_pass_that_clears_the_disc_is_left_alone():
     # filter never changes the command; the braking barrier alone braked for it.
     loop = Loop(goal=(30.0, 0.0), speed=USV_SPEED)
     x0 = [0.0, 0.0, 0.0, USV_SPEED, 0.0, 0.0]
-    obs = [((5.0, 5.0), (0.0, -BOAT_SPEED), 0.5)]
+    obs = [((5.0, 5.1), (0.0, -BOAT_SPEED), 0.5)]
     prm = CBFParams()
     worst, active, _ = _run_counting(loop, x0, obs, CBFFilter(prm, MODEL))
     assert worst >= prm.margin and active == 0
@@ -347,11 +349,11 @@ def test_a_pass_that_clears_the_disc_is_left_alone():
 
 
 def test_barrier_value_is_the_larger_of_braking_and_miss():
-    # The boat of the tests above, just detected off the starboard bow: its straight-line
-    # closest approach clears the disc by about 1 m, while braking the closing speed (with
-    # the hull's damping at the boat's speed along n) would not stop in time.
+    # The boat of the tests above, close off the starboard bow: its straight-line closest
+    # approach clears the disc (by about 0.18 m), while braking the closing speed would no
+    # longer stop outside it (the braking barrier alone is negative and corrects).
     x = np.array([0.0, 0.0, 0.0, USV_SPEED, 0.0, 0.0])
-    snap = _snap(((1.4, 3.9), (0.0, -BOAT_SPEED), 0.5))
+    snap = _snap(((0.8, 2.6), (0.0, -BOAT_SPEED), 0.5))
     prm = CBFParams()
     rel, w = -snap.p[0], np.array([USV_SPEED, BOAT_SPEED])
     D = 0.5 + prm.usv_radius + prm.margin
@@ -359,6 +361,7 @@ def test_barrier_value_is_the_larger_of_braking_and_miss():
     tau = np.array([1.0, 0.0, 0.0])
     v_int = np.array([USV_SPEED, 0.0])
     _, info = CBFFilter(prm, MODEL).filter(tau, x, v_int, snap, TAU_MAX)
-    assert info["cbf_h_min"] == pytest.approx(miss, rel=1e-12) and miss > 0.9
+    assert info["cbf_h_min"] == pytest.approx(miss, rel=1e-12) and miss > 0.1
+    assert info["cbf_active"] == 0.0
     _, info_b = CBFFilter(CBFParams(miss=False), MODEL).filter(tau, x, v_int, snap, TAU_MAX)
     assert info_b["cbf_h_min"] < 0.0 and info_b["cbf_active"] == 1.0
