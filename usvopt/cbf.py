@@ -69,14 +69,15 @@ miss distance (the closest approach at constant v_rel, for a closing obstacle) t
 barrier is h_m = m_c - D, whose derivative does not depend on the position (the closest
 approach does not move at constant v_rel) but only on the relative acceleration::
 
-    h_m_dot = k . p_ddot,  k = d m_c / d v_rel = sign(c) (-rel_y, rel_x) / |v_rel| - m_c v_rel / |v_rel|^2
+    h_m_dot = k . p_ddot,   k = d m_c / d v_rel
+            = sign(c) (-rel_y, rel_x) / |v_rel| - m_c v_rel / |v_rel|^2
 
 (c = rel x v_rel), an affine constraint on tau like the braking one. The safe set of an
 obstacle is the union {h >= 0} u {h_m >= 0}: the larger of the two is the barrier of the
 step (a max of barriers, enforced through its active piece), so a pass that clears the
 disc is left alone, and one that does not is corrected through whichever of braking and
-widening the miss is nearer to being met. Receding (sigma >= 0) the miss distance is d itself and the braking
-barrier (h = d - D) is used.
+widening the miss is nearer to being met. Receding (sigma >= 0) the miss distance is d
+itself and the braking barrier (h = d - D) is used.
 
 Passing side fixed per encounter
 --------------------------------

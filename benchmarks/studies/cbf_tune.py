@@ -9,7 +9,9 @@ row of the same tracker over the same trials, and the cost per control step: the
 controller call and, inside the same calls, the CBF filter alone (``time.perf_counter``
 around ``CBFFilter.filter``; the simulator's own timer around ``controller.step``). Wall-clock
 numbers on a shared machine: compare the filter's with the controller's of the same row.
-Writes ``OUT/README.md`` and ``OUT/config.json``.
+Writes ``OUT/README.md`` and ``OUT/config.json`` (per row and per trial: the metrics, the
+filter's fallback steps and active share). ``--plain-from DIR`` takes the plain APF rows
+from an earlier run on the same trials and scenario instead of rerunning them.
 """
 
 from __future__ import annotations
@@ -121,13 +123,16 @@ def main(argv: list[str] | None = None) -> int:
             parser.exit(2, f"cbf_tune: --plain-from: cannot read config.json: {exc}\n")
         if (prev.get("scenario", {}).get("fingerprint") != sc.fingerprint()
                 or prev.get("seed", {}).get("indices") != list(range(args.trials))):
-            parser.exit(2, "cbf_tune: --plain-from: that run's scenario fingerprint or trials differ\n")
+            parser.exit(2, "cbf_tune: --plain-from: that run's scenario fingerprint or "
+                           "trials differ\n")
         for row in prev["rows"]:
             if row["row"].endswith("-apf") and row["row"] in names:
                 pt = row["per_trial"]
-                reused[row["row"]] = {"name": row["row"], **{k: pt[k] for k in (
-                    "e_rms", "collision", "violation", "dmin")}, "controller_ms": [row["controller_ms"]],
-                    "filter_ms": [], "fallback_steps": 0, "active_pct": [], "fallback": []}
+                reused[row["row"]] = {
+                    "name": row["row"],
+                    **{k: pt[k] for k in ("e_rms", "collision", "violation", "dmin")},
+                    "controller_ms": [row["controller_ms"]], "filter_ms": [], "fallback_steps": 0,
+                    "active_pct": [], "fallback": []}
     info = collect("benchmarks.studies.cbf_tune", argv)
     load = os.getloadavg()
     todo = [n for n in names if n not in reused]
