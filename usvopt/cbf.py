@@ -234,7 +234,7 @@ class CBFParams:
     margin: float = 0.52
     usv_radius: float = 0.65
     alpha: float = 1.0
-    brake_fraction: float = 0.95
+    brake_fraction: float = 0.8
     miss: bool = True
     escape_drag: bool = False
     detect: float = 3.0
