@@ -57,7 +57,8 @@ trials). With ``escape_drag`` a_b is reduced by that damping (floored at 5 % of 
 share), so the braking barrier is honest about an obstacle that chases the USV and gives
 way to the miss barrier where braking cannot end the closing; it is off by default: it
 brakes earlier for every crossing boat, and braking in front of one is what leaves the USV
-in its path (results/table5/cbf/README.md, "Third pass").
+in its path (results/table5/cbf/README.md, "Third pass"). The defaults keep the reserve
+for that damping in ``brake_fraction`` instead (the part of the authority not counted on).
 
 Miss barrier (``miss``)
 -----------------------
@@ -189,11 +190,14 @@ class CBFParams:
         (results/table5/cbf/README.md, "Third pass").
     brake_fraction : float
         Fraction of the axis authorities the barrier counts on for braking, in (0, 1). The
-        barrier's condition already contains the drift (the hull's damping, which brakes
-        too), so only the unmeasured disturbance has to come out of the rest: a fraction
-        close to 1 keeps the braking distance (and the filter's early interventions) as
-        short as the thrusters allow, the fallback covering the rare step where the
-        disturbance takes more.
+        barrier's condition contains the present drift, but the rest must also cover the
+        drift the braking itself builds up: stopping the closing of an obstacle that moves
+        towards the USV means moving away along n, against the hull's damping (module
+        docstring, "Moving obstacles"); with too small a reserve the constraint becomes
+        infeasible on the boundary and the fallback takes over. A fraction close to 1
+        shortens the braking distance (fewer early interventions); with the miss barrier
+        the passes that clear the disc are no longer braked for, so the default keeps a
+        reserve instead (results/table5/cbf/README.md, "Third pass").
     detect : float
         Clearance within which an obstacle gets a barrier [m].
     release : float

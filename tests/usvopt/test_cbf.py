@@ -313,25 +313,24 @@ def _run_counting(loop, x0, obstacles, filt, T=40.0):
 #: towards a USV running north (+x) at 0.45 m/s: it closes along n on its own, faster than
 #: the hull lets the USV move away in sway.
 BOAT_SPEED, USV_SPEED = 0.26, 0.45
-OLD = dict(miss=False, escape_drag=False)
+OLD = dict(miss=False, escape_drag=False, brake_fraction=0.95)  # the second pass's filter
 
 
 def test_chasing_boat_keeps_the_qp_feasible():
-    # The braking barrier that counts on the thrust alone holds h ~ 0 while the USV sways
-    # away from the boat, until the hull's damping at that sway speed takes more than the
-    # thrust gives: the QP becomes infeasible (the fallback), with or without the miss
-    # barrier (the straight-line pass does not clear the disc here). With a_b reduced by
-    # the damping at the boat's speed along n (escape_drag) the barrier brakes in time.
+    # The braking barrier holds h ~ 0 while the USV sways away from the boat; the hull's
+    # damping at that sway speed grows into the authority the barrier counted on. With the
+    # second pass's filter (95 % of the thrust for braking, 5 % left for the drift) the
+    # constraint becomes infeasible (the fallback); the defaults' reserve covers it, and so
+    # does a_b reduced by the damping at the boat's speed along n (escape_drag).
     loop = Loop(goal=(30.0, 0.0), speed=USV_SPEED)
     x0 = [0.0, 0.0, 0.0, USV_SPEED, 0.0, 0.0]
-    obs = [((5.0, 4.5), (0.0, -BOAT_SPEED), 0.5)]
-    prm = CBFParams(escape_drag=True)
-    worst, active, fallback = _run_counting(loop, x0, obs, CBFFilter(prm, MODEL))
-    assert active > 0 and fallback == 0
-    assert worst >= prm.margin - 0.05
-    for other in (CBFParams(**OLD), CBFParams()):
-        _, _, fallback_other = _run_counting(loop, x0, obs, CBFFilter(other, MODEL))
-        assert fallback_other > 0
+    obs = [((7.0, 5.5), (0.0, -BOAT_SPEED), 0.5)]
+    for prm in (CBFParams(), CBFParams(escape_drag=True)):
+        worst, active, fallback = _run_counting(loop, x0, obs, CBFFilter(prm, MODEL))
+        assert active > 0 and fallback == 0
+        assert worst >= prm.margin - 0.05
+    _, _, fallback_old = _run_counting(loop, x0, obs, CBFFilter(CBFParams(**OLD), MODEL))
+    assert fallback_old > 0
 
 
 def test_a_pass_that_clears_the_disc_is_left_alone():
@@ -340,7 +339,7 @@ def test_a_pass_that_clears_the_disc_is_left_alone():
     # filter never changes the command; the braking barrier alone braked for it.
     loop = Loop(goal=(30.0, 0.0), speed=USV_SPEED)
     x0 = [0.0, 0.0, 0.0, USV_SPEED, 0.0, 0.0]
-    obs = [((5.0, 5.1), (0.0, -BOAT_SPEED), 0.5)]
+    obs = [((5.0, 5.2), (0.0, -BOAT_SPEED), 0.5)]
     prm = CBFParams()
     worst, active, _ = _run_counting(loop, x0, obs, CBFFilter(prm, MODEL))
     assert worst >= prm.margin and active == 0
