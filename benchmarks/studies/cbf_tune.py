@@ -9,7 +9,9 @@ row of the same tracker over the same trials, and the cost per control step: the
 controller call and, inside the same calls, the CBF filter alone (``time.perf_counter``
 around ``CBFFilter.filter``; the simulator's own timer around ``controller.step``). Wall-clock
 numbers on a shared machine: compare the filter's with the controller's of the same row.
-Writes ``OUT/README.md`` and ``OUT/config.json``.
+Writes ``OUT/README.md`` and ``OUT/config.json`` (per row and per trial: the metrics, the
+filter's fallback steps and active share). ``--plain-from DIR`` takes the plain APF rows
+from an earlier run on the same trials and scenario instead of rerunning them.
 """
 
 from __future__ import annotations
@@ -38,10 +40,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated trackers (rows <t>-apf, <t>-cbf; <t>-apf-side)")
     p.add_argument("--side-trackers", default="asmc,nftsmc,fsmc,aptsmc,rl",
                    help="trackers of the <t>-apf-side rows ('' for none)")
-    p.add_argument("--trials", type=int, default=8, help="TUNE_SEED trials 0..N-1 (<= 8)")
+    p.add_argument("--trials", type=int, default=8, help="TUNE_SEED trials 0..N-1 (<= 100)")
     p.add_argument("--cbf", default=None, metavar="JSON",
                    help="CBFParams fields for the <t>-cbf rows (default: the registered ones)")
     p.add_argument("--jobs", type=int, default=1, help="rows run in parallel processes")
+    p.add_argument("--plain-from", default=None, metavar="DIR",
+                   help="take the plain <t>-apf rows from DIR/config.json of an earlier run on the "
+                        "same trials and scenario fingerprint instead of rerunning them (their "
+                        "closed loops do not depend on the CBF parameters)")
     p.add_argument("--out", default="results/table5/cbf/tune")
     return p
 
@@ -57,7 +63,8 @@ def run_row(name: str, trials: int, cbf: dict | None = None) -> dict:
 
     sc = scenarios.make("sports-boundary-v1")
     out = {"name": name, "e_rms": [], "collision": [], "violation": [], "dmin": [],
-           "controller_ms": [], "filter_ms": [], "fallback_steps": 0, "active_pct": []}
+           "controller_ms": [], "filter_ms": [], "fallback_steps": 0, "active_pct": [],
+           "fallback": []}
     for i in range(trials):
         kw = {"cbf": cbf} if cbf and name.endswith("-cbf") else {}
         ctrl = controllers.make(name, VesselModel(), sc.dt, **kw)
@@ -80,7 +87,8 @@ def run_row(name: str, trials: int, cbf: dict | None = None) -> dict:
         out["controller_ms"].append(1e3 * float(np.mean(r.compute_time)))
         if acc:
             out["filter_ms"].append(1e3 * float(np.mean(acc)))
-            out["fallback_steps"] += int(np.nansum(r.telemetry["cbf_fallback"]))
+            out["fallback"].append(int(np.nansum(r.telemetry["cbf_fallback"])))
+            out["fallback_steps"] += out["fallback"][-1]
             out["active_pct"].append(100.0 * float(np.nanmean(r.telemetry["cbf_active"])))
     return out
 
@@ -92,8 +100,8 @@ def main(argv: list[str] | None = None) -> int:
 
     trackers = [t.strip() for t in args.trackers.split(",") if t.strip()]
     side = [t.strip() for t in args.side_trackers.split(",") if t.strip()]
-    if not 1 <= args.trials <= 8:
-        parser.exit(2, f"cbf_tune: --trials must be in [1, 8]; got {args.trials}\n")
+    if not 1 <= args.trials <= 100:
+        parser.exit(2, f"cbf_tune: --trials must be in [1, 100]; got {args.trials}\n")
     names = [f"{t}-{k}" for t in trackers for k in ("apf", "cbf")] + [f"{t}-apf-side" for t in side]
     for n in names:
         if n not in controllers.REGISTRY:
@@ -104,19 +112,39 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, f"cbf_tune: --cbf is not JSON: {exc}\n")
     if cbf is not None and not isinstance(cbf, dict):
         parser.exit(2, "cbf_tune: --cbf must be a JSON object of CBFParams fields\n")
+    from usvopt import scenarios
+
+    sc = scenarios.make("sports-boundary-v1")
+    reused = {}
+    if args.plain_from:
+        try:
+            prev = json.loads((Path(args.plain_from) / "config.json").read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            parser.exit(2, f"cbf_tune: --plain-from: cannot read config.json: {exc}\n")
+        if (prev.get("scenario", {}).get("fingerprint") != sc.fingerprint()
+                or prev.get("seed", {}).get("indices") != list(range(args.trials))):
+            parser.exit(2, "cbf_tune: --plain-from: that run's scenario fingerprint or "
+                           "trials differ\n")
+        for row in prev["rows"]:
+            if row["row"].endswith("-apf") and row["row"] in names:
+                pt = row["per_trial"]
+                reused[row["row"]] = {
+                    "name": row["row"],
+                    **{k: pt[k] for k in ("e_rms", "collision", "violation", "dmin")},
+                    "controller_ms": [row["controller_ms"]], "filter_ms": [], "fallback_steps": 0,
+                    "active_pct": [], "fallback": []}
     info = collect("benchmarks.studies.cbf_tune", argv)
     load = os.getloadavg()
+    todo = [n for n in names if n not in reused]
     if args.jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            rows = dict(zip(names, pool.map(run_row, names, [args.trials] * len(names),
-                                            [cbf] * len(names))))
+            rows = dict(zip(todo, pool.map(run_row, todo, [args.trials] * len(todo),
+                                           [cbf] * len(todo))))
     else:
-        rows = {n: run_row(n, args.trials, cbf) for n in names}
-    from usvopt import scenarios
-
-    sc = scenarios.make("sports-boundary-v1")
+        rows = {n: run_row(n, args.trials, cbf) for n in todo}
+    rows = {n: reused[n] if n in reused else rows[n] for n in names}
     head = ("| row | trials | collisions | violation [%] | e_RMS [m] | plain APF e_RMS [m] | ratio | "
             "d_min mean [m] | controller [ms/step] | CBF filter [ms/step] | filter active [%] | "
             "fallback steps |")
@@ -134,7 +162,8 @@ def main(argv: list[str] | None = None) -> int:
              "filter_ms": float(np.mean(r["filter_ms"])) if r["filter_ms"] else None,
              "active_pct": float(np.mean(r["active_pct"])) if r["active_pct"] else None,
              "fallback_steps": r["fallback_steps"] if r["filter_ms"] else None,
-             "per_trial": {k: r[k] for k in ("e_rms", "collision", "violation", "dmin")}}
+             "per_trial": {k: r[k] for k in ("e_rms", "collision", "violation", "dmin", "fallback",
+                                              "active_pct") if r[k]}}
         summary.append(s)
 
         def f(v, fmt):
@@ -156,6 +185,8 @@ def main(argv: list[str] | None = None) -> int:
             f"({seeds.TUNE_SEED}) trials 0..{args.trials - 1} of `{sc.id}` (fingerprint "
             f"{sc.fingerprint()}), default parameters of every row"
             + (f" except the CBF rows' `{json.dumps(cbf)}`" if cbf else "")
+            + (f"; the plain APF rows {sorted(reused)} (their times too) taken from "
+               f"`{args.plain_from}`" if reused else "")
             + ". ratio: e_RMS over the plain `<tracker>-apf` row's on the same trials. Times: "
             "mean per control step, the whole controller call (the simulator's timer) and the "
             "CBF filter alone inside the same calls (wall clock, shared machine: load average "
