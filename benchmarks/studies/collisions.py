@@ -46,14 +46,37 @@ def _is_avoidance(name: str) -> bool:
     return "-apf" in name or name.endswith("-cbf")
 
 
-def summary(path: Path) -> list[dict]:
-    """Per avoidance row (controller, params hash) of ``trials.jsonl``: trials, collisions,
-    violation rate [%], mean e_RMS [m], mean d_min [m], mean time per call [ms]."""
-    groups: dict[tuple, list] = {}
+def _current_hashes(path: Path) -> set[str] | None:
+    """The parameter hashes of the rows in the ``config.json`` beside ``trials.jsonl`` (the
+    table's current rows), or None where there is none."""
+    cfg = path.parent / "config.json"
+    if not cfg.is_file():
+        return None
+    return {e["params_hash"] for e in json.loads(cfg.read_text()).get("controllers", [])}
+
+
+def avoidance_records(path: Path) -> list[dict]:
+    """The ``ok`` records of ``trials.jsonl`` of the avoidance rows in the scene with
+    obstacles: not the obstacle-free companions (no d_min), and, where the folder has a
+    ``config.json``, only its rows' parameter hashes (not superseded parameters)."""
+    current = _current_hashes(path)
+    out = []
     for line in path.read_text().splitlines():
         rec = json.loads(line)
-        if rec["status"] == "ok" and _is_avoidance(rec["controller"]):
-            groups.setdefault((rec["controller"], rec["params_hash"]), []).append(rec["metrics"])
+        if (rec["status"] == "ok" and _is_avoidance(rec["controller"])
+                and rec["metrics"].get("dmin") is not None
+                and (current is None or rec["params_hash"] in current)):
+            out.append(rec)
+    return out
+
+
+def summary(path: Path) -> list[dict]:
+    """Per avoidance row (controller, params hash) of ``trials.jsonl``
+    (:func:`avoidance_records`): trials, collisions, violation rate [%], mean e_RMS [m], mean
+    d_min [m], mean time per call [ms]."""
+    groups: dict[tuple, list] = {}
+    for rec in avoidance_records(path):
+        groups.setdefault((rec["controller"], rec["params_hash"]), []).append(rec["metrics"])
     rows = []
     for (name, h), ms in sorted(groups.items()):
         rows.append({"controller": name, "params_hash": h, "trials": len(ms),
@@ -116,11 +139,15 @@ def layer_time(rec: dict) -> dict:
 
 
 def collided_trials(path: Path, names: set[str] | None = None) -> list[dict]:
-    """The ``ok`` records of ``trials.jsonl`` whose ``collision`` metric is set."""
+    """The ``ok`` records of ``trials.jsonl`` whose ``collision`` metric is set (of the
+    folder's current rows where it has a ``config.json``, as :func:`avoidance_records`)."""
+    current = _current_hashes(path)
     out = []
     for line in path.read_text().splitlines():
         rec = json.loads(line)
         if rec["status"] != "ok" or not rec["metrics"].get("collision"):
+            continue
+        if current is not None and rec["params_hash"] not in current:
             continue
         if names is None or rec["controller"] in names:
             out.append(rec)
@@ -183,12 +210,9 @@ def main(argv: list[str] | None = None) -> int:
     summ = summary(path)
     if args.layer_time:
         firsts: dict[tuple, list] = {}
-        for line in path.read_text().splitlines():
-            rec = json.loads(line)
-            key = (rec["controller"], rec["params_hash"])
-            if rec["status"] == "ok" and _is_avoidance(rec["controller"]) and \
-                    rec["index"] < args.layer_time:
-                firsts.setdefault(key, []).append(rec)
+        for rec in avoidance_records(path):
+            if rec["index"] < args.layer_time:
+                firsts.setdefault((rec["controller"], rec["params_hash"]), []).append(rec)
         for s in summ:
             ts = [layer_time(r) for r in firsts.get((s["controller"], s["params_hash"]), [])]
             if ts:

@@ -45,3 +45,22 @@ def test_apf_params_found_inside_a_cbf_wrapper():
     assert collisions._apf_params({"tracker": {"tracker": {}, "apf": {"v_max": 0.2}}, "cbf": {}}) \
         == {"v_max": 0.2}
     assert collisions._apf_params({"tracker": {"k": 1}}) is None
+
+
+def test_companions_and_superseded_parameters_are_left_out(tmp_path):
+    """Obstacle-free companion records (no d_min) never enter the avoidance rows, and with a
+    config.json beside the records only its rows' parameter hashes do."""
+    def rec(h, dmin, coll=0.0):
+        return {"controller": "asmc-cbf", "params_hash": h, "status": "ok", "index": 0,
+                "metrics": {"collision": coll, "violation": 0.0, "e_rms": 1.0, "dmin": dmin,
+                            "compute_ms_mean": 0.05}}
+
+    p = tmp_path / "trials.jsonl"
+    recs = [rec("new", 0.6), rec("new", None), rec("old", 0.2, coll=1.0)]
+    p.write_text("\n".join(json.dumps(r) for r in recs) + "\n")
+    assert {r["params_hash"] for r in collisions.summary(p)} == {"new", "old"}
+    assert collisions.summary(p)[0]["trials"] == 1           # the companion is left out
+    (tmp_path / "config.json").write_text(json.dumps({"controllers": [{"params_hash": "new"}]}))
+    rows = collisions.summary(p)
+    assert [(r["params_hash"], r["trials"], r["dmin"]) for r in rows] == [("new", 1, 0.6)]
+    assert collisions.collided_trials(p) == []
