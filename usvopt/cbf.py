@@ -553,8 +553,8 @@ class CBFFilter:
                     # speed ends with the USV moving away along n at ve, where the hull's
                     # damping takes part of the thrust (the drift of the condition is the
                     # present one, not that one).
+                    abf = brake_floor * ab
                     ab += float(self._escape_drag((mx, my), ve)[0])
-                    abf = brake_floor * frac * (abs(mx) * a_u + abs(my) * a_v)
                     if ab < abf:
                         ab = abf
                 sc = -sig if sig < 0.0 else 0.0
