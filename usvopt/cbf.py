@@ -34,9 +34,10 @@ wherever s > 0, the affine constraint on tau::
 it asks for a_req = a_b - (tangential term), which the thrusters can give whenever a_b is
 below their authority along n: a_b = ``brake_fraction`` (|n_u| a_u + |n_v| a_v), with n_u,
 n_v the components of n on the body axes and a_u, a_v the surge and sway authorities
-[M^-1]_ii tau_max_i (:func:`authority`, from the model's M and the plant's tau_max;
-CyberShip II, Set B: about 0.078 m/s^2 in surge, 0.044 m/s^2 in sway), the rest of the
-authority left for the drift and the unmeasured disturbance. a_b is evaluated at the
+[M^-1]_ii tau_max_i (:func:`authority`, from the model's M and the plant's tau_max, the
+rated one where the plant has none; CyberShip II, Set B: about 0.078 m/s^2 in surge,
+0.044 m/s^2 in sway), the rest of the authority left for the drift and the unmeasured
+disturbance. a_b is evaluated at the
 current heading; its variation with the heading is neglected in h_dot (on the TUNE_SEED
 trials of results/table5/cbf/README.md, "Third pass", it is not what makes the QP
 infeasible). Where s = 0 (receding) h's derivative does not depend on tau; the
@@ -103,8 +104,21 @@ the piecewise-linear, non-decreasing map lambda_k -> g_k . tau(lambda) (sorted b
 and the constraints are cycled (Hildreth's dual coordinate ascent) to convergence: for one
 constraint, the common case, this is the exact solution in one pass. If a constraint cannot
 be met inside the box, or the cycle does not converge, the filter falls back to the command
-that brakes hardest against the most critical barrier (bang-bang along its gradient), and
+that brakes hardest against the most critical barrier (bang-bang along its gradient; with an
+unbounded box, "Unlimited plant", the projection onto that barrier's constraint), and
 reports ``cbf_fallback`` = 1.
+
+Unlimited plant
+---------------
+In the article's condition the plant applies any force (its ``tau_max`` is infinite) and the
+trackers command several times the rated thrust. The barriers still count on the rated
+authority only (a_u, a_v from the model's rated limits), and W is scaled by the rated limits,
+but the QP's box on such a channel is unbounded (``box = "plant"``): the filter adds what the
+barriers need to the tracker's force instead of clipping it to the rated box, where braking
+against a tracker that pushes with ten times that force is not possible, so that the QP
+stays feasible (:func:`solve_qp` handles infinite bounds exactly) and the guarantee holds.
+The fallback then projects the target onto the most critical constraint (no box to brake
+into).
 
 Deadlock
 --------
@@ -232,6 +246,16 @@ class CBFParams:
         Sweeps of the dual coordinate ascent before the fallback.
     max_obstacles : int
         Obstacle slots with a passing-side memory.
+    box : {"plant", "rated"}
+        The QP's box where the plant has no limit (an infinite ``tau_max``, the article's
+        condition): ``"plant"`` (the default) keeps the plant's, i.e. no bound on that
+        channel, so the filter only adds the correction the barriers need on top of a
+        tracker that commands more than the rated thrust; ``"rated"`` clips to the model's
+        rated limits, which cuts such a tracker's command at every active step and leaves
+        the barrier condition infeasible against it (module docstring, "Unlimited plant").
+        Either way the weights W and the braking authority of the barriers come from the
+        rated limits on such a channel: the barrier does not count on more thrust than a
+        real vessel has.
     """
 
     barrier: str = "braking"
@@ -253,6 +277,7 @@ class CBFParams:
     yaw_weight: float = 10.0
     max_sweeps: int = 30
     max_obstacles: int = 16
+    box: str = "plant"
 
     def __post_init__(self):
         pos = dict(low=0.0, low_open=True)
@@ -275,6 +300,7 @@ class CBFParams:
         check_range(self, "yaw_weight", **pos)
         check_int(self, "max_sweeps", low=1, high=1000)
         check_int(self, "max_obstacles", low=1, high=256)
+        check_choice(self, "box", ("plant", "rated"))
 
 
 def authority(model: VesselModel, tau_max: np.ndarray) -> tuple[float, float]:
@@ -307,7 +333,7 @@ def _solve_one(base, g, c, winv, lo, hi):
             bps += [(lo[j] - base[j]) / sj, (hi[j] - base[j]) / sj]
         elif sj < 0.0:
             bps += [(hi[j] - base[j]) / sj, (lo[j] - base[j]) / sj]
-    bps = sorted(b for b in bps if b > 0.0)
+    bps = sorted(b for b in bps if 0.0 < b < math.inf)
     lam0, val0 = 0.0, v0
     for b in bps:
         vb = value(b)
@@ -315,6 +341,11 @@ def _solve_one(base, g, c, winv, lo, hi):
             # Linear on [lam0, b]: interpolate (exact).
             return lam0 + (c - val0) * (b - lam0) / (vb - val0) if vb > val0 else b
         lam0, val0 = b, vb
+    # Beyond the last finite breakpoint only the channels unbounded along g still move.
+    slope = sum(winv[j] * g[j] * g[j] for j in range(3)
+                if (g[j] > 0.0 and hi[j] == math.inf) or (g[j] < 0.0 and lo[j] == -math.inf))
+    if slope > 0.0:
+        return lam0 + (c - val0) / slope
     return None  # even the box corner along g cannot meet c
 
 
@@ -416,12 +447,17 @@ class CBFFilter:
         return asdict(self.params)
 
     def _limits(self, tau_max: np.ndarray) -> None:
-        tm = np.asarray(tau_max, dtype=float)
-        if not np.all(np.isfinite(tm)):
-            tm = np.where(np.isfinite(tm), tm, self.model.tau_max)
+        box = np.asarray(tau_max, dtype=float)
+        tm = box
+        if not np.all(np.isfinite(box)):
+            # Weights and braking authority from the rated limits ("Unlimited plant").
+            tm = np.where(np.isfinite(box), box, self.model.tau_max)
+            if self.params.box == "rated":
+                box = tm
         self._tau_max = tm
-        self._lo = [-float(v) for v in tm]
-        self._hi = [float(v) for v in tm]
+        self._lo = [-float(v) for v in box]
+        self._hi = [float(v) for v in box]
+        self._bounded = bool(np.all(np.isfinite(box)))
         self._w = [1.0 / float(tm[0]) ** 2, 1.0 / float(tm[1]) ** 2,
                    self.params.yaw_weight / float(tm[2]) ** 2]
         a_u, a_v = authority(self.model, tm)
@@ -453,7 +489,8 @@ class CBFFilter:
             passing-side decisions.
         obstacles : ObstacleSnapshot
         tau_max : ndarray (3,)
-            The plant's limits (inf: the model's are used).
+            The plant's limits (inf: none; see ``CBFParams.box`` and the module docstring,
+            "Unlimited plant").
         path : callable, optional
             ``path() -> (tau_s (k,), p (k, 2))``: the USV's intended positions at look-ahead
             times from 0 [s, m] (its reference path), called only when an encounter starts;
@@ -632,9 +669,17 @@ class CBFFilter:
                           min(max(sat[1] + M[1] * tby * da, lo[1]), hi[1]), sat[2]]
         out, status = solve_qp(target, G, cs, self._w, lo, hi, prm.max_sweeps)
         if status != QP_OK:
-            # Brake hardest against the most critical barrier (bang-bang along its gradient).
             g = G[0]
-            out = [hi[j] if g[j] > 1e-12 else (lo[j] if g[j] < -1e-12 else sat[j]) for j in range(3)]
+            if self._bounded:
+                # Brake hardest against the most critical barrier (bang-bang along its gradient).
+                out = [hi[j] if g[j] > 1e-12 else (lo[j] if g[j] < -1e-12 else sat[j])
+                       for j in range(3)]
+            else:
+                # No box to brake into: the least change that meets the most critical barrier.
+                w = self._w
+                gw = sum(g[j] * g[j] / w[j] for j in range(3))
+                lam = max(0.0, (cs[0] - sum(g[j] * target[j] for j in range(3))) / gw) if gw > 0.0 else 0.0
+                out = [min(max(target[j] + lam * g[j] / w[j], lo[j]), hi[j]) for j in range(3)]
             info["cbf_fallback"] = 1.0
         info["cbf_active"] = 1.0
         info["cbf_dtau"] = math.sqrt(sum((out[j] - sat[j]) ** 2 for j in range(3)))

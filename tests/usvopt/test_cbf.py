@@ -364,3 +364,86 @@ def test_barrier_value_is_the_larger_of_braking_and_miss():
     assert info["cbf_active"] == 0.0
     _, info_b = CBFFilter(CBFParams(miss=False), MODEL).filter(tau, x, v_int, snap, TAU_MAX)
     assert info_b["cbf_h_min"] < 0.0 and info_b["cbf_active"] == 1.0
+
+
+# ---------------------------------------------------------------------- unlimited plant
+INF3 = np.full(3, np.inf)
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_qp_without_a_box_matches_scipy(k):
+    # Infinite bounds on every channel (the article's plant): the exact QP, not a clip.
+    rng = np.random.default_rng(10 + k)
+    w = 1.0 / TAU_MAX**2
+    lo, hi = [-math.inf] * 3, [math.inf] * 3
+    for _ in range(40):
+        tau0 = rng.normal(scale=5.0, size=3)
+        G = rng.normal(size=(k, 3))
+        c = G @ tau0 + rng.uniform(0.1, 3.0, size=k)  # tau0 violates every constraint
+        tau, status = solve_qp(tau0, G.tolist(), c.tolist(), w.tolist(), lo, hi, max_sweeps=500)
+        assert status == QP_OK
+        ref = _scipy_qp(tau0, G, c, w, [-1e6] * 3, [1e6] * 3)
+        assert ref.success
+        assert np.all(G @ tau >= c - 1e-7)
+        assert np.sum(w * (np.array(tau) - tau0) ** 2) <= ref.fun + 1e-5
+    # One constraint: the projection in closed form.
+    g, t0 = np.array([0.3, -1.0, 0.2]), np.array([4.0, 2.0, -1.0])
+    tau, _ = solve_qp(t0.tolist(), [g.tolist()], [float(g @ t0) + 2.0], w.tolist(), lo, hi)
+    lam = 2.0 / float(g @ (g / w))
+    np.testing.assert_allclose(tau, t0 + lam * g / w, rtol=1e-12)
+
+
+def _run_unlimited(x0, obstacles, filt, goal=(20.0, 0.0), speed=0.3, gain=10.0, T=60.0):
+    """Unsaturated plant under an autopilot ``gain`` times as stiff as :class:`Loop`'s (it
+    commands several times the rated thrust, as the trackers do in the article's condition).
+    Returns the smallest clearance, the filter's fallback steps and the largest |tau| [N]."""
+    loop = Loop(goal=goal, speed=speed)
+    x = np.asarray(x0, dtype=float)
+    worst, fallback, peak = math.inf, 0, 0.0
+    for k in range(int(T / DT)):
+        snap = _snap(*[(np.add(p0, np.multiply(v, k * DT)), v, r) for p0, v, r in obstacles])
+        worst = min(worst, float((np.hypot(*(x[:2] - snap.p).T) - snap.radius - 0.65).min()))
+        tau = gain * loop.autopilot(x)
+        if filt is not None:
+            v_int = speed * (loop.goal - x[:2]) / max(np.linalg.norm(loop.goal - x[:2]), 1e-9)
+            tau, info = filt.filter(tau, x, v_int, snap, INF3)
+            fallback += int(info["cbf_fallback"])
+        peak = max(peak, float(np.max(np.abs(tau))))
+        x = np.asarray(loop.step_fn(x, tau, np.zeros(3), np.zeros(2))).ravel()
+    return worst, fallback, peak
+
+
+@pytest.mark.parametrize("name", sorted(ENCOUNTERS))
+def test_barrier_holds_in_the_unlimited_plant(name):
+    # The QP's box is the plant's (none): the barrier is kept without a fallback step while
+    # the tracker commands well beyond the rated thrust.
+    x0 = [0.0, 0.0, 0.0, 0.3, 0.0, 0.0]
+    bare, _, peak = _run_unlimited(x0, ENCOUNTERS[name], None)
+    assert bare < 0.0 and peak > 2.0 * float(TAU_MAX[0])
+    prm = CBFParams()
+    safe, fallback, _ = _run_unlimited(x0, ENCOUNTERS[name], CBFFilter(prm, MODEL))
+    assert fallback == 0
+    assert safe >= prm.margin - 0.05, f"{name}: clearance {safe:.3f} m"
+
+
+def test_the_rated_box_fails_against_a_tracker_beyond_it():
+    # box="rated" (the filter before) passes the stiff tracker's safe commands unchanged but
+    # clips its corrections to 2 N: a head-on boat met at twice the patrol speed is then
+    # closer than the rated thrust can brake for, the QP falls back and the USV collides.
+    x0 = [0.0, 0.0, 0.0, 0.6, 0.0, 0.0]
+    obs, kw = ENCOUNTERS["head-on"], dict(goal=(30.0, 0.0), speed=0.6)
+    prm = CBFParams()
+    safe, fb_plant, _ = _run_unlimited(x0, obs, CBFFilter(prm, MODEL), **kw)
+    rated, fb_rated, _ = _run_unlimited(x0, obs, CBFFilter(CBFParams(box="rated"), MODEL), **kw)
+    assert fb_plant == 0 and safe >= prm.margin - 0.05
+    assert fb_rated > 0 and rated < 0.0
+
+
+def test_rated_limits_set_the_weights_and_the_authority_where_the_plant_has_none():
+    f_inf, f_rated = CBFFilter(CBFParams(), MODEL), CBFFilter(CBFParams(), MODEL)
+    f_inf._limits(INF3)
+    f_rated._limits(TAU_MAX)
+    assert f_inf._w == f_rated._w and f_inf.a_brake == f_rated.a_brake
+    assert f_inf._hi == [math.inf] * 3 and f_rated._hi == TAU_MAX.tolist()
+    with pytest.raises(ValueError, match="box"):
+        CBFParams(box="none")
