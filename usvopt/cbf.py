@@ -105,7 +105,7 @@ and the constraints are cycled (Hildreth's dual coordinate ascent) to convergenc
 constraint, the common case, this is the exact solution in one pass. If a constraint cannot
 be met inside the box, or the cycle does not converge, the filter falls back to the command
 that brakes hardest against the most critical barrier (bang-bang along its gradient; with an
-unbounded box, "Unlimited plant", the projection onto that barrier's constraint), and
+unbounded box, "Unlimited plant", the QP of the most critical barriers that can be met), and
 reports ``cbf_fallback`` = 1.
 
 Unlimited plant
@@ -116,9 +116,11 @@ authority only (a_u, a_v from the model's rated limits), and W is scaled by the 
 but the QP's box on such a channel is unbounded (``box = "plant"``): the filter adds what the
 barriers need to the tracker's force instead of clipping it to the rated box, where braking
 against a tracker that pushes with ten times that force is not possible, so that the QP
-stays feasible (:func:`solve_qp` handles infinite bounds exactly) and the guarantee holds.
-The fallback then projects the target onto the most critical constraint (no box to brake
-into).
+stays feasible and the guarantee holds. Without a box the QP is solved exactly by
+:func:`solve_qp_unboxed`; it can still be infeasible where barriers conflict (two obstacles
+on opposite sides closing at once: the accelerations they ask for lie in one plane and
+exclude each other), and then the least critical barriers are dropped until the rest can be
+met, a recorded fallback (there is no box to brake hardest into).
 
 Deadlock
 --------
@@ -155,7 +157,8 @@ from .fastcall import FastFunction
 from .model import VesselModel
 from .obstacles import ObstacleSnapshot
 
-__all__ = ["CBFParams", "CBFFilter", "authority", "solve_qp", "QP_OK", "QP_INFEASIBLE"]
+__all__ = ["CBFParams", "CBFFilter", "authority", "solve_qp", "solve_qp_unboxed", "QP_OK",
+           "QP_INFEASIBLE"]
 
 #: Results of :func:`solve_qp`.
 QP_OK, QP_INFEASIBLE = 0, 1
@@ -395,6 +398,61 @@ def solve_qp(tau0, G, c, w, lo, hi, max_sweeps: int = 30, tol: float = 1e-9):
         if all(sl >= -tol and (lam[i] == 0.0 or sl <= 1e3 * tol) for i, sl in enumerate(slack)):
             return tau, QP_OK
     return tau, QP_INFEASIBLE
+
+
+def solve_qp_unboxed(tau0, G, c, w, tol: float = 1e-9):
+    """min sum_j w_j (tau_j - tau0_j)^2 s.t. G tau >= c, without a box (3 variables).
+
+    Exact by enumeration of the active sets of at most two constraints: every barrier's
+    gradient g = m^T [M^-1]_(1:2, :) lies in the two-dimensional row space of the
+    translational part of M^-1, so at most two independent constraints are active at the
+    solution. The candidate of least cost that meets every constraint, with non-negative
+    multipliers, is the minimiser (a convex QP's KKT point).
+
+    Returns
+    -------
+    tau : list of 3 float
+        The minimiser, or with :data:`QP_INFEASIBLE` the projection onto the first
+        constraint alone.
+    status : int
+    """
+    k = len(c)
+    winv = [1.0 / w[j] for j in range(3)]
+
+    def meets(t):
+        return all(G[i][0] * t[0] + G[i][1] * t[1] + G[i][2] * t[2] >= c[i] - tol for i in range(k))
+
+    r = [c[i] - (G[i][0] * tau0[0] + G[i][1] * tau0[1] + G[i][2] * tau0[2]) for i in range(k)]
+    if all(ri <= tol for ri in r):
+        return list(tau0), QP_OK
+    gram = [[sum(G[a][j] * winv[j] * G[b][j] for j in range(3)) for b in range(k)] for a in range(k)]
+    best, best_cost, single = None, math.inf, None
+    for a in range(k):
+        if gram[a][a] > 0.0 and r[a] > 0.0:
+            lam = r[a] / gram[a][a]
+            t = [tau0[j] + lam * winv[j] * G[a][j] for j in range(3)]
+            if a == 0:
+                single = t
+            if meets(t):
+                cost = lam * r[a]
+                if cost < best_cost:
+                    best, best_cost = t, cost
+        for b in range(a + 1, k):
+            det = gram[a][a] * gram[b][b] - gram[a][b] * gram[a][b]
+            if det <= 1e-12 * gram[a][a] * gram[b][b]:
+                continue  # parallel gradients: one of the singles covers it
+            la = (gram[b][b] * r[a] - gram[a][b] * r[b]) / det
+            lb = (gram[a][a] * r[b] - gram[a][b] * r[a]) / det
+            if la < 0.0 or lb < 0.0:
+                continue
+            t = [tau0[j] + winv[j] * (la * G[a][j] + lb * G[b][j]) for j in range(3)]
+            if meets(t):
+                cost = la * r[a] + lb * r[b]
+                if cost < best_cost:
+                    best, best_cost = t, cost
+    if best is not None:
+        return best, QP_OK
+    return (single if single is not None else list(tau0)), QP_INFEASIBLE
 
 
 class CBFFilter:
@@ -667,20 +725,26 @@ class CBFFilter:
                 M = self._M
                 target = [min(max(sat[0] + M[0] * tbx * da, lo[0]), hi[0]),
                           min(max(sat[1] + M[1] * tby * da, lo[1]), hi[1]), sat[2]]
-        out, status = solve_qp(target, G, cs, self._w, lo, hi, prm.max_sweeps)
-        if status != QP_OK:
-            g = G[0]
-            if self._bounded:
+        if self._bounded:
+            out, status = solve_qp(target, G, cs, self._w, lo, hi, prm.max_sweeps)
+            if status != QP_OK:
                 # Brake hardest against the most critical barrier (bang-bang along its gradient).
+                g = G[0]
                 out = [hi[j] if g[j] > 1e-12 else (lo[j] if g[j] < -1e-12 else sat[j])
                        for j in range(3)]
-            else:
-                # No box to brake into: the least change that meets the most critical barrier.
-                w = self._w
-                gw = sum(g[j] * g[j] / w[j] for j in range(3))
-                lam = max(0.0, (cs[0] - sum(g[j] * target[j] for j in range(3))) / gw) if gw > 0.0 else 0.0
-                out = [min(max(target[j] + lam * g[j] / w[j], lo[j]), hi[j]) for j in range(3)]
-            info["cbf_fallback"] = 1.0
+                info["cbf_fallback"] = 1.0
+        else:
+            # No box ("Unlimited plant"): exact; where the barriers conflict, the least critical
+            # ones are dropped (a recorded fallback) until the rest can be met.
+            k = len(G)
+            while True:
+                out, status = solve_qp_unboxed(target, G[:k], cs[:k], self._w)
+                if status == QP_OK or k == 1:
+                    break
+                k -= 1
+            out = [min(max(out[j], lo[j]), hi[j]) for j in range(3)]
+            if k < len(G) or status != QP_OK:
+                info["cbf_fallback"] = 1.0
         info["cbf_active"] = 1.0
         info["cbf_dtau"] = math.sqrt(sum((out[j] - sat[j]) ** 2 for j in range(3)))
         return np.array(out), info

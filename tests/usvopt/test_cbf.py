@@ -447,3 +447,26 @@ def test_rated_limits_set_the_weights_and_the_authority_where_the_plant_has_none
     assert f_inf._hi == [math.inf] * 3 and f_rated._hi == TAU_MAX.tolist()
     with pytest.raises(ValueError, match="box"):
         CBFParams(box="none")
+
+
+def test_unboxed_qp_is_exact_and_detects_conflicting_barriers():
+    from usvopt.cbf import solve_qp_unboxed
+    rng = np.random.default_rng(7)
+    w = (1.0 / TAU_MAX**2).tolist()
+    # Gradients in the translational row space of M^-1, as the filter's.
+    B = MODEL.Minv_num[:2, :]
+    for k in (1, 2, 3):
+        for _ in range(40):
+            G = rng.normal(size=(k, 2)) @ B
+            tau0 = rng.normal(scale=5.0, size=3)
+            feas = rng.normal(scale=5.0, size=3)
+            c = G @ feas - rng.uniform(0.0, 0.2, size=k)  # feasible by construction
+            tau, status = solve_qp_unboxed(tau0, G.tolist(), c.tolist(), w)
+            assert status == QP_OK and np.all(G @ tau >= c - 1e-7)
+            ref = _scipy_qp(tau0, G, c, np.array(w), [-1e6] * 3, [1e6] * 3)
+            if ref.success:
+                assert np.sum(np.array(w) * (np.array(tau) - tau0) ** 2) <= ref.fun * (1 + 1e-6) + 1e-9
+    # Two barriers asking for opposite accelerations along one line: no force meets both.
+    g = (np.array([1.0, 0.0]) @ B)
+    _, status = solve_qp_unboxed([0.0, 0.0, 0.0], [g.tolist(), (-g).tolist()], [0.1, 0.1], w)
+    assert status == QP_INFEASIBLE
