@@ -40,7 +40,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated trackers (rows <t>-apf, <t>-cbf; <t>-apf-side)")
     p.add_argument("--side-trackers", default="asmc,nftsmc,fsmc,aptsmc,rl",
                    help="trackers of the <t>-apf-side rows ('' for none)")
-    p.add_argument("--trials", type=int, default=8, help="TUNE_SEED trials 0..N-1 (<= 100)")
+    p.add_argument("--trials", type=int, default=8,
+                   help="TUNE_SEED trials FIRST..FIRST+N-1 (N <= 200)")
+    p.add_argument("--first", type=int, default=0,
+                   help="index of the first TUNE_SEED trial (default 0)")
     p.add_argument("--cbf", default=None, metavar="JSON",
                    help="CBFParams fields for the <t>-cbf rows (default: the registered ones)")
     p.add_argument("--jobs", type=int, default=1, help="rows run in parallel processes")
@@ -52,8 +55,8 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def run_row(name: str, trials: int, cbf: dict | None = None) -> dict:
-    """Run one registered row on TUNE_SEED trials 0..trials-1; metrics and timings
+def run_row(name: str, trials: int, cbf: dict | None = None, first: int = 0) -> dict:
+    """Run one registered row on TUNE_SEED trials first..first+trials-1; metrics and timings
     (``cbf``: CBFParams fields of a ``-cbf`` row)."""
     import controllers
     from usvopt import scenarios
@@ -65,7 +68,7 @@ def run_row(name: str, trials: int, cbf: dict | None = None) -> dict:
     out = {"name": name, "e_rms": [], "collision": [], "violation": [], "dmin": [],
            "controller_ms": [], "filter_ms": [], "fallback_steps": 0, "active_pct": [],
            "fallback": []}
-    for i in range(trials):
+    for i in range(first, first + trials):
         kw = {"cbf": cbf} if cbf and name.endswith("-cbf") else {}
         ctrl = controllers.make(name, VesselModel(), sc.dt, **kw)
         acc: list[float] = []
@@ -100,8 +103,11 @@ def main(argv: list[str] | None = None) -> int:
 
     trackers = [t.strip() for t in args.trackers.split(",") if t.strip()]
     side = [t.strip() for t in args.side_trackers.split(",") if t.strip()]
-    if not 1 <= args.trials <= 100:
-        parser.exit(2, f"cbf_tune: --trials must be in [1, 100]; got {args.trials}\n")
+    if not 1 <= args.trials <= 200:
+        parser.exit(2, f"cbf_tune: --trials must be in [1, 200]; got {args.trials}\n")
+    if not 0 <= args.first <= 100_000:
+        parser.exit(2, f"cbf_tune: --first must be in [0, 100000]; got {args.first}\n")
+    indices = list(range(args.first, args.first + args.trials))
     names = [f"{t}-{k}" for t in trackers for k in ("apf", "cbf")] + [f"{t}-apf-side" for t in side]
     for n in names:
         if n not in controllers.REGISTRY:
@@ -122,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, json.JSONDecodeError) as exc:
             parser.exit(2, f"cbf_tune: --plain-from: cannot read config.json: {exc}\n")
         if (prev.get("scenario", {}).get("fingerprint") != sc.fingerprint()
-                or prev.get("seed", {}).get("indices") != list(range(args.trials))):
+                or prev.get("seed", {}).get("indices") != indices):
             parser.exit(2, "cbf_tune: --plain-from: that run's scenario fingerprint or "
                            "trials differ\n")
         for row in prev["rows"]:
@@ -141,9 +147,9 @@ def main(argv: list[str] | None = None) -> int:
 
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             rows = dict(zip(todo, pool.map(run_row, todo, [args.trials] * len(todo),
-                                           [cbf] * len(todo))))
+                                           [cbf] * len(todo), [args.first] * len(todo))))
     else:
-        rows = {n: run_row(n, args.trials, cbf) for n in todo}
+        rows = {n: run_row(n, args.trials, cbf, args.first) for n in todo}
     rows = {n: reused[n] if n in reused else rows[n] for n in names}
     head = ("| row | trials | collisions | violation [%] | e_RMS [m] | plain APF e_RMS [m] | ratio | "
             "d_min mean [m] | controller [ms/step] | CBF filter [ms/step] | filter active [%] | "
@@ -177,12 +183,12 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / "config.json", {
-        **finish(info), "seed": {"TUNE_SEED": seeds.TUNE_SEED, "indices": list(range(args.trials))},
+        **finish(info), "seed": {"TUNE_SEED": seeds.TUNE_SEED, "indices": indices},
         "scenario": {"id": sc.id, "fingerprint": sc.fingerprint()},
         "load_average_at_start": list(load), "cpu_count": os.cpu_count(), "rows": summary})
     text = ["# The avoidance rows on TUNE_SEED trials", "",
             f"Command: `{info['command']}` (git {info['git_revision']}). TUNE_SEED "
-            f"({seeds.TUNE_SEED}) trials 0..{args.trials - 1} of `{sc.id}` (fingerprint "
+            f"({seeds.TUNE_SEED}) trials {indices[0]}..{indices[-1]} of `{sc.id}` (fingerprint "
             f"{sc.fingerprint()}), default parameters of every row"
             + (f" except the CBF rows' `{json.dumps(cbf)}`" if cbf else "")
             + (f"; the plain APF rows {sorted(reused)} (their times too) taken from "
