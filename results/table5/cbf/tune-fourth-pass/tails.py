@@ -3,9 +3,11 @@
     PYTHONPATH=. python results/table5/cbf/tune-fourth-pass/tails.py OUT.json
 
 Runs ``aptsmc-cbf`` (and the plain ``aptsmc-apf`` row once) on a fixed set of TUNE_SEED
-trials, the eight tail trials of ``python -m benchmarks.studies.cbf_tune --trackers aptsmc
---side-trackers '' --trials 100 --first 100`` (e_RMS more than 1.9 m above the plain row's
-closed loop on the same trial) plus the first four TUNE trials (typical ones), once per
+trials, eight of the nine tail trials of ``python -m benchmarks.studies.cbf_tune --trackers
+aptsmc --side-trackers '' --trials 100 --first 100`` (e_RMS more than 1.9 m above the plain
+row's closed loop on the same trial; picked from the same closed loops run before that study
+had finished, so the ninth, 188, is not among them) plus the first four TUNE trials (typical
+ones), once per
 variant of the row's parameters: filter parameters (``cbf``) and the APF layer's in front of
 the tracker (``tracker.apf``). Writes per variant and trial e_RMS [m], d_min [m] and the
 filter's fallback steps to OUT.json and prints one line per variant. Never EVAL_SEED.
