@@ -11,7 +11,10 @@ around ``CBFFilter.filter``; the simulator's own timer around ``controller.step`
 numbers on a shared machine: compare the filter's with the controller's of the same row.
 Writes ``OUT/README.md`` and ``OUT/config.json`` (per row and per trial: the metrics, the
 filter's fallback steps and active share). ``--plain-from DIR`` takes the plain APF rows
-from an earlier run on the same trials and scenario instead of rerunning them.
+from an earlier run on the same scenario (its first ``--trials`` trials) instead of rerunning
+them, and then also runs (or takes) the plain row of every side row. ``--apf JSON`` sets
+APFParams fields of the side rows; their layer's own step is timed too (they run it in
+Python; the plain rows run as compiled symbolic rollouts).
 """
 
 from __future__ import annotations
@@ -43,6 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trials", type=int, default=8, help="TUNE_SEED trials 0..N-1 (<= 100)")
     p.add_argument("--cbf", default=None, metavar="JSON",
                    help="CBFParams fields for the <t>-cbf rows (default: the registered ones)")
+    p.add_argument("--apf", default=None, metavar="JSON",
+                   help="APFParams fields for the <t>-apf-side rows (default: the registered ones)")
     p.add_argument("--jobs", type=int, default=1, help="rows run in parallel processes")
     p.add_argument("--plain-from", default=None, metavar="DIR",
                    help="take the plain <t>-apf rows from DIR/config.json of an earlier run on the "
@@ -52,9 +57,10 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def run_row(name: str, trials: int, cbf: dict | None = None) -> dict:
+def run_row(name: str, trials: int, cbf: dict | None = None, apf: dict | None = None) -> dict:
     """Run one registered row on TUNE_SEED trials 0..trials-1; metrics and timings
-    (``cbf``: CBFParams fields of a ``-cbf`` row)."""
+    (``cbf``: CBFParams fields of a ``-cbf`` row; ``apf``: APFParams fields of an
+    ``-apf-side`` row)."""
     import controllers
     from usvopt import scenarios
     from usvopt.metrics import evaluate
@@ -63,10 +69,12 @@ def run_row(name: str, trials: int, cbf: dict | None = None) -> dict:
 
     sc = scenarios.make("sports-boundary-v1")
     out = {"name": name, "e_rms": [], "collision": [], "violation": [], "dmin": [],
-           "controller_ms": [], "filter_ms": [], "fallback_steps": 0, "active_pct": [],
-           "fallback": []}
+           "controller_ms": [], "filter_ms": [], "layer_ms": [], "fallback_steps": 0,
+           "active_pct": [], "fallback": []}
     for i in range(trials):
         kw = {"cbf": cbf} if cbf and name.endswith("-cbf") else {}
+        if apf and name.endswith("-apf-side"):
+            kw = {"apf": apf}
         ctrl = controllers.make(name, VesselModel(), sc.dt, **kw)
         acc: list[float] = []
         filt = getattr(ctrl, "filter", None)
@@ -80,7 +88,22 @@ def run_row(name: str, trials: int, cbf: dict | None = None) -> dict:
                 return res
 
             filt.filter = timed
+        lacc: list[float] = []
+        layer = getattr(ctrl, "layer", None)
+        if layer is not None and name.endswith("-apf-side"):
+            # The side rows run the layer's Python step (no symbolic rollout): time it alone.
+            lfn = layer.step
+
+            def ltimed(*a, _fn=lfn, _acc=lacc, **k):
+                t0 = time.perf_counter()
+                res = _fn(*a, **k)
+                _acc.append(time.perf_counter() - t0)
+                return res
+
+            layer.step = ltimed
         r = simulate(sc, ctrl, seed=seeds.TUNE_SEED, index=i)
+        if lacc:
+            out["layer_ms"].append(1e3 * float(np.mean(lacc)))
         m = evaluate(r, sc)
         for k in ("e_rms", "collision", "violation", "dmin"):
             out[k].append(float(m[k]))
@@ -112,6 +135,12 @@ def main(argv: list[str] | None = None) -> int:
         parser.exit(2, f"cbf_tune: --cbf is not JSON: {exc}\n")
     if cbf is not None and not isinstance(cbf, dict):
         parser.exit(2, "cbf_tune: --cbf must be a JSON object of CBFParams fields\n")
+    try:
+        apf = json.loads(args.apf) if args.apf else None
+    except json.JSONDecodeError as exc:
+        parser.exit(2, f"cbf_tune: --apf is not JSON: {exc}\n")
+    if apf is not None and not isinstance(apf, dict):
+        parser.exit(2, "cbf_tune: --apf must be a JSON object of APFParams fields\n")
     from usvopt import scenarios
 
     sc = scenarios.make("sports-boundary-v1")
@@ -122,33 +151,39 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, json.JSONDecodeError) as exc:
             parser.exit(2, f"cbf_tune: --plain-from: cannot read config.json: {exc}\n")
         if (prev.get("scenario", {}).get("fingerprint") != sc.fingerprint()
-                or prev.get("seed", {}).get("indices") != list(range(args.trials))):
-            parser.exit(2, "cbf_tune: --plain-from: that run's scenario fingerprint or "
-                           "trials differ\n")
+                or prev.get("seed", {}).get("indices", [])[:args.trials] != list(range(args.trials))):
+            parser.exit(2, "cbf_tune: --plain-from: that run's scenario fingerprint "
+                           "differs or it lacks trials 0..N-1\n")
+        # The plain rows asked for, and those the side rows' ratio needs.
+        wanted = set(names) | {f"{t}-apf" for t in side}
         for row in prev["rows"]:
-            if row["row"].endswith("-apf") and row["row"] in names:
+            if row["row"].endswith("-apf") and row["row"] in wanted:
                 pt = row["per_trial"]
                 reused[row["row"]] = {
                     "name": row["row"],
-                    **{k: pt[k] for k in ("e_rms", "collision", "violation", "dmin")},
-                    "controller_ms": [row["controller_ms"]], "filter_ms": [], "fallback_steps": 0,
-                    "active_pct": [], "fallback": []}
+                    # The first --trials trials of that run (its trials 0..M-1, M >= --trials).
+                    **{k: pt[k][:args.trials] for k in ("e_rms", "collision", "violation", "dmin")},
+                    "controller_ms": [row["controller_ms"]], "filter_ms": [], "layer_ms": [],
+                    "fallback_steps": 0, "active_pct": [], "fallback": []}
     info = collect("benchmarks.studies.cbf_tune", argv)
     load = os.getloadavg()
+    if args.plain_from:
+        # The side rows' plain baselines (their e_RMS ratio): from --plain-from, else run.
+        names = [f"{t}-apf" for t in side if f"{t}-apf" not in names] + names
     todo = [n for n in names if n not in reused]
     if args.jobs > 1:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             rows = dict(zip(todo, pool.map(run_row, todo, [args.trials] * len(todo),
-                                           [cbf] * len(todo))))
+                                           [cbf] * len(todo), [apf] * len(todo))))
     else:
-        rows = {n: run_row(n, args.trials, cbf) for n in todo}
+        rows = {n: run_row(n, args.trials, cbf, apf) for n in todo}
     rows = {n: reused[n] if n in reused else rows[n] for n in names}
     head = ("| row | trials | collisions | violation [%] | e_RMS [m] | plain APF e_RMS [m] | ratio | "
             "d_min mean [m] | controller [ms/step] | CBF filter [ms/step] | filter active [%] | "
-            "fallback steps |")
-    lines = [head, "|" + "---|" * 12]
+            "fallback steps | APF layer [ms/step] |")
+    lines = [head, "|" + "---|" * 13]
     summary = []
     for n, r in rows.items():
         base = n.replace("-cbf", "-apf").replace("-apf-side", "-apf")
@@ -160,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
              "e_rms_plain_apf": e_ref, "ratio": e / e_ref if e_ref else None,
              "dmin": float(np.mean(r["dmin"])), "controller_ms": float(np.mean(r["controller_ms"])),
              "filter_ms": float(np.mean(r["filter_ms"])) if r["filter_ms"] else None,
+             "layer_ms": float(np.mean(r["layer_ms"])) if r["layer_ms"] else None,
              "active_pct": float(np.mean(r["active_pct"])) if r["active_pct"] else None,
              "fallback_steps": r["fallback_steps"] if r["filter_ms"] else None,
              "per_trial": {k: r[k] for k in ("e_rms", "collision", "violation", "dmin", "fallback",
@@ -172,7 +208,8 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(f"| {n} | {s['trials']} | {s['collisions']} | {s['violation_pct']:.0f} | "
                      f"{e:.3f} | {f(e_ref, '.3f')} | {f(s['ratio'], '.3f')} | {s['dmin']:.3f} | "
                      f"{s['controller_ms']:.3f} | {f(s['filter_ms'], '.4f')} | "
-                     f"{f(s['active_pct'], '.1f')} | {f(s['fallback_steps'], 'd')} |")
+                     f"{f(s['active_pct'], '.1f')} | {f(s['fallback_steps'], 'd')} | "
+                     f"{f(s['layer_ms'], '.4f')} |")
         print(lines[-1], flush=True)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -185,11 +222,13 @@ def main(argv: list[str] | None = None) -> int:
             f"({seeds.TUNE_SEED}) trials 0..{args.trials - 1} of `{sc.id}` (fingerprint "
             f"{sc.fingerprint()}), default parameters of every row"
             + (f" except the CBF rows' `{json.dumps(cbf)}`" if cbf else "")
+            + (f" and the side rows' `{json.dumps(apf)}`" if apf else "")
             + (f"; the plain APF rows {sorted(reused)} (their times too) taken from "
                f"`{args.plain_from}`" if reused else "")
             + ". ratio: e_RMS over the plain `<tracker>-apf` row's on the same trials. Times: "
             "mean per control step, the whole controller call (the simulator's timer) and the "
-            "CBF filter alone inside the same calls (wall clock, shared machine: load average "
+            "CBF filter (or the side rows' APF layer) alone inside the same calls (wall clock, "
+            "shared machine: load average "
             f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} over {os.cpu_count()} cores at the "
             "start).", "", *lines]
     (out / "README.md").write_text("\n".join(text) + "\n")
