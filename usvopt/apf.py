@@ -716,10 +716,12 @@ class APFLayer:
         self._n_last = -1  # repack (and re-pad) on the next step
         self._engaged = False
         N = self.params.max_obstacles
-        self._side_on = np.zeros(N, dtype=bool)
-        self._side = np.zeros((N, 2))
-        self._side_b = np.zeros(N)
-        self._side_code = np.zeros(N)
+        # Per slot: encounter on, the side e (NED unit vector), its extension b [m], the code.
+        self._side_on = [False] * N
+        self._side = [(0.0, 0.0)] * N
+        self._side_b = [0.0] * N
+        self._side_code = [0] * N
+        self._side_n = 0
 
     @property
     def state(self) -> np.ndarray:
@@ -738,12 +740,19 @@ class APFLayer:
 
     def sides(self) -> dict[int, tuple[float, float, float, str]]:
         """Current encounters of the passing-side option: slot -> (e_x, e_y, b [m], name)."""
-        return {int(i): (float(self._side[i, 0]), float(self._side[i, 1]),
-                         float(self._side_b[i]), ENCOUNTER_NAMES[int(self._side_code[i])])
-                for i in np.nonzero(self._side_on)[0]}
+        return {i: (float(self._side[i][0]), float(self._side[i][1]), float(self._side_b[i]),
+                    ENCOUNTER_NAMES[int(self._side_code[i])])
+                for i in range(len(self._side_on)) if self._side_on[i]}
 
-    def _decide_sides(self, x, eta_d_dot, obstacles: ObstacleSnapshot, n: int) -> float:
+    def _decide_sides(self, x0: float, x1: float, vx: float, vy: float, d0: float, d1: float,
+                      obstacles: ObstacleSnapshot, n: int) -> tuple[float, float]:
         """Passing sides (held per encounter) and the braking flag; writes them into u.
+
+        (x0, x1) is the USV's position [m], (vx, vy) its measured NED velocity and (d0, d1)
+        the nominal reference velocity [m/s]. Returns (brake flag, number of extended
+        threats). Plain floats (a handful of obstacles: cheaper than NumPy), and the packed
+        input is written only where a side is decided or released: while no obstacle is
+        within rho0_pred the step costs the clearances alone.
 
         A caller that knows the USV's intended path sets ``side_path`` on the layer, a
         callable ``() -> (tau_s (k,), p (k, 2))`` like :meth:`usvopt.cbf.CBFFilter.filter`'s
@@ -754,53 +763,72 @@ class APFLayer:
         """
         prm = self.params
         N = prm.max_obstacles
-        rel = x[:2] - obstacles.p
-        D0 = obstacles.radius + prm.usv_radius + prm.inflation
-        clear = np.hypot(rel[:, 0], rel[:, 1]) - D0
-        on = self._side_on
-        on[:n] &= clear <= prm.rho_detect + prm.side_release
-        on[n:] = False
-        path = getattr(self, "side_path", None)
+        u = self._u
+        oc = 17 + 7 * N
+        on, side, sb, code = self._side_on, self._side, self._side_b, self._side_code
+        for i in range(n, self._side_n):     # slots no longer present end their encounter
+            if on[i]:
+                on[i] = False
+                u[oc + 2 * i] = u[oc + 2 * i + 1] = u[oc + 2 * N + i] = 0.0
+        self._side_n = n
+        P = obstacles.p.tolist()
+        rad = obstacles.radius.tolist()
+        pad_u, pad_i = prm.usv_radius, prm.inflation
+        hold = prm.rho_detect + prm.side_release
+        reach = prm.rho0_pred
+        hypot = math.hypot
+        close = []
         pred = None
-        # Decide when the threat is close enough for the straight-line CPA to mean something
-        # on a curved patrol (the predicted activation's influence radius), hold until
-        # rho_detect + side_release.
-        for i in np.nonzero((clear <= prm.rho0_pred) & ~on[:n])[0]:
-            miss, vi = None, (float(eta_d_dot[0]), float(eta_d_dot[1]))
-            if path is not None:
-                if pred is None:
-                    pred = path()
-                miss, vi = path_decision(pred[1], obstacles.p[i], obstacles.v[i], pred[0])
-            side = passing_side(float(rel[i, 0]), float(rel[i, 1]), vi[0], vi[1],
-                                float(obstacles.v[i, 0]), float(obstacles.v[i, 1]),
-                                tie_band=prm.side_tie_band, v_dynamic=prm.v_dynamic, miss=miss)
-            on[i] = True
-            self._side[i] = (side.ex, side.ey)
-            self._side_b[i] = extension(float(rel[i, 0]), float(rel[i, 1]), side.ex, side.ey,
-                                        float(D0[i]), prm.side_offset)
-            self._side_code[i] = side.code
+        for i in range(n):
+            px, py = P[i]
+            rx, ry = x0 - px, x1 - py
+            D = rad[i] + pad_u + pad_i
+            c = hypot(rx, ry) - D
+            if on[i] and not c <= hold:
+                on[i] = False
+                u[oc + 2 * i] = u[oc + 2 * i + 1] = u[oc + 2 * N + i] = 0.0
+            if c > reach:
+                continue
+            if not on[i]:
+                # Decide when the threat is close enough for the straight-line CPA to mean
+                # something on a curved patrol (the predicted activation's influence
+                # radius), hold until rho_detect + side_release.
+                vo = obstacles.v[i].tolist()
+                miss, vi = None, (d0, d1)
+                path = getattr(self, "side_path", None)
+                if path is not None:
+                    if pred is None:
+                        pred = path()
+                    miss, vi = path_decision(pred[1], obstacles.p[i], obstacles.v[i], pred[0])
+                sd = passing_side(rx, ry, vi[0], vi[1], vo[0], vo[1], tie_band=prm.side_tie_band,
+                                  v_dynamic=prm.v_dynamic, miss=miss)
+                on[i] = True
+                side[i] = (sd.ex, sd.ey)
+                sb[i] = bi = extension(rx, ry, sd.ex, sd.ey, D, prm.side_offset)
+                code[i] = sd.code
+                u[oc + 2 * i], u[oc + 2 * i + 1] = sd.ex * bi, sd.ey * bi
+                u[oc + 2 * N + i] = bi
+            close.append((i, c, rx, ry))
         # No side safe: two close threats extended towards each other (boxed in between), or
         # a stand-on threat closing inside the influence radius.
-        close = np.nonzero(on[:n] & (clear <= prm.rho0_pred))[0]
         brake = 0.0
-        ext = [i for i in close if self._side_b[i] > 0.0]
-        for a in range(len(ext)):
-            for b in range(a + 1, len(ext)):
-                if float(self._side[ext[a]] @ self._side[ext[b]]) < -0.5:
-                    brake = 1.0
-        for i in close:
-            if self._side_code[i] == STAND_ON and clear[i] <= prm.rho0:
-                v_rel = np.array([x[3] * math.cos(x[2]) - x[4] * math.sin(x[2]),
-                                  x[3] * math.sin(x[2]) + x[4] * math.cos(x[2])]) - obstacles.v[i]
-                if float(rel[i] @ v_rel) < 0.0:
-                    brake = 1.0
-        oc = 17 + 7 * N
-        u = self._u
-        off = self._side * (self._side_b * on)[:, None]
-        u[oc:oc + 2 * N] = off.ravel()
-        u[oc + 2 * N:oc + 3 * N] = self._side_b * on
+        if close:
+            ext = [side[i] for i, *_ in close if sb[i] > 0.0]
+            for a in range(len(ext)):
+                for b in range(a + 1, len(ext)):
+                    if ext[a][0] * ext[b][0] + ext[a][1] * ext[b][1] < -0.5:
+                        brake = 1.0
+            for i, c, rx, ry in close:
+                if code[i] == STAND_ON and c <= prm.rho0:
+                    vo = obstacles.v[i].tolist()
+                    if rx * (vx - vo[0]) + ry * (vy - vo[1]) < 0.0:
+                        brake = 1.0
         u[oc + 3 * N] = brake
-        return brake
+        n_sides = 0
+        for i in range(n):
+            if on[i] and sb[i] > 0.0:
+                n_sides += 1
+        return brake, float(n_sides)
 
     def step(self, x: np.ndarray, eta_d: np.ndarray, eta_d_dot: np.ndarray,
              eta_d_ddot: np.ndarray, obstacles: ObstacleSnapshot) -> APFOutput:
@@ -846,7 +874,8 @@ class APFLayer:
         d0, d1, d2 = eta_d_dot.tolist()
         a0, a1, a2 = eta_d_ddot.tolist()
         c, s = math.cos(x2), math.sin(x2)
-        u[0:8] = (x0, x1, c * x3 - s * x4, s * x3 + c * x4, e0, e1, d0, d1)
+        vx, vy = c * x3 - s * x4, s * x3 + c * x4
+        u[0:8] = (x0, x1, vx, vy, e0, e1, d0, d1)
         z = u[8:17].tolist()
         # The output is the state *before* this update: a function of the filter state only.
         eta = np.array([e0 + z[0], e1 + z[1], wrap(e2 + z[6])])
@@ -855,7 +884,7 @@ class APFLayer:
         corr_norm = math.hypot(z[0], z[1])
         corr_speed = math.hypot(z[2], z[3])
         if self._colreg:
-            brake = self._decide_sides(x, eta_d_dot, obstacles, n)
+            brake, n_sides = self._decide_sides(x0, x1, vx, vy, d0, d1, obstacles, n)
         y = self._step(u)
         o = 9
         mode = y[o:o + n].tolist()
@@ -890,7 +919,7 @@ class APFLayer:
         info.update(zip(self._per_keys, per))
         if self._colreg:
             info["apf_brake"] = brake
-            info["apf_n_sides"] = float(np.count_nonzero(self._side_on[:n] & (self._side_b[:n] > 0)))
+            info["apf_n_sides"] = n_sides
         u[8:17 + N] = y[0:9 + N]
         return APFOutput(eta, eta_dot, eta_ddot, info)
 
