@@ -117,10 +117,11 @@ import casadi as ca
 import numpy as np
 from scipy.linalg import expm
 
-from .validation import check_choice, check_int, check_range
+from .validation import check_bool, check_choice, check_int, check_range
 from .angles import wrap, wrap_expr_exact
 from .fastcall import FastFunction
-from .encounters import ENCOUNTER_NAMES, STAND_ON, extension, passing_side, path_decision
+from .encounters import (CROSS_AHEAD, ENCOUNTER_NAMES, PASS_ASTERN, STAND_ON, extension, passing_side,
+                         path_decision)
 from .obstacles import ObstacleSnapshot, ObstacleTrajectories
 from .scenarios import USV_RADIUS
 
@@ -134,6 +135,9 @@ MODE_OFF, MODE_PROXIMITY, MODE_PREDICTED = 0, 1, 2
 
 #: Where padded (absent) obstacles sit [m]: beyond every radius, masked anyway.
 _FAR = 1.0e6
+
+#: The packed passing-side input of a slot without a side or growth (off_x, off_y, ext).
+_NO_SIDE = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -232,6 +236,26 @@ class APFParams:
         Fraction of v_max of the along-track braking command added while no side is safe
         (two active threats extended towards each other's passing side, or a stand-on
         threat closing inside the margin) [-].
+    side_renew : bool
+        Also end an encounter once its threat recedes (p . v_rel >= 0, measured) outside
+        rho0_pred, so the next approach of the same obstacle is decided afresh (a boat waiting
+        at its start when the USV first passes it, crossing the course later). False: the
+        encounter lasts until rho_detect + side_release.
+    side_give_way : bool
+        On a tie (``side_tie_band``), pass astern of a vessel crossing from port too instead
+        of standing on (:func:`usvopt.encounters.passing_side`'s ``give_way``): the scenes'
+        boats never give way (COLREG rule 17(a)(ii), (b)).
+    side_brake : bool
+        Braking by the side of the closing threats within rho0_pred: brake while one is to
+        be passed astern (giving way to a crossing vessel is letting it pass), and never
+        while one is to be crossed ahead of (braking would stop the USV in its path; this
+        overrides the other braking conditions).
+    side_lag : float
+        Largest growth of an obstacle's disc by the USV's lag towards it [m] (0: off): the
+        disc grows by min(side_lag, max(0, rho_ref - rho_usv)), rho_ref and rho_usv the
+        clearances of the corrected reference point and of the USV, so the repulsion acting
+        on the reference acts as if at the nearer of the two (the tracker's lag is the
+        reference's clearance the USV does not keep).
     """
 
     gamma: float = 1.0
@@ -268,6 +292,10 @@ class APFParams:
     side_tie_band: float = 1.5
     side_release: float = 1.0
     brake_gain: float = 0.5
+    side_renew: bool = False
+    side_give_way: bool = False
+    side_brake: bool = False
+    side_lag: float = 0.0
 
     def __post_init__(self):
         pos = dict(low=0.0, low_open=True)
@@ -305,6 +333,10 @@ class APFParams:
         check_range(self, "side_tie_band", low=0.0)
         check_range(self, "side_release", low=0.0)
         check_range(self, "brake_gain", low=0.0, high=1.0)
+        check_bool(self, "side_renew")
+        check_bool(self, "side_give_way")
+        check_bool(self, "side_brake")
+        check_range(self, "side_lag", low=0.0)
 
     def as_dict(self) -> dict:
         """The parameters as a JSON-able dict; without the passing-side fields when
@@ -317,7 +349,8 @@ class APFParams:
 
 
 #: The fields of the passing-side option (:attr:`APFParams.passing`).
-_PASSING_FIELDS = ("passing", "side_offset", "side_tie_band", "side_release", "brake_gain")
+_PASSING_FIELDS = ("passing", "side_offset", "side_tie_band", "side_release", "brake_gain",
+                   "side_renew", "side_give_way", "side_brake", "side_lag")
 
 
 # ---------------------------------------------------------------------- expressions
@@ -721,6 +754,7 @@ class APFLayer:
         self._side = [(0.0, 0.0)] * N
         self._side_b = [0.0] * N
         self._side_code = [0] * N
+        self._side_put = [_NO_SIDE] * N   # (off_x, off_y, ext) as written into u
         self._side_n = 0
 
     @property
@@ -745,14 +779,15 @@ class APFLayer:
                 for i in range(len(self._side_on)) if self._side_on[i]}
 
     def _decide_sides(self, x0: float, x1: float, vx: float, vy: float, d0: float, d1: float,
-                      obstacles: ObstacleSnapshot, n: int) -> tuple[float, float]:
+                      q0: float, q1: float, obstacles: ObstacleSnapshot, n: int
+                      ) -> tuple[float, float]:
         """Passing sides (held per encounter) and the braking flag; writes them into u.
 
         (x0, x1) is the USV's position [m], (vx, vy) its measured NED velocity and (d0, d1)
-        the nominal reference velocity [m/s]. Returns (brake flag, number of extended
-        threats). Plain floats (a handful of obstacles: cheaper than NumPy), and the packed
-        input is written only where a side is decided or released: while no obstacle is
-        within rho0_pred the step costs the clearances alone.
+        the nominal reference velocity [m/s], (q0, q1) the corrected reference point [m].
+        Returns (brake flag, number of extended threats). Plain floats (a handful of
+        obstacles: cheaper than NumPy), and the packed input is written only where it
+        changes: while no obstacle is within rho0_pred the step costs the clearances alone.
 
         A caller that knows the USV's intended path sets ``side_path`` on the layer, a
         callable ``() -> (tau_s (k,), p (k, 2))`` like :meth:`usvopt.cbf.CBFFilter.filter`'s
@@ -765,17 +800,21 @@ class APFLayer:
         N = prm.max_obstacles
         u = self._u
         oc = 17 + 7 * N
-        on, side, sb, code = self._side_on, self._side, self._side_b, self._side_code
+        on, side, sb, code, put = (self._side_on, self._side, self._side_b, self._side_code,
+                                   self._side_put)
         for i in range(n, self._side_n):     # slots no longer present end their encounter
-            if on[i]:
-                on[i] = False
+            on[i] = False
+            if put[i] != _NO_SIDE:
+                put[i] = _NO_SIDE
                 u[oc + 2 * i] = u[oc + 2 * i + 1] = u[oc + 2 * N + i] = 0.0
         self._side_n = n
         P = obstacles.p.tolist()
         rad = obstacles.radius.tolist()
+        V = None
         pad_u, pad_i = prm.usv_radius, prm.inflation
         hold = prm.rho_detect + prm.side_release
         reach = prm.rho0_pred
+        renew, lag, detect = prm.side_renew, prm.side_lag, prm.rho_detect
         hypot = math.hypot
         close = []
         pred = None
@@ -786,31 +825,49 @@ class APFLayer:
             c = hypot(rx, ry) - D
             if on[i] and not c <= hold:
                 on[i] = False
-                u[oc + 2 * i] = u[oc + 2 * i + 1] = u[oc + 2 * N + i] = 0.0
             if c > reach:
-                continue
-            if not on[i]:
+                if on[i] and renew:
+                    if V is None:
+                        V = obstacles.v.tolist()
+                    if rx * (vx - V[i][0]) + ry * (vy - V[i][1]) >= 0.0:
+                        on[i] = False     # receding outside the decision radius
+            elif not on[i]:
                 # Decide when the threat is close enough for the straight-line CPA to mean
                 # something on a curved patrol (the predicted activation's influence
                 # radius), hold until rho_detect + side_release.
-                vo = obstacles.v[i].tolist()
+                if V is None:
+                    V = obstacles.v.tolist()
                 miss, vi = None, (d0, d1)
                 path = getattr(self, "side_path", None)
                 if path is not None:
                     if pred is None:
                         pred = path()
                     miss, vi = path_decision(pred[1], obstacles.p[i], obstacles.v[i], pred[0])
-                sd = passing_side(rx, ry, vi[0], vi[1], vo[0], vo[1], tie_band=prm.side_tie_band,
-                                  v_dynamic=prm.v_dynamic, miss=miss)
+                sd = passing_side(rx, ry, vi[0], vi[1], V[i][0], V[i][1],
+                                  tie_band=prm.side_tie_band, v_dynamic=prm.v_dynamic, miss=miss,
+                                  give_way=prm.side_give_way)
                 on[i] = True
                 side[i] = (sd.ex, sd.ey)
-                sb[i] = bi = extension(rx, ry, sd.ex, sd.ey, D, prm.side_offset)
+                sb[i] = extension(rx, ry, sd.ex, sd.ey, D, prm.side_offset)
                 code[i] = sd.code
-                u[oc + 2 * i], u[oc + 2 * i + 1] = sd.ex * bi, sd.ey * bi
-                u[oc + 2 * N + i] = bi
-            close.append((i, c, rx, ry))
+            if on[i] and c <= reach:
+                close.append((i, c, rx, ry))
+            # The packed extension of slot i: the side's, and the growth by the USV's lag.
+            g = 0.0
+            if lag > 0.0 and c <= detect:
+                g = min(lag, max(hypot(q0 - px, q1 - py) - D - c, 0.0))
+            if on[i]:
+                bi = sb[i]
+                want = (side[i][0] * bi, side[i][1] * bi, bi + g)
+            else:
+                want = (0.0, 0.0, g) if g > 0.0 else _NO_SIDE
+            if want != put[i]:
+                put[i] = want
+                u[oc + 2 * i], u[oc + 2 * i + 1], u[oc + 2 * N + i] = want
         # No side safe: two close threats extended towards each other (boxed in between), or
-        # a stand-on threat closing inside the influence radius.
+        # a stand-on threat closing inside the influence radius; with side_brake, also a
+        # threat to be passed astern closing inside rho0_pred, and never with one to be
+        # crossed ahead of closing there.
         brake = 0.0
         if close:
             ext = [side[i] for i, *_ in close if sb[i] > 0.0]
@@ -818,11 +875,20 @@ class APFLayer:
                 for b in range(a + 1, len(ext)):
                     if ext[a][0] * ext[b][0] + ext[a][1] * ext[b][1] < -0.5:
                         brake = 1.0
+            if V is None:
+                V = obstacles.v.tolist()
+            veto = False
             for i, c, rx, ry in close:
-                if code[i] == STAND_ON and c <= prm.rho0:
-                    vo = obstacles.v[i].tolist()
-                    if rx * (vx - vo[0]) + ry * (vy - vo[1]) < 0.0:
-                        brake = 1.0
+                k = code[i]
+                if k == STAND_ON and c <= prm.rho0 or prm.side_brake and (k == PASS_ASTERN
+                                                                         or k == CROSS_AHEAD):
+                    if rx * (vx - V[i][0]) + ry * (vy - V[i][1]) < 0.0:
+                        if k == CROSS_AHEAD:
+                            veto = True
+                        else:
+                            brake = 1.0
+            if veto:
+                brake = 0.0
         u[oc + 3 * N] = brake
         n_sides = 0
         for i in range(n):
@@ -884,7 +950,8 @@ class APFLayer:
         corr_norm = math.hypot(z[0], z[1])
         corr_speed = math.hypot(z[2], z[3])
         if self._colreg:
-            brake, n_sides = self._decide_sides(x0, x1, vx, vy, d0, d1, obstacles, n)
+            brake, n_sides = self._decide_sides(x0, x1, vx, vy, d0, d1, e0 + z[0], e1 + z[1],
+                                                obstacles, n)
         y = self._step(u)
         o = 9
         mode = y[o:o + n].tolist()

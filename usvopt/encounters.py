@@ -40,6 +40,8 @@ until the encounter is over, which is the hysteresis)
    * crossing from port (rule 17, stand-on): stand on, no side extension. The obstacles of
      these scenes never give way, so the caller's own barrier or repulsion is the action
      rule 17(b) requires when collision cannot be avoided by the give-way vessel alone;
+     with ``give_way`` the USV passes astern of it instead, as of one from starboard
+     (rule 17(a)(ii): the stand-on vessel may act once the other is not taking action);
    * being overtaken (the obstacle comes up from astern, rule 13 from its side): stand on.
 
 The result is a unit vector ``e`` (the side of the obstacle the USV must not pass on; zero
@@ -98,7 +100,7 @@ class Side(NamedTuple):
 def passing_side(px: float, py: float, vx: float, vy: float, vox: float, voy: float, *,
                  tie_band: float, v_dynamic: float = 0.02,
                  head_on_angle: float = math.radians(22.5),
-                 miss: tuple[float, float] | None = None) -> Side:
+                 miss: tuple[float, float] | None = None, give_way: bool = False) -> Side:
     """The passing side of one threat (module docstring: CPA geometry, COLREG tie-break).
 
     Parameters
@@ -119,6 +121,10 @@ def passing_side(px: float, py: float, vx: float, vy: float, vox: float, voy: fl
         The miss vector m [m] when the caller predicts it better than the straight line
         (e.g. along the USV's curved reference path, :func:`path_miss`); else the
         constant-relative-velocity CPA.
+    give_way : bool
+        On a tie, pass astern of a vessel crossing from port as well, instead of standing on:
+        rule 17(a)(ii) and (b) for a give-way vessel that takes no action (the scenes'
+        boats never give way).
 
     Returns
     -------
@@ -159,6 +165,8 @@ def passing_side(px: float, py: float, vx: float, vy: float, vox: float, voy: fl
         return Side(0.0, 0.0, STAND_ON)  # being overtaken
     if beta > 0.0:
         return Side(ux, uy, PASS_ASTERN)  # crossing from starboard: give way
+    if give_way:
+        return Side(ux, uy, PASS_ASTERN)  # crossing from port, the other never gives way
     return Side(0.0, 0.0, STAND_ON)       # crossing from port: stand on
 
 

@@ -49,3 +49,108 @@ def test_float_side_decisions_are_bit_identical_to_the_numpy_ones(path, digest):
     assert got == digest
     assert brakes > 0
     assert codes == {"keep-side", "stand-on", "head-on", "pass-astern"}
+
+
+# ---------------------------------------------------------------------- the safety options
+def _cross_run(steps: int, *, from_port: bool = False, speed: float = 0.27, **kw):
+    """A boat crossing a straight 0.3 m/s reference at right angles on a collision course,
+    the USV on the corrected reference (perfect tracking): the layer's sides and braking flag
+    per step, and the smallest clearance of the corrected reference point [m]."""
+    layer = APFLayer(APFParams(max_obstacles=2, passing="colreg", **kw), 0.1)
+    t_meet = 30.0
+    sgn = -1.0 if from_port else 1.0       # NED: +y is the USV's starboard side (course +x)
+    V = np.array([[0.0, -sgn * speed]])
+    P0 = np.array([[0.3 * t_meet, sgn * speed * t_meet]])
+    r = np.array([0.5])
+    x = np.zeros(6)
+    clear, sides, brakes = [], [], []
+    for k in range(steps):
+        t = k * 0.1
+        p_d = np.array([0.3 * t, 0.0, 0.0])
+        out = layer.step(x, p_d, np.array([0.3, 0.0, 0.0]), np.zeros(3),
+                         ObstacleSnapshot(P0 + V * t, V, r))
+        x = np.array([out.eta_d[0], out.eta_d[1], out.eta_d[2], 0.3, 0.0, 0.0])
+        clear.append(float(np.hypot(*(out.eta_d[:2] - (P0[0] + V[0] * t))) - 0.5
+                           - layer.params.usv_radius))
+        sides.append(layer.sides())
+        brakes.append(out.info["apf_brake"])
+    return sides, np.array(brakes), min(clear)
+
+
+def test_give_way_passes_astern_of_a_boat_from_port_instead_of_standing_on():
+    from usvopt import encounters as enc
+
+    # USV at the origin heading +x (north), a boat 4 m ahead and 4 m to port (west, -y)
+    # heading east: a collision course, crossing from port.
+    args = (-4.0, 4.0, 0.3, 0.0, 0.0, 0.3)
+    assert enc.passing_side(*args, tie_band=1.5).code == enc.STAND_ON
+    s = enc.passing_side(*args, tie_band=1.5, give_way=True)
+    assert s.code == enc.PASS_ASTERN and (s.ex, s.ey) == (0.0, 1.0)   # extended ahead of it
+    # From starboard the rule is the same with or without the option.
+    args = (-4.0, -4.0, 0.3, 0.0, 0.0, -0.3)
+    assert (enc.passing_side(*args, tie_band=1.5)
+            == enc.passing_side(*args, tie_band=1.5, give_way=True))
+
+
+def test_side_brake_brakes_while_passing_astern_of_a_crossing_boat():
+    sides, brakes, _ = _cross_run(300, side_brake=True, side_tie_band=1.5)
+    names = {v[3] for s in sides for v in s.values()}
+    assert names == {"pass-astern"}
+    assert brakes.any()
+    off_sides, off_brakes, _ = _cross_run(300, side_tie_band=1.5)
+    assert {v[3] for s in off_sides for v in s.values()} == names and not off_brakes.any()
+
+
+def test_side_brake_never_brakes_while_crossing_ahead():
+    # The boat from starboard 2 s late: the USV crosses ahead of it; two markers boxing the
+    # USV in would brake, a cross-ahead threat closing vetoes it.
+    layer = APFLayer(APFParams(max_obstacles=3, passing="colreg", side_brake=True), 0.1)
+    P = np.array([[3.0, 1.2], [3.0, -1.2], [4.0, 3.0]])
+    V = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, -0.27]])
+    x = np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0])
+    out = layer.step(x, np.zeros(3), np.array([0.3, 0.0, 0.0]), np.zeros(3),
+                     ObstacleSnapshot(P[:2], V[:2], np.array([0.1, 0.1])))
+    assert out.info["apf_brake"] == 1.0       # boxed in: brake
+    layer.reset()
+    out = layer.step(x, np.zeros(3), np.array([0.3, 0.0, 0.0]), np.zeros(3),
+                     ObstacleSnapshot(P, V, np.array([0.1, 0.1, 0.5])))
+    assert layer.sides()[2][3] == "cross-ahead"
+    assert out.info["apf_brake"] == 0.0
+
+
+def test_side_renew_ends_an_encounter_once_the_threat_recedes():
+    def run(**kw):
+        layer = APFLayer(APFParams(max_obstacles=1, passing="colreg", **kw), 0.1)
+        P, V, r = np.array([[5.0, 1.5]]), np.zeros((1, 2)), np.array([0.15])
+        held = []
+        for k in range(500):
+            t = k * 0.1
+            x = np.array([0.3 * t, 0.0, 0.0, 0.3, 0.0, 0.0])
+            layer.step(x, x[:3], np.array([0.3, 0.0, 0.0]), np.zeros(3), ObstacleSnapshot(P, V, r))
+            held.append(0 in layer.sides())
+        return np.array(held), layer
+
+    held, layer = run()
+    assert held.any() and held[-1]            # 9.7 m past it, within rho_detect + release
+    renewed, layer = run(side_renew=True)
+    first = int(np.argmax(renewed))
+    assert renewed[first:first + 30].all()    # decided, and held while it is close
+    assert not renewed[-1]                    # ended once receding beyond rho0_pred
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(side_lag=-0.1), r"APFParams.side_lag must be in \[0, inf\); got -0.1"),
+    (dict(side_renew="yes"), r"APFParams.side_renew"),
+    (dict(side_give_way=1.5), r"APFParams.side_give_way"),
+    (dict(side_brake=None), r"APFParams.side_brake"),
+])
+def test_bad_safety_options(kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        APFParams(passing="colreg", **kw)
+
+
+def test_safety_options_are_not_in_the_plain_layers_parameters():
+    d = APFParams().as_dict()
+    assert not {"side_renew", "side_give_way", "side_brake", "side_lag"} & set(d)
+    assert {"side_renew", "side_give_way", "side_brake", "side_lag"} <= set(
+        APFParams(passing="colreg").as_dict())
