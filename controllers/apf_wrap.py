@@ -14,7 +14,7 @@ construction, so this module imports before the trackers' own modules exist.
 The layer runs at the inner controller's period (``period_steps`` is the tracker's). A user's
 tracker gets the layer the same way: subclass :class:`APFWrapper` with
 ``tracker_name = "my_module:MyController"``. The ``<tracker>-apf-side`` rows are the same
-layer with its passing-side option (``apf_defaults = {"passing": "colreg"}``,
+layer with its passing-side option (``apf_defaults`` of :class:`APFSideWrapper`,
 :attr:`usvopt.apf.APFParams.passing`); the plain rows keep the article's layer.
 """
 
@@ -253,7 +253,7 @@ def path_predictor(obs: Observation, look: np.ndarray):
 
 
 class APFSideWrapper(APFWrapper):
-    """The APF layer with its passing side (``apf_defaults = {"passing": "colreg"}``).
+    """The APF layer with its passing side (``passing = "colreg"``, :attr:`apf_defaults`).
 
     The layer's side decisions take the miss vector and the course at the closest approach
     along the nominal reference path (``APFLayer.side_path``), not along the straight line
@@ -264,7 +264,11 @@ class APFSideWrapper(APFWrapper):
     path), which is how these rows collided.
     """
 
-    apf_defaults = {"passing": "colreg"}
+    #: The passing side, and two safety defaults chosen on TUNE_SEED trials
+    #: (results/table5/side/README.md): the discs grow by the USV's lag towards them (up to
+    #: ``side_lag``), and a 5 cm buffer beyond d_safe in the inflation (the layer plans on the
+    #: reference; the USV follows it with a lag).
+    apf_defaults = {"passing": "colreg", "side_lag": 0.5, "inflation": 0.55}
 
     def __init__(self, model: VesselModel, dt: float, *, tracker: dict | None = None,
                  apf: dict | None = None):
@@ -278,9 +282,14 @@ class APFSideWrapper(APFWrapper):
 
 
 class APTSMCAPFSide(APFSideWrapper):
-    """APTSMC behind the APF layer with its passing side (``aptsmc-apf-side``)."""
+    """APTSMC behind the APF layer with its passing side (``aptsmc-apf-side``).
+
+    Without the side rows' safety defaults: on TUNE_SEED trials they did not help this
+    tracker, whose lag is the largest (results/table5/side/README.md).
+    """
 
     tracker_name = "aptsmc"
+    apf_defaults = {"passing": "colreg"}
 
 
 class ASMCAPFSide(APFSideWrapper):

@@ -74,7 +74,13 @@ threat's disc is extended by b <= side_offset towards the side not to be used
 potentials: the repulsion then pushes the correction to the chosen side. Where no side is
 safe (two close threats extended towards each other, or a stand-on threat closing inside
 rho0) a braking term, brake_gain v_max along -t (the nominal path direction), is added to
-the velocity command before the saturation. Everything else (potentials, psi(v_rel), the
+the velocity command before the saturation. Options of the side logic, each off by default
+(results/table5/side/README.md): ``side_lag`` grows each disc by the USV's lag towards it
+(the field acts on the corrected reference, which the tracker follows with a lag: the
+repulsion then acts as if at the nearer of the two); ``side_renew`` ends an encounter once
+its threat recedes, so a later approach is decided afresh; ``side_give_way`` passes astern of
+a vessel crossing from port on a tie; ``side_brake`` brakes while giving way to a crossing
+vessel and never while crossing ahead of one. Everything else (potentials, psi(v_rel), the
 decision logic, the filters) is the plain layer's, and ``passing = "none"`` builds exactly
 the plain layer's function (same outputs bit for bit, same parameter dict).
 

@@ -381,7 +381,8 @@ def test_plain_layer_is_bit_identical_to_before_the_passing_option():
     assert "passing" not in layer.get_params() and "side_offset" not in layer.get_params()
     d = APFParams(max_obstacles=4).as_dict()
     assert set(dataclasses.asdict(APFParams())) - set(d) == {
-        "passing", "side_offset", "side_tie_band", "side_release", "brake_gain"}
+        "passing", "side_offset", "side_tie_band", "side_release", "brake_gain", "side_renew",
+        "side_give_way", "side_brake", "side_lag"}
 
 
 def test_plain_rows_keep_their_parameter_hashes():

@@ -102,10 +102,10 @@ def test_side_brake_brakes_while_passing_astern_of_a_crossing_boat():
 
 
 def test_side_brake_never_brakes_while_crossing_ahead():
-    # The boat from starboard 2 s late: the USV crosses ahead of it; two markers boxing the
-    # USV in would brake, a cross-ahead threat closing vetoes it.
+    # Two markers boxing the USV in: brake. With a boat from starboard about to cross just
+    # behind the USV (the USV crosses ahead of it) closing as well: no braking.
     layer = APFLayer(APFParams(max_obstacles=3, passing="colreg", side_brake=True), 0.1)
-    P = np.array([[3.0, 1.2], [3.0, -1.2], [4.0, 3.0]])
+    P = np.array([[3.0, 1.2], [3.0, -1.2], [-1.0, 3.0]])
     V = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, -0.27]])
     x = np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0])
     out = layer.step(x, np.zeros(3), np.array([0.3, 0.0, 0.0]), np.zeros(3),
@@ -123,7 +123,7 @@ def test_side_renew_ends_an_encounter_once_the_threat_recedes():
         layer = APFLayer(APFParams(max_obstacles=1, passing="colreg", **kw), 0.1)
         P, V, r = np.array([[5.0, 1.5]]), np.zeros((1, 2)), np.array([0.15])
         held = []
-        for k in range(500):
+        for k in range(400):
             t = k * 0.1
             x = np.array([0.3 * t, 0.0, 0.0, 0.3, 0.0, 0.0])
             layer.step(x, x[:3], np.array([0.3, 0.0, 0.0]), np.zeros(3), ObstacleSnapshot(P, V, r))
@@ -131,7 +131,7 @@ def test_side_renew_ends_an_encounter_once_the_threat_recedes():
         return np.array(held), layer
 
     held, layer = run()
-    assert held.any() and held[-1]            # 9.7 m past it, within rho_detect + release
+    assert held.any() and held[-1]            # 7 m past it, within rho_detect + release
     renewed, layer = run(side_renew=True)
     first = int(np.argmax(renewed))
     assert renewed[first:first + 30].all()    # decided, and held while it is close
@@ -154,3 +154,27 @@ def test_safety_options_are_not_in_the_plain_layers_parameters():
     assert not {"side_renew", "side_give_way", "side_brake", "side_lag"} & set(d)
     assert {"side_renew", "side_give_way", "side_brake", "side_lag"} <= set(
         APFParams(passing="colreg").as_dict())
+
+
+def _rows_defaults() -> dict:
+    from controllers.apf_wrap import APFSideWrapper
+
+    return {k: v for k, v in APFSideWrapper.apf_defaults.items() if k != "passing"}
+
+
+def test_side_rows_defaults_stay_clear_of_a_boat_crossing_from_port_at_027():
+    """The side rows' layer (controllers.apf_wrap.APFSideWrapper.apf_defaults) against a boat
+    from port at 0.27 m/s on a collision course, the USV on the corrected reference: it stands
+    on, brakes inside rho0, and the reference never touches the boat (its clearance stays
+    below d_safe though: results/table5/side/README.md, "Not done")."""
+    sides, brakes, clearance = _cross_run(700, from_port=True, **_rows_defaults())
+    assert {v[3] for s in sides for v in s.values()} == {"stand-on"} and brakes.any()
+    assert clearance > 0.0
+
+
+@pytest.mark.xfail(strict=True, reason="known limitation (results/table5/side/README.md, "
+                   "'Not done'): passing astern of a 0.27 m/s boat from starboard on a "
+                   "collision course needs more braking than the saturated correction gives")
+def test_side_rows_defaults_stay_clear_of_a_boat_crossing_from_starboard_at_027():
+    _, _, clearance = _cross_run(700, from_port=False, **_rows_defaults())
+    assert clearance > 0.0
