@@ -1,0 +1,186 @@
+"""The APF layer's passing-side option (``passing = "colreg"``): its decisions in plain floats,
+and the behaviour of its safety terms."""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import pytest
+
+from usvopt.apf import APFLayer, APFParams
+from usvopt.obstacles import ObstacleSnapshot
+
+#: A gate of two markers across the line, a boat crossing from port on a collision course
+#: (stand on), a head-on boat and a boat crossing from starboard (pass astern).
+_P0 = np.array([[5.0, 0.9], [5.0, -0.9], [14.0, -14.0], [40.0, 0.2], [24.0, 16.0]])
+_V = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, 0.3], [-0.25, 0.0], [0.02, -0.2]])
+_R = np.array([0.1, 0.1, 0.6, 0.5, 0.4])
+
+
+def _busy_run(path: bool = False, steps: int = 12000, **kw):
+    """The layer along a slightly wavy 0.3 m/s run through the scene above: the sha256 of
+    every output, the number of braking steps and the encounter names seen."""
+    layer = APFLayer(APFParams(max_obstacles=6, passing="colreg", **kw), 0.01)
+    look = np.linspace(0.0, 30.0, 61)
+    h = hashlib.sha256()
+    brakes, codes = 0, set()
+    for k in range(steps):
+        t = k * 0.01
+        x = np.array([0.3 * t + 0.05 * np.sin(t), 0.1 * np.sin(0.3 * t), 0.02, 0.3, 0.01, 0.0])
+        if path:
+            layer.side_path = lambda t=t: (look, np.stack([0.3 * (t + look), 0.0 * look], 1))
+        out = layer.step(x, np.array([0.3 * t, 0.0, 0.0]), np.array([0.3, 0.0, 0.0]), np.zeros(3),
+                         ObstacleSnapshot(_P0 + _V * t, _V, _R))
+        for a in (out.eta_d, out.eta_d_dot, out.eta_d_ddot):
+            h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+        h.update(np.array([out.info[k] for k in sorted(out.info)]).tobytes())
+        brakes += out.info["apf_brake"] > 0
+        codes |= {v[3] for v in layer.sides().values()}
+    return h.hexdigest()[:16], brakes, codes
+
+
+@pytest.mark.parametrize("path, digest", [(False, "85e5a5b2193951c4"), (True, "938eea95cf5ce7ff")])
+def test_float_side_decisions_are_bit_identical_to_the_numpy_ones(path, digest):
+    """The digests were recorded with the NumPy implementation of the side decisions (commit
+    128d3ba); the run visits every branch: braking in the gate and before the stand-on boat,
+    and the four kinds of side."""
+    got, brakes, codes = _busy_run(path)
+    assert got == digest
+    assert brakes > 0
+    assert codes == {"keep-side", "stand-on", "head-on", "pass-astern"}
+
+
+# ---------------------------------------------------------------------- the safety options
+def _cross_run(steps: int, *, from_port: bool = False, speed: float = 0.27, **kw):
+    """A boat crossing a straight 0.3 m/s reference at right angles on a collision course,
+    the USV on the corrected reference (perfect tracking): the layer's sides and braking flag
+    per step, and the smallest clearance of the corrected reference point [m]."""
+    layer = APFLayer(APFParams(max_obstacles=2, passing="colreg", **kw), 0.1)
+    t_meet = 30.0
+    sgn = -1.0 if from_port else 1.0       # NED: +y is the USV's starboard side (course +x)
+    V = np.array([[0.0, -sgn * speed]])
+    P0 = np.array([[0.3 * t_meet, sgn * speed * t_meet]])
+    r = np.array([0.5])
+    x = np.zeros(6)
+    clear, sides, brakes = [], [], []
+    for k in range(steps):
+        t = k * 0.1
+        p_d = np.array([0.3 * t, 0.0, 0.0])
+        out = layer.step(x, p_d, np.array([0.3, 0.0, 0.0]), np.zeros(3),
+                         ObstacleSnapshot(P0 + V * t, V, r))
+        x = np.array([out.eta_d[0], out.eta_d[1], out.eta_d[2], 0.3, 0.0, 0.0])
+        clear.append(float(np.hypot(*(out.eta_d[:2] - (P0[0] + V[0] * t))) - 0.5
+                           - layer.params.usv_radius))
+        sides.append(layer.sides())
+        brakes.append(out.info["apf_brake"])
+    return sides, np.array(brakes), min(clear)
+
+
+def test_give_way_passes_astern_of_a_boat_from_port_instead_of_standing_on():
+    from usvopt import encounters as enc
+
+    # USV at the origin heading +x (north), a boat 4 m ahead and 4 m to port (west, -y)
+    # heading east: a collision course, crossing from port.
+    args = (-4.0, 4.0, 0.3, 0.0, 0.0, 0.3)
+    assert enc.passing_side(*args, tie_band=1.5).code == enc.STAND_ON
+    s = enc.passing_side(*args, tie_band=1.5, give_way=True)
+    assert s.code == enc.PASS_ASTERN and (s.ex, s.ey) == (0.0, 1.0)   # extended ahead of it
+    # From starboard the rule is the same with or without the option.
+    args = (-4.0, -4.0, 0.3, 0.0, 0.0, -0.3)
+    assert (enc.passing_side(*args, tie_band=1.5)
+            == enc.passing_side(*args, tie_band=1.5, give_way=True))
+
+
+def test_side_brake_brakes_while_passing_astern_of_a_crossing_boat():
+    sides, brakes, _ = _cross_run(300, side_brake=True, side_tie_band=1.5)
+    names = {v[3] for s in sides for v in s.values()}
+    assert names == {"pass-astern"}
+    assert brakes.any()
+    off_sides, off_brakes, _ = _cross_run(300, side_tie_band=1.5)
+    assert {v[3] for s in off_sides for v in s.values()} == names and not off_brakes.any()
+
+
+def test_side_brake_never_brakes_while_crossing_ahead():
+    # Two markers boxing the USV in: brake. With a boat from starboard about to cross just
+    # behind the USV (the USV crosses ahead of it) closing as well: no braking.
+    layer = APFLayer(APFParams(max_obstacles=3, passing="colreg", side_brake=True), 0.1)
+    P = np.array([[3.0, 1.2], [3.0, -1.2], [-1.0, 3.0]])
+    V = np.array([[0.0, 0.0], [0.0, 0.0], [0.0, -0.27]])
+    x = np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0])
+    out = layer.step(x, np.zeros(3), np.array([0.3, 0.0, 0.0]), np.zeros(3),
+                     ObstacleSnapshot(P[:2], V[:2], np.array([0.1, 0.1])))
+    assert out.info["apf_brake"] == 1.0       # boxed in: brake
+    layer.reset()
+    out = layer.step(x, np.zeros(3), np.array([0.3, 0.0, 0.0]), np.zeros(3),
+                     ObstacleSnapshot(P, V, np.array([0.1, 0.1, 0.5])))
+    assert layer.sides()[2][3] == "cross-ahead"
+    assert out.info["apf_brake"] == 0.0
+
+
+def test_side_renew_ends_an_encounter_once_the_threat_recedes():
+    def run(**kw):
+        layer = APFLayer(APFParams(max_obstacles=1, passing="colreg", **kw), 0.1)
+        P, V, r = np.array([[5.0, 1.5]]), np.zeros((1, 2)), np.array([0.15])
+        held = []
+        for k in range(400):
+            t = k * 0.1
+            x = np.array([0.3 * t, 0.0, 0.0, 0.3, 0.0, 0.0])
+            layer.step(x, x[:3], np.array([0.3, 0.0, 0.0]), np.zeros(3), ObstacleSnapshot(P, V, r))
+            held.append(0 in layer.sides())
+        return np.array(held), layer
+
+    held, layer = run()
+    assert held.any() and held[-1]            # 7 m past it, within rho_detect + release
+    renewed, layer = run(side_renew=True)
+    first = int(np.argmax(renewed))
+    assert renewed[first:first + 30].all()    # decided, and held while it is close
+    assert not renewed[-1]                    # ended once receding beyond rho0_pred
+
+
+@pytest.mark.parametrize("kw, msg", [
+    (dict(side_lag=-0.1), r"APFParams.side_lag must be in \[0, inf\); got -0.1"),
+    (dict(side_renew="yes"), r"APFParams.side_renew"),
+    (dict(side_give_way=1.5), r"APFParams.side_give_way"),
+    (dict(side_brake=None), r"APFParams.side_brake"),
+])
+def test_bad_safety_options(kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        APFParams(passing="colreg", **kw)
+
+
+def test_safety_options_are_not_in_the_plain_layers_parameters():
+    # The plain layer never lists them; the side layer lists each one only when it is on, so
+    # a side layer that does not use them keeps the parameters (and the hash) it had before.
+    opts = {"side_renew", "side_give_way", "side_brake", "side_lag"}
+    assert not opts & set(APFParams().as_dict())
+    assert not opts & set(APFParams(passing="colreg").as_dict())
+    on = APFParams(passing="colreg", side_renew=True, side_give_way=True, side_brake=True,
+                   side_lag=0.5).as_dict()
+    assert opts <= set(on) and on["side_lag"] == 0.5
+    assert APFParams(**{k: v for k, v in on.items()}) == APFParams(
+        passing="colreg", side_renew=True, side_give_way=True, side_brake=True, side_lag=0.5)
+
+
+def _rows_defaults() -> dict:
+    from controllers.apf_wrap import APFSideWrapper
+
+    return {k: v for k, v in APFSideWrapper.apf_defaults.items() if k != "passing"}
+
+
+def test_side_rows_defaults_stay_clear_of_a_boat_crossing_from_port_at_027():
+    """The side rows' layer (controllers.apf_wrap.APFSideWrapper.apf_defaults) against a boat
+    from port at 0.27 m/s on a collision course, the USV on the corrected reference: it stands
+    on, brakes inside rho0, and the reference never touches the boat (its clearance stays
+    below d_safe though: results/table5/side/README.md, "Not done")."""
+    sides, brakes, clearance = _cross_run(700, from_port=True, **_rows_defaults())
+    assert {v[3] for s in sides for v in s.values()} == {"stand-on"} and brakes.any()
+    assert clearance > 0.0
+
+
+@pytest.mark.xfail(strict=True, reason="known limitation (results/table5/side/README.md, "
+                   "'Not done'): passing astern of a 0.27 m/s boat from starboard on a "
+                   "collision course needs more braking than the saturated correction gives")
+def test_side_rows_defaults_stay_clear_of_a_boat_crossing_from_starboard_at_027():
+    _, _, clearance = _cross_run(700, from_port=False, **_rows_defaults())
+    assert clearance > 0.0
