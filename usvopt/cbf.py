@@ -515,7 +515,9 @@ class CBFFilter:
         self._tau_max = tm
         self._lo = [-float(v) for v in box]
         self._hi = [float(v) for v in box]
-        self._bounded = bool(np.all(np.isfinite(box)))
+        # No bound on any channel: the exact unboxed QP; a box on some channels: solve_qp,
+        # whose coordinate steps handle the infinite bounds of the others exactly.
+        self._unboxed = not bool(np.any(np.isfinite(box)))
         self._w = [1.0 / float(tm[0]) ** 2, 1.0 / float(tm[1]) ** 2,
                    self.params.yaw_weight / float(tm[2]) ** 2]
         a_u, a_v = authority(self.model, tm)
@@ -725,12 +727,14 @@ class CBFFilter:
                 M = self._M
                 target = [min(max(sat[0] + M[0] * tbx * da, lo[0]), hi[0]),
                           min(max(sat[1] + M[1] * tby * da, lo[1]), hi[1]), sat[2]]
-        if self._bounded:
+        if not self._unboxed:
             out, status = solve_qp(target, G, cs, self._w, lo, hi, prm.max_sweeps)
             if status != QP_OK:
-                # Brake hardest against the most critical barrier (bang-bang along its gradient).
+                # Brake hardest against the most critical barrier (bang-bang along its gradient,
+                # on the channels that have a bound).
                 g = G[0]
-                out = [hi[j] if g[j] > 1e-12 else (lo[j] if g[j] < -1e-12 else sat[j])
+                out = [hi[j] if g[j] > 1e-12 and hi[j] < math.inf else
+                       (lo[j] if g[j] < -1e-12 and lo[j] > -math.inf else sat[j])
                        for j in range(3)]
                 info["cbf_fallback"] = 1.0
         else:
@@ -742,7 +746,6 @@ class CBFFilter:
                 if status == QP_OK or k == 1:
                     break
                 k -= 1
-            out = [min(max(out[j], lo[j]), hi[j]) for j in range(3)]
             if k < len(G) or status != QP_OK:
                 info["cbf_fallback"] = 1.0
         info["cbf_active"] = 1.0

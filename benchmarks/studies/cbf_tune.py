@@ -60,6 +60,33 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _time_calls(obj, attr: str, acc: list[float]) -> None:
+    """Wrap ``obj.attr`` so that each call's wall time [s] (``time.perf_counter``) is
+    appended to ``acc``."""
+    fn = getattr(obj, attr)
+
+    def timed(*a, **k):
+        t0 = time.perf_counter()
+        res = fn(*a, **k)
+        acc.append(time.perf_counter() - t0)
+        return res
+
+    setattr(obj, attr, timed)
+
+
+def _json_object(parser, text: str | None, option: str, what: str) -> dict | None:
+    """``--option``'s JSON object (None when not given); exit 2 with one line otherwise."""
+    if not text:
+        return None
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as exc:
+        parser.exit(2, f"cbf_tune: {option} is not JSON: {exc}\n")
+    if not isinstance(obj, dict):
+        parser.exit(2, f"cbf_tune: {option} must be a JSON object of {what} fields\n")
+    return obj
+
+
 def run_row(name: str, trials: int, cbf: dict | None = None, apf: dict | None = None,
             first: int = 0) -> dict:
     """Run one registered row on TUNE_SEED trials first..first+trials-1; metrics and timings
@@ -83,28 +110,12 @@ def run_row(name: str, trials: int, cbf: dict | None = None, apf: dict | None = 
         acc: list[float] = []
         filt = getattr(ctrl, "filter", None)
         if filt is not None:
-            fn = filt.filter
-
-            def timed(*a, _fn=fn, _acc=acc, **k):
-                t0 = time.perf_counter()
-                res = _fn(*a, **k)
-                _acc.append(time.perf_counter() - t0)
-                return res
-
-            filt.filter = timed
+            _time_calls(filt, "filter", acc)
         lacc: list[float] = []
         layer = getattr(ctrl, "layer", None)
         if layer is not None and name.endswith("-apf-side"):
             # The side rows run the layer's Python step (no symbolic rollout): time it alone.
-            lfn = layer.step
-
-            def ltimed(*a, _fn=lfn, _acc=lacc, **k):
-                t0 = time.perf_counter()
-                res = _fn(*a, **k)
-                _acc.append(time.perf_counter() - t0)
-                return res
-
-            layer.step = ltimed
+            _time_calls(layer, "step", lacc)
         r = simulate(sc, ctrl, seed=seeds.TUNE_SEED, index=i)
         if lacc:
             out["layer_ms"].append(1e3 * float(np.mean(lacc)))
@@ -136,18 +147,8 @@ def main(argv: list[str] | None = None) -> int:
     for n in names:
         if n not in controllers.REGISTRY:
             parser.exit(2, f"cbf_tune: unknown controller {n!r}\n")
-    try:
-        cbf = json.loads(args.cbf) if args.cbf else None
-    except json.JSONDecodeError as exc:
-        parser.exit(2, f"cbf_tune: --cbf is not JSON: {exc}\n")
-    if cbf is not None and not isinstance(cbf, dict):
-        parser.exit(2, "cbf_tune: --cbf must be a JSON object of CBFParams fields\n")
-    try:
-        apf = json.loads(args.apf) if args.apf else None
-    except json.JSONDecodeError as exc:
-        parser.exit(2, f"cbf_tune: --apf is not JSON: {exc}\n")
-    if apf is not None and not isinstance(apf, dict):
-        parser.exit(2, "cbf_tune: --apf must be a JSON object of APFParams fields\n")
+    cbf = _json_object(parser, args.cbf, "--cbf", "CBFParams")
+    apf = _json_object(parser, args.apf, "--apf", "APFParams")
     from usvopt import scenarios
 
     sc = scenarios.make("sports-boundary-v1")

@@ -11,7 +11,8 @@ from benchmarks.studies import cbf_tune
 @pytest.mark.parametrize("argv, word", [(["--trials", "0"], "--trials"),
                                         (["--trials", "201"], "--trials"),
                                         (["--first", "-1"], "--first"),
-                                        (["--cbf", "[1]"], "--cbf")])
+                                        (["--cbf", "[1]"], "--cbf"),
+                                        (["--apf", "{"], "--apf")])
 def test_bad_arguments_exit_2_with_one_line(argv, word, capsys):
     with pytest.raises(SystemExit) as exc:
         cbf_tune.main(argv + ["--side-trackers", ""])

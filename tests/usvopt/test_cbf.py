@@ -470,3 +470,18 @@ def test_unboxed_qp_is_exact_and_detects_conflicting_barriers():
     g = (np.array([1.0, 0.0]) @ B)
     _, status = solve_qp_unboxed([0.0, 0.0, 0.0], [g.tolist(), (-g).tolist()], [0.1, 0.1], w)
     assert status == QP_INFEASIBLE
+
+
+def test_a_box_on_some_channels_only_is_kept_exactly():
+    # Surge limited, sway and yaw not: solve_qp's coordinate steps with infinite bounds; the
+    # filtered command meets the barrier, respects the surge bound and stays finite.
+    lim = np.array([float(TAU_MAX[0]), np.inf, np.inf])
+    g = (np.array([1.0, 0.4]) @ MODEL.Minv_num[:2, :]).tolist()
+    w = (1.0 / TAU_MAX**2).tolist()
+    lo, hi = (-lim).tolist(), lim.tolist()
+    tau, status = solve_qp([0.0, 0.0, 0.0], [g], [0.2], w, lo, hi)
+    assert status == QP_OK and abs(tau[0]) <= lim[0] + 1e-12 and np.all(np.isfinite(tau))
+    assert float(np.dot(g, tau)) >= 0.2 - 1e-9
+    ref = _scipy_qp(np.zeros(3), np.array([g]), np.array([0.2]), np.array(w),
+                    [-lim[0], -1e6, -1e6], [lim[0], 1e6, 1e6])
+    assert np.sum(np.array(w) * np.array(tau) ** 2) <= ref.fun + 1e-6
