@@ -32,7 +32,8 @@ from usvopt.model import VesselModel
 from .apf_wrap import look_ahead_times, path_predictor
 from .base import build_params, build_wrapped_tracker
 
-__all__ = ["CBFWrapper", "APTSMCCBF", "ASMCCBF", "NFTSMCCBF", "FSMCCBF", "CTPDCBF"]
+__all__ = ["CBFWrapper", "APTSMCCBF", "ASMCCBF", "NFTSMCCBF", "FSMCCBF", "RLCBF", "APTSMCTunedCBF",
+           "CTPDCBF"]
 
 class CBFWrapper:
     """A tracking controller behind the CBF safety filter.
@@ -107,6 +108,13 @@ class APTSMCCBF(CBFWrapper):
     tracker_name = "aptsmc-apf"
 
 
+class APTSMCTunedCBF(CBFWrapper):
+    """APTSMC with all its design parameters tuned behind the CBF filter (``aptsmc-tuned-cbf``,
+    on the ``aptsmc-tuned-apf`` row)."""
+
+    tracker_name = "aptsmc-tuned-apf"
+
+
 class ASMCCBF(CBFWrapper):
     """ASMC behind the CBF filter (``asmc-cbf``)."""
 
@@ -123,3 +131,10 @@ class FSMCCBF(CBFWrapper):
     """FSMC behind the CBF filter (``fsmc-cbf``)."""
 
     tracker_name = "fsmc-apf"
+
+
+class RLCBF(CBFWrapper):
+    """The RL policy behind the CBF filter (``rl-cbf``; the filter runs at the policy's
+    period, 50 ms, five times the sliding-mode rows')."""
+
+    tracker_name = "rl-apf"

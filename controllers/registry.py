@@ -38,9 +38,11 @@ REGISTRY: MappingProxyType[str, str] = MappingProxyType({
     "rl-apf-side": "controllers.apf_wrap:RLAPFSide",
     "ctpd-cbf": "controllers.cbf_wrap:CTPDCBF",
     "aptsmc-cbf": "controllers.cbf_wrap:APTSMCCBF",
+    "aptsmc-tuned-cbf": "controllers.cbf_wrap:APTSMCTunedCBF",
     "asmc-cbf": "controllers.cbf_wrap:ASMCCBF",
     "nftsmc-cbf": "controllers.cbf_wrap:NFTSMCCBF",
     "fsmc-cbf": "controllers.cbf_wrap:FSMCCBF",
+    "rl-cbf": "controllers.cbf_wrap:RLCBF",
 })
 
 

@@ -34,6 +34,8 @@ TABLE5_ROWS: MappingProxyType[str, str] = MappingProxyType({
     "nftsmc-cbf": "NFTSMC-CBF",
     "fsmc-cbf": "FSMC-CBF",
     "aptsmc-cbf": "APTSMC-CBF",
+    "aptsmc-tuned-cbf": "APTSMC-CBF (tuned)",
+    "rl-cbf": "RL-CBF",
     # The article's APF with a passing side per threat (issue 18 item 1,
     # controllers/apf_wrap.py APFSideWrapper); the plain rows above keep the article's layer.
     "asmc-apf-side": "ASMC-side",

@@ -54,8 +54,15 @@ def test_make_and_get_params_round_trip():
     assert p["cbf"] == dataclasses.asdict(dataclasses.replace(CBFParams(), margin=0.7))
     again = controllers.make("aptsmc-cbf", m, 0.01, **p)
     assert again.get_params() == p and ctrl.name == "aptsmc-apf-cbf"
-    for name in ("asmc-cbf", "nftsmc-cbf", "fsmc-cbf", "aptsmc-cbf"):
+    for name in ("asmc-cbf", "nftsmc-cbf", "fsmc-cbf", "aptsmc-cbf", "aptsmc-tuned-cbf", "rl-cbf"):
         assert name in controllers.REGISTRY and name in TABLE5_ROWS
+
+
+def test_rl_cbf_filters_at_the_policy_period():
+    """rl-cbf wraps rl-apf and keeps its 50 ms period (the filter runs once per policy call)."""
+    ctrl = controllers.make("rl-cbf", VesselModel(), 0.01)
+    assert ctrl.name == "rl-apf-cbf"
+    assert ctrl.period_steps == controllers.make("rl-apf", VesselModel(), 0.01).period_steps == 5
 
 
 def test_bad_arguments():
@@ -96,3 +103,11 @@ def test_conformance_and_closed_loop_keeps_clearance():
     m = metrics.evaluate(res, sc)
     assert m["dmin"] >= 0.0 and m["collision"] == 0.0
     assert np.max(res.telemetry["cbf_active"]) == 1.0
+
+
+def test_tuned_aptsmc_cbf_gets_the_tuned_tracker():
+    """aptsmc-tuned-cbf's tracker is aptsmc-tuned-apf's (the tuned APTSMC), not aptsmc-apf's."""
+    m = VesselModel()
+    inner = controllers.make("aptsmc-tuned-cbf", m, 0.01).get_params()["tracker"]
+    assert inner == controllers.make("aptsmc-tuned-apf", m, 0.01).get_params()
+    assert inner != controllers.make("aptsmc-apf", m, 0.01).get_params()
