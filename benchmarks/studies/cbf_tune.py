@@ -2,7 +2,8 @@
 
 The check behind the CBF filter's defaults and the passing-side fix (issue 18): runs the
 ``<tracker>-cbf`` rows, the plain ``<tracker>-apf`` rows they sit on, and the
-``<tracker>-apf-side`` rows on the same TUNE_SEED trials of ``sports-boundary-v1`` (never
+``<tracker>-apf-side`` rows on the same TUNE_SEED trials of ``sports-boundary-v1`` (or of
+``--scenario``, with that condition's tuned defaults as Table 5 gives them; never
 EVAL_SEED: Table 5's), and reports per row the collisions (clearance < 0), the
 safety-violation rate (d_min < d_safe) [%], the mean e_RMS [m] and its ratio to the plain APF
 row of the same tracker over the same trials, and the cost per control step: the whole
@@ -51,6 +52,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="CBFParams fields for the <t>-cbf rows (default: the registered ones)")
     p.add_argument("--apf", default=None, metavar="JSON",
                    help="APFParams fields for the <t>-apf-side rows (default: the registered ones)")
+    p.add_argument("--scenario", default="sports-boundary-v1",
+                   help="scenario id (default: the realistic sports-boundary-v1); in a scenario "
+                        "with tuned defaults of its own (benchmarks.harness.rows.TUNED_CONDITIONS) "
+                        "every row gets them, as in Table 5")
     p.add_argument("--jobs", type=int, default=1, help="rows run in parallel processes")
     p.add_argument("--plain-from", default=None, metavar="DIR",
                    help="take the plain <t>-apf rows from DIR/config.json of an earlier run on the "
@@ -88,17 +93,19 @@ def _json_object(parser, text: str | None, option: str, what: str) -> dict | Non
 
 
 def run_row(name: str, trials: int, cbf: dict | None = None, apf: dict | None = None,
-            first: int = 0) -> dict:
-    """Run one registered row on TUNE_SEED trials first..first+trials-1; metrics and timings
-    (``cbf``: CBFParams fields of a ``-cbf`` row; ``apf``: APFParams fields of an
-    ``-apf-side`` row)."""
+            first: int = 0, scenario: str = "sports-boundary-v1") -> dict:
+    """Run one registered row on TUNE_SEED trials first..first+trials-1 of ``scenario``;
+    metrics and timings (``cbf``: CBFParams fields of a ``-cbf`` row; ``apf``: APFParams
+    fields of an ``-apf-side`` row; the scenario's tuned defaults under both, as Table 5
+    gives them, :func:`benchmarks.harness.rows.tuned_params`)."""
     import controllers
+    from benchmarks.harness.rows import tuned_params
     from usvopt import scenarios
     from usvopt.metrics import evaluate
     from usvopt.model import VesselModel
     from usvopt.simulate import simulate
 
-    sc = scenarios.make("sports-boundary-v1")
+    sc = scenarios.make(scenario)
     out = {"name": name, "e_rms": [], "collision": [], "violation": [], "dmin": [],
            "controller_ms": [], "filter_ms": [], "layer_ms": [], "fallback_steps": 0,
            "active_pct": [], "fallback": []}
@@ -106,7 +113,7 @@ def run_row(name: str, trials: int, cbf: dict | None = None, apf: dict | None = 
         kw = {"cbf": cbf} if cbf and name.endswith("-cbf") else {}
         if apf and name.endswith("-apf-side"):
             kw = {"apf": apf}
-        ctrl = controllers.make(name, VesselModel(), sc.dt, **kw)
+        ctrl = controllers.make(name, VesselModel(), sc.dt, **tuned_params(name, scenario, kw))
         acc: list[float] = []
         filt = getattr(ctrl, "filter", None)
         if filt is not None:
@@ -151,7 +158,10 @@ def main(argv: list[str] | None = None) -> int:
     apf = _json_object(parser, args.apf, "--apf", "APFParams")
     from usvopt import scenarios
 
-    sc = scenarios.make("sports-boundary-v1")
+    if args.scenario not in scenarios.ids():
+        parser.exit(2, f"cbf_tune: unknown scenario {args.scenario!r}; known: "
+                       f"{', '.join(scenarios.ids())}\n")
+    sc = scenarios.make(args.scenario)
     reused = {}
     if args.plain_from:
         try:
@@ -175,6 +185,8 @@ def main(argv: list[str] | None = None) -> int:
                     **{k: [pt[k][j] for j in pos] for k in ("e_rms", "collision", "violation", "dmin")},
                     "controller_ms": [row["controller_ms"]], "filter_ms": [], "layer_ms": [],
                     "fallback_steps": 0, "active_pct": [], "fallback": []}
+    from benchmarks.harness.rows import TUNED_CONDITIONS, tuned_folder
+
     info = collect("benchmarks.studies.cbf_tune", argv)
     load = os.getloadavg()
     if args.plain_from:
@@ -187,9 +199,10 @@ def main(argv: list[str] | None = None) -> int:
         with ProcessPoolExecutor(max_workers=args.jobs) as pool:
             rows = dict(zip(todo, pool.map(run_row, todo, [args.trials] * len(todo),
                                            [cbf] * len(todo), [apf] * len(todo),
-                                           [args.first] * len(todo))))
+                                           [args.first] * len(todo),
+                                           [args.scenario] * len(todo))))
     else:
-        rows = {n: run_row(n, args.trials, cbf, apf, args.first) for n in todo}
+        rows = {n: run_row(n, args.trials, cbf, apf, args.first, args.scenario) for n in todo}
     rows = {n: reused[n] if n in reused else rows[n] for n in names}
     head = ("| row | trials | collisions | violation [%] | e_RMS [m] | plain APF e_RMS [m] | ratio | "
             "d_min mean [m] | controller [ms/step] | CBF filter [ms/step] | filter active [%] | "
@@ -232,6 +245,8 @@ def main(argv: list[str] | None = None) -> int:
             f"Command: `{info['command']}` (git {info['git_revision']}). TUNE_SEED "
             f"({seeds.TUNE_SEED}) trials {indices[0]}..{indices[-1]} of `{sc.id}` (fingerprint "
             f"{sc.fingerprint()}), default parameters of every row"
+            + (f" (the tuned defaults of `{tuned_folder(sc.id)}`)" if sc.id in TUNED_CONDITIONS
+               else "")
             + (f" except the CBF rows' `{json.dumps(cbf)}`" if cbf else "")
             + (f" and the side rows' `{json.dumps(apf)}`" if apf else "")
             + (f"; the plain APF rows {sorted(reused)} (their times too) taken from "

@@ -12,7 +12,8 @@ from benchmarks.studies import cbf_tune
                                         (["--trials", "201"], "--trials"),
                                         (["--first", "-1"], "--first"),
                                         (["--cbf", "[1]"], "--cbf"),
-                                        (["--apf", "{"], "--apf")])
+                                        (["--apf", "{"], "--apf"),
+                                        (["--scenario", "nowhere-v1"], "nowhere-v1")])
 def test_bad_arguments_exit_2_with_one_line(argv, word, capsys):
     with pytest.raises(SystemExit) as exc:
         cbf_tune.main(argv + ["--side-trackers", ""])
@@ -38,5 +39,32 @@ def test_first_selects_the_tune_trials(tmp_path):
     sc = scenarios.make("sports-boundary-v1")
     ref = evaluate(simulate(sc, controllers.make("asmc-cbf", VesselModel(), sc.dt),
                             seed=seeds.TUNE_SEED, index=150), sc)
+    row = {r["row"]: r for r in cfg["rows"]}["asmc-cbf"]
+    assert row["per_trial"]["e_rms"] == [ref["e_rms"]]
+
+
+def test_scenario_runs_the_rows_with_that_conditions_tuned_defaults(tmp_path):
+    # In the article's condition a row is the Table 5 row of that condition: its tracker gets
+    # the condition's tuned defaults (benchmarks.harness.rows.tuned_params), not the realistic
+    # ones, and the study records the scenario it ran.
+    from benchmarks.harness.rows import tuned_params
+    import controllers
+    from usvopt import scenarios
+    from usvopt.metrics import evaluate
+    from usvopt.model import VesselModel
+    from usvopt.simulate import simulate
+
+    art = "sports-boundary-article-v1"
+    out = tmp_path / "run"
+    cbf_tune.main(["--trackers", "asmc", "--side-trackers", "", "--trials", "1",
+                   "--scenario", art, "--out", str(out)])
+    cfg = json.loads((out / "config.json").read_text())
+    sc = scenarios.make(art)
+    assert cfg["scenario"] == {"id": art, "fingerprint": sc.fingerprint()}
+    kw = tuned_params("asmc-cbf", art)
+    assert kw and kw["tracker"]["tracker"] != controllers.make("asmc", VesselModel(),
+                                                               sc.dt).get_params()
+    ref = evaluate(simulate(sc, controllers.make("asmc-cbf", VesselModel(), sc.dt, **kw),
+                            seed=seeds.TUNE_SEED, index=0), sc)
     row = {r["row"]: r for r in cfg["rows"]}["asmc-cbf"]
     assert row["per_trial"]["e_rms"] == [ref["e_rms"]]
