@@ -80,7 +80,8 @@ the velocity command before the saturation. Options of the side logic, each off 
 repulsion then acts as if at the nearer of the two); ``side_renew`` ends an encounter once
 its threat recedes, so a later approach is decided afresh; ``side_give_way`` passes astern of
 a vessel crossing from port on a tie; ``side_brake`` brakes while giving way to a crossing
-vessel and never while crossing ahead of one. Everything else (potentials, psi(v_rel), the
+vessel and never while crossing ahead of one; ``side_moved`` decides an encounter again once
+an obstacle decided at rest starts to move. Everything else (potentials, psi(v_rel), the
 decision logic, the filters) is the plain layer's, and ``passing = "none"`` builds exactly
 the plain layer's function (same outputs bit for bit, same parameter dict).
 
@@ -262,6 +263,11 @@ class APFParams:
         clearances of the corrected reference point and of the USV, so the repulsion acting
         on the reference acts as if at the nearer of the two (the tracker's lag is the
         reference's clearance the USV does not keep).
+    side_moved : bool
+        End an encounter decided while its obstacle was at rest (speed below v_dynamic) once
+        the obstacle moves, so that it is decided again as a moving one (a boat waiting at
+        its start when the USV passes it, crossing the course later). False: the decision
+        holds until rho_detect + side_release.
     """
 
     gamma: float = 1.0
@@ -302,6 +308,7 @@ class APFParams:
     side_give_way: bool = False
     side_brake: bool = False
     side_lag: float = 0.0
+    side_moved: bool = False
 
     def __post_init__(self):
         pos = dict(low=0.0, low_open=True)
@@ -343,6 +350,7 @@ class APFParams:
         check_bool(self, "side_give_way")
         check_bool(self, "side_brake")
         check_range(self, "side_lag", low=0.0)
+        check_bool(self, "side_moved")
 
     def as_dict(self) -> dict:
         """The parameters as a JSON-able dict; without the passing-side fields when
@@ -362,10 +370,11 @@ class APFParams:
 
 #: The fields of the passing-side option (:attr:`APFParams.passing`).
 _PASSING_FIELDS = ("passing", "side_offset", "side_tie_band", "side_release", "brake_gain",
-                   "side_renew", "side_give_way", "side_brake", "side_lag")
+                   "side_renew", "side_give_way", "side_brake", "side_lag", "side_moved")
 
 #: The passing side's safety options and their "off" values.
-_SAFETY_OFF = {"side_renew": False, "side_give_way": False, "side_brake": False, "side_lag": 0.0}
+_SAFETY_OFF = {"side_renew": False, "side_give_way": False, "side_brake": False, "side_lag": 0.0,
+               "side_moved": False}
 
 
 # ---------------------------------------------------------------------- expressions
@@ -771,6 +780,7 @@ class APFLayer:
         self._side_code = [0] * N
         self._side_put = [_NO_SIDE] * N   # (off_x, off_y, ext) as written into u
         self._side_n = 0
+        self._side_rest = [False] * N     # decided while the obstacle was at rest
 
     @property
     def state(self) -> np.ndarray:
@@ -830,6 +840,7 @@ class APFLayer:
         hold = prm.rho_detect + prm.side_release
         reach = prm.rho0_pred
         renew, lag, detect = prm.side_renew, prm.side_lag, prm.rho_detect
+        moved, rest, v_dyn = prm.side_moved, self._side_rest, prm.v_dynamic
         hypot = math.hypot
         close = []
         pred = None
@@ -840,6 +851,11 @@ class APFLayer:
             c = hypot(rx, ry) - D
             if on[i] and not c <= hold:
                 on[i] = False
+            if moved and on[i] and rest[i]:
+                if V is None:
+                    V = obstacles.v.tolist()
+                if hypot(V[i][0], V[i][1]) >= v_dyn:
+                    on[i] = False     # it moves now: decided again below, as a moving one
             if c > reach:
                 if on[i] and renew:
                     if V is None:
@@ -862,6 +878,8 @@ class APFLayer:
                                   tie_band=prm.side_tie_band, v_dynamic=prm.v_dynamic, miss=miss,
                                   give_way=prm.side_give_way)
                 on[i] = True
+                if moved:
+                    rest[i] = hypot(V[i][0], V[i][1]) < v_dyn
                 side[i] = (sd.ex, sd.ey)
                 sb[i] = extension(rx, ry, sd.ex, sd.ey, D, prm.side_offset)
                 code[i] = sd.code

@@ -138,8 +138,35 @@ def test_side_renew_ends_an_encounter_once_the_threat_recedes():
     assert not renewed[-1]                    # ended once receding beyond rho0_pred
 
 
+def test_side_moved_decides_again_once_a_boat_at_rest_moves():
+    # A boat waits beside the path (decided as an obstacle at rest, "keep side"), then at
+    # t = 10 s starts across the USV's path. Without the option its first decision holds; with
+    # it the encounter is decided again, as a moving vessel, the step the boat moves.
+    def run(**kw):
+        layer = APFLayer(APFParams(max_obstacles=1, passing="colreg", **kw), 0.1)
+        r = np.array([0.5])
+        codes = []
+        for k in range(200):
+            t = k * 0.1
+            moving = t >= 10.0
+            V = np.array([[0.0, -0.25]]) if moving else np.zeros((1, 2))
+            P = np.array([[6.0, 2.5 - (0.25 * (t - 10.0) if moving else 0.0)]])
+            x = np.array([0.3 * t, 0.0, 0.0, 0.3, 0.0, 0.0])
+            layer.step(x, x[:3], np.array([0.3, 0.0, 0.0]), np.zeros(3), ObstacleSnapshot(P, V, r))
+            codes.append(layer.sides().get(0, (0, 0, 0, None))[3])
+        return codes
+
+    held, moved = run(), run(side_moved=True)
+    at_rest = held[99]
+    assert at_rest is not None and held[98] == at_rest == moved[99]   # decided at rest
+    assert set(held[99:]) == {at_rest}                                # the first decision holds
+    assert moved[100] not in (at_rest, None)                          # decided again, moving
+    assert len(set(moved[100:])) == 1                                 # and then held
+
+
 @pytest.mark.parametrize("kw, msg", [
     (dict(side_lag=-0.1), r"APFParams.side_lag must be in \[0, inf\); got -0.1"),
+    (dict(side_moved="no"), r"APFParams.side_moved"),
     (dict(side_renew="yes"), r"APFParams.side_renew"),
     (dict(side_give_way=1.5), r"APFParams.side_give_way"),
     (dict(side_brake=None), r"APFParams.side_brake"),
@@ -152,14 +179,15 @@ def test_bad_safety_options(kw, msg):
 def test_safety_options_are_not_in_the_plain_layers_parameters():
     # The plain layer never lists them; the side layer lists each one only when it is on, so
     # a side layer that does not use them keeps the parameters (and the hash) it had before.
-    opts = {"side_renew", "side_give_way", "side_brake", "side_lag"}
+    opts = {"side_renew", "side_give_way", "side_brake", "side_lag", "side_moved"}
     assert not opts & set(APFParams().as_dict())
     assert not opts & set(APFParams(passing="colreg").as_dict())
     on = APFParams(passing="colreg", side_renew=True, side_give_way=True, side_brake=True,
-                   side_lag=0.5).as_dict()
+                   side_lag=0.5, side_moved=True).as_dict()
     assert opts <= set(on) and on["side_lag"] == 0.5
     assert APFParams(**{k: v for k, v in on.items()}) == APFParams(
-        passing="colreg", side_renew=True, side_give_way=True, side_brake=True, side_lag=0.5)
+        passing="colreg", side_renew=True, side_give_way=True, side_brake=True, side_lag=0.5,
+        side_moved=True)
 
 
 def _rows_defaults() -> dict:
