@@ -24,7 +24,6 @@ import argparse
 import json
 import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -65,20 +64,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _time_calls(obj, attr: str, acc: list[float]) -> None:
-    """Wrap ``obj.attr`` so that each call's wall time [s] (``time.perf_counter``) is
-    appended to ``acc``."""
-    fn = getattr(obj, attr)
-
-    def timed(*a, **k):
-        t0 = time.perf_counter()
-        res = fn(*a, **k)
-        acc.append(time.perf_counter() - t0)
-        return res
-
-    setattr(obj, attr, timed)
-
-
 def _json_object(parser, text: str | None, option: str, what: str) -> dict | None:
     """``--option``'s JSON object (None when not given); exit 2 with one line otherwise."""
     if not text:
@@ -100,6 +85,7 @@ def run_row(name: str, trials: int, cbf: dict | None = None, apf: dict | None = 
     gives them, :func:`benchmarks.harness.rows.tuned_params`)."""
     import controllers
     from benchmarks.harness.rows import tuned_params
+    from benchmarks.studies.collisions import time_calls
     from usvopt import scenarios
     from usvopt.metrics import evaluate
     from usvopt.model import VesselModel
@@ -117,12 +103,12 @@ def run_row(name: str, trials: int, cbf: dict | None = None, apf: dict | None = 
         acc: list[float] = []
         filt = getattr(ctrl, "filter", None)
         if filt is not None:
-            _time_calls(filt, "filter", acc)
+            time_calls(filt, "filter", acc)
         lacc: list[float] = []
         layer = getattr(ctrl, "layer", None)
         if layer is not None and name.endswith("-apf-side"):
             # The side rows run the layer's Python step (no symbolic rollout): time it alone.
-            _time_calls(layer, "step", lacc)
+            time_calls(layer, "step", lacc)
         r = simulate(sc, ctrl, seed=seeds.TUNE_SEED, index=i)
         if lacc:
             out["layer_ms"].append(1e3 * float(np.mean(lacc)))

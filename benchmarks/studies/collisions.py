@@ -25,7 +25,7 @@ import numpy as np
 
 from benchmarks.harness import provenance
 
-__all__ = ["main", "build_parser", "collided_trials"]
+__all__ = ["main", "build_parser", "collided_trials", "time_calls"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -97,19 +97,20 @@ def _apf_params(params: dict) -> dict | None:
     return None
 
 
-def _timed(obj, attr: str, acc: list) -> None:
-    """Wrap obj.attr so that each call's wall time [s] is appended to acc."""
+def time_calls(obj, attr: str, acc: list[float]) -> None:
+    """Wrap ``obj.attr`` so that each call's wall time [s] (``time.perf_counter``) is appended
+    to ``acc`` (the layer and filter times here and in :mod:`benchmarks.studies.cbf_tune`)."""
     import time
 
     fn = getattr(obj, attr)
 
-    def wrapped(*a, **k):
+    def timed(*a, **k):
         t0 = time.perf_counter()
         out = fn(*a, **k)
         acc.append(time.perf_counter() - t0)
         return out
 
-    setattr(obj, attr, wrapped)
+    setattr(obj, attr, timed)
 
 
 def layer_time(rec: dict) -> dict:
@@ -125,11 +126,11 @@ def layer_time(rec: dict) -> dict:
     node = ctrl
     while node is not None:
         if hasattr(node, "filter") and hasattr(node.filter, "filter"):
-            _timed(node.filter, "filter", cbf)
+            time_calls(node.filter, "filter", cbf)
         if hasattr(node, "layer"):
-            _timed(node.layer, "step", apf)
+            time_calls(node.layer, "step", apf)
         node = getattr(node, "inner", None)
-    _timed(ctrl, "step", total)
+    time_calls(ctrl, "step", total)
     # The step-by-step path: the compiled rollout of the symbolic rows (usvopt/README.md §3)
     # calls neither step nor the layer from Python, so there is nothing to time inside it.
     simulate(sc, ctrl, seed=rec["seed"], index=rec["index"], symbolic=False)
