@@ -68,22 +68,25 @@ threat gets a side when its clearance first falls to rho0_pred, decided by
 :func:`usvopt.encounters.passing_side` from the CPA geometry of the measured relative position
 and the nominal reference velocity (cross ahead / pass astern / keep the near side; COLREG
 rules 13-17 as the tie-break, documented there), and held until the clearance exceeds
-rho_detect + side_release (hysteresis: the side never flips within an encounter). The
-threat's disc is extended by b <= side_offset towards the side not to be used
+rho_detect + side_release (hysteresis: the side never flips within an encounter). The threat's
+disc is extended by b <= side_offset towards the side not to be used
 (:func:`usvopt.encounters.extension`), which replaces the starboard bias in the same
-potentials: the repulsion then pushes the correction to the chosen side. Where no side is
-safe (two close threats extended towards each other, or a stand-on threat closing inside
-rho0) a braking term, brake_gain v_max along -t (the nominal path direction), is added to
-the velocity command before the saturation. Options of the side logic, each off by default
-(results/table5/side/README.md): ``side_lag`` grows each disc by the USV's lag towards it
-(the field acts on the corrected reference, which the tracker follows with a lag: the
-repulsion then acts as if at the nearer of the two); ``side_renew`` ends an encounter once
-its threat recedes, so a later approach is decided afresh; ``side_give_way`` passes astern of
-a vessel crossing from port on a tie; ``side_brake`` brakes while giving way to a crossing
-vessel and never while crossing ahead of one; ``side_moved`` decides an encounter again once
-an obstacle decided at rest starts to move. Everything else (potentials, psi(v_rel), the
-decision logic, the filters) is the plain layer's, and ``passing = "none"`` builds exactly
-the plain layer's function (same outputs bit for bit, same parameter dict).
+potentials: the repulsion then pushes the correction to the chosen side. Where no side is safe
+(two close threats extended towards each other, or a stand-on threat closing inside rho0) a
+braking term, brake_gain v_max along -t (the nominal path direction), is added to the velocity
+command before the saturation; with ``side_brake`` and ``side_stop``, a threat to be passed
+astern whose straight-line CPA lies inside margin_clear brakes beyond the saturation, by
+brake_gain |v_d| (the corrected reference slows by that fraction of the nominal speed;
+|delta_dot| <= v_max then holds across the path only). Options of the side logic, each off by
+default (results/table5/side/README.md): ``side_lag`` grows each disc by the USV's lag towards
+it (the field acts on the corrected reference, which the tracker follows with a lag: the
+repulsion then acts as if at the nearer of the two); ``side_renew`` ends an encounter once its
+threat recedes, so a later approach is decided afresh; ``side_give_way`` passes astern of a
+vessel crossing from port on a tie; ``side_brake`` brakes while giving way to a crossing vessel
+and never while crossing ahead of one; ``side_moved`` decides an encounter again once an
+obstacle decided at rest starts to move. Everything else (potentials, psi(v_rel), the decision
+logic, the filters) is the plain layer's, and ``passing = "none"`` builds exactly the plain
+layer's function (same outputs bit for bit, same parameter dict).
 
 Correction dynamics (why eta_d_ddot exists and is continuous)
 -------------------------------------------------------------
@@ -96,11 +99,11 @@ velocity::
     delta_dot = v_f,   v_f_ddot + 2 omega_f v_f_dot + omega_f^2 v_f = omega_f^2 w
 
 so delta, delta_dot = v_f and delta_ddot = v_f_dot are states of a linear filter driven by a
-bounded input: all three are continuous in time. The filter's impulse response is
-non-negative with unit integral, so |delta_dot| <= v_max, and |delta_ddot| <= 2 omega_f
-v_max / e (omega_f v_max / e for a single step of w); the defaults (omega_f = 0.7 rad/s,
-v_max = 0.2 m/s) keep the correction within what CyberShip II's thrusters can follow. The
-filter is integrated exactly (matrix exponential, input held over the period). With
+bounded input: all three are continuous in time. The filter's impulse response is non-negative
+with unit integral, so |delta_dot| <= v_max (without ``side_stop``), and |delta_ddot| <= 2
+omega_f v_max / e (omega_f v_max / e for a single step of w); the defaults (omega_f = 0.7
+rad/s, v_max = 0.2 m/s) keep the correction within what CyberShip II's thrusters can follow.
+The filter is integrated exactly (matrix exponential, input held over the period). With
 ``heading = "course"`` (default) the heading reference is turned by the angle between the
 nominal and the corrected path velocity, filtered by a critically damped third-order filter
 (triple pole omega_h), so psi_off and its first two derivatives are states too: the vessel
@@ -268,6 +271,16 @@ class APFParams:
         the obstacle moves, so that it is decided again as a moving one (a boat waiting at
         its start when the USV passes it, crossing the course later). False: the decision
         holds until rho_detect + side_release.
+    side_stop : bool
+        With ``side_brake``, brake for a threat to be passed astern outside the bounded
+        correction, and only while its straight-line CPA lies inside margin_clear: the
+        along-track command -brake_gain |v_d| t (the reference can slow to a stop along the
+        nominal path) is added to the saturated rest. Passing astern of a vessel at close to
+        the USV's own speed needs it: the correction bounded at v_max cannot slow the
+        reference below |v_d| - v_max. The other braking (boxed in, stand-on) stays inside
+        the saturation: beyond it, it made the rows worse. On the Table 5 scene it does not make the side rows safer
+        (results/table5/side/README.md, "Braking beyond the bounded correction"), so it is
+        off.
     """
 
     gamma: float = 1.0
@@ -309,6 +322,7 @@ class APFParams:
     side_brake: bool = False
     side_lag: float = 0.0
     side_moved: bool = False
+    side_stop: bool = False
 
     def __post_init__(self):
         pos = dict(low=0.0, low_open=True)
@@ -351,6 +365,7 @@ class APFParams:
         check_bool(self, "side_brake")
         check_range(self, "side_lag", low=0.0)
         check_bool(self, "side_moved")
+        check_bool(self, "side_stop")
 
     def as_dict(self) -> dict:
         """The parameters as a JSON-able dict; without the passing-side fields when
@@ -370,11 +385,12 @@ class APFParams:
 
 #: The fields of the passing-side option (:attr:`APFParams.passing`).
 _PASSING_FIELDS = ("passing", "side_offset", "side_tie_band", "side_release", "brake_gain",
-                   "side_renew", "side_give_way", "side_brake", "side_lag", "side_moved")
+                   "side_renew", "side_give_way", "side_brake", "side_lag", "side_moved",
+                   "side_stop")
 
 #: The passing side's safety options and their "off" values.
 _SAFETY_OFF = {"side_renew": False, "side_give_way": False, "side_brake": False, "side_lag": 0.0,
-               "side_moved": False}
+               "side_moved": False, "side_stop": False}
 
 
 # ---------------------------------------------------------------------- expressions
@@ -645,10 +661,14 @@ class APFLayer:
         # P is positive definite, so the correction still descends U.
         t_hat = v_d / _norm(v_d)
         F_p = F - (1.0 - prm.along_track_gain) * ca.dot(F, t_hat) * t_hat
+        w_brake = ca.SX.zeros(2)
         if colreg:
-            # No side safe: brake along the nominal path as well.
-            F_p = F_p - brake * prm.brake_gain * prm.v_max * prm.tau_apf * t_hat
-        w = ca.if_else(active, sat(F_p / prm.tau_apf), sat(-delta / prm.recovery_time))
+            # No side safe (brake = 1): brake along the nominal path as well. Giving way with
+            # side_stop (brake = 2): beyond the bounded correction, up to holding the
+            # reference (the rest of the command stays saturated).
+            F_p = F_p - (brake == 1.0) * prm.brake_gain * prm.v_max * prm.tau_apf * t_hat
+            w_brake = -(brake == 2.0) * prm.brake_gain * _norm(v_d) * t_hat
+        w = ca.if_else(active, sat(F_p / prm.tau_apf) + w_brake, sat(-delta / prm.recovery_time))
         if prm.heading == "course":
             v_c = v_d + v_f
             th_h = ca.atan2(v_d[0] * v_c[1] - v_d[1] * v_c[0], ca.dot(v_d, v_c))
@@ -810,7 +830,8 @@ class APFLayer:
 
         (x0, x1) is the USV's position [m], (vx, vy) its measured NED velocity and (d0, d1)
         the nominal reference velocity [m/s], (q0, q1) the corrected reference point [m].
-        Returns (brake flag, number of extended threats). Plain floats (a handful of
+        Returns (brake flag: 0, 1 bounded, 2 beyond the bound with ``side_stop``; number of
+        extended threats). Plain floats (a handful of
         obstacles: cheaper than NumPy), and the packed input is written only where it
         changes: while no obstacle is within rho0_pred the step costs the clearances alone.
 
@@ -910,18 +931,29 @@ class APFLayer:
                         brake = 1.0
             if V is None:
                 V = obstacles.v.tolist()
-            veto = False
+            veto = stop = False
             for i, c, rx, ry in close:
                 k = code[i]
                 if k == STAND_ON and c <= prm.rho0 or prm.side_brake and (k == PASS_ASTERN
                                                                          or k == CROSS_AHEAD):
-                    if rx * (vx - V[i][0]) + ry * (vy - V[i][1]) < 0.0:
+                    wx, wy = vx - V[i][0], vy - V[i][1]
+                    rv = rx * wx + ry * wy
+                    if rv < 0.0:
                         if k == CROSS_AHEAD:
                             veto = True
+                        elif k == PASS_ASTERN and prm.side_stop:
+                            # Braking beyond the bounded correction holds the reference:
+                            # only while the straight-line CPA is inside the release margin.
+                            tc = -rv / (wx * wx + wy * wy)
+                            if hypot(rx + tc * wx, ry + tc * wy) - rad[i] - pad_u - pad_i \
+                                    < prm.margin_clear:
+                                stop = True
                         else:
                             brake = 1.0
             if veto:
                 brake = 0.0
+            elif stop:
+                brake = 2.0
         u[oc + 3 * N] = brake
         n_sides = 0
         for i in range(n):
@@ -952,7 +984,9 @@ class APFLayer:
             ``apf_corr_speed`` [m/s], ``apf_cmd_norm`` [m/s] (|w|), ``apf_psi_max``,
             ``apf_rho_min`` [m] (smallest clearance at the evaluation point), the correction
             ``apf_delta_x``, ``apf_delta_y`` [m], ``apf_delta_psi`` [rad], and per obstacle i
-            ``apf_threat_i`` and ``apf_mode_i``.
+            ``apf_threat_i`` and ``apf_mode_i``; with ``passing = "colreg"`` also
+            ``apf_n_sides`` (threats with a side) and ``apf_brake`` (0 none, 1 the bounded
+            braking term, 2 ``side_stop``'s braking beyond it).
         """
         prm = self.params
         N = prm.max_obstacles

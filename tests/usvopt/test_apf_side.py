@@ -101,6 +101,21 @@ def test_side_brake_brakes_while_passing_astern_of_a_crossing_boat():
     assert {v[3] for s in off_sides for v in s.values()} == names and not off_brakes.any()
 
 
+def test_side_stop_passes_astern_of_the_boat_the_bounded_correction_cannot_avoid():
+    """The strict xfail's encounter below (0.27 m/s from starboard, collision course): with
+    side_brake and side_stop the reference brakes beyond the bounded correction while the
+    CPA is inside the margin, and keeps d_safe; the bounded braking alone collides, and a
+    stand-on encounter never brakes beyond the bound."""
+    kw = {**_rows_defaults(), "side_brake": True}
+    _, brakes, clearance = _cross_run(700, from_port=False, side_stop=True, **kw)
+    assert clearance > 0.5 and (brakes == 2.0).any()
+    _, brakes_bounded, clearance_bounded = _cross_run(700, from_port=False, **kw)
+    assert clearance_bounded < 0.0 and not (brakes_bounded == 2.0).any()
+    sides, brakes, _ = _cross_run(700, from_port=True, side_stop=True, **kw)
+    assert {v[3] for s in sides for v in s.values()} == {"stand-on"}
+    assert (brakes == 1.0).any() and not (brakes == 2.0).any()
+
+
 def test_side_brake_never_brakes_while_crossing_ahead():
     # Two markers boxing the USV in: brake. With a boat from starboard about to cross just
     # behind the USV (the USV crosses ahead of it) closing as well: no braking.
