@@ -84,9 +84,10 @@ repulsion then acts as if at the nearer of the two); ``side_renew`` ends an enco
 threat recedes, so a later approach is decided afresh; ``side_give_way`` passes astern of a
 vessel crossing from port on a tie; ``side_brake`` brakes while giving way to a crossing vessel
 and never while crossing ahead of one; ``side_moved`` decides an encounter again once an
-obstacle decided at rest starts to move. Everything else (potentials, psi(v_rel), the decision
-logic, the filters) is the plain layer's, and ``passing = "none"`` builds exactly the plain
-layer's function (same outputs bit for bit, same parameter dict).
+obstacle decided at rest starts to move; ``side_present`` adds the repulsion of a moving
+obstacle's present relative position to the look-ahead one. Everything else (potentials,
+psi(v_rel), the decision logic, the filters) is the plain layer's, and ``passing = "none"``
+builds exactly the plain layer's function (same outputs bit for bit, same parameter dict).
 
 Correction dynamics (why eta_d_ddot exists and is continuous)
 -------------------------------------------------------------
@@ -278,9 +279,16 @@ class APFParams:
         nominal path) is added to the saturated rest. Passing astern of a vessel at close to
         the USV's own speed needs it: the correction bounded at v_max cannot slow the
         reference below |v_d| - v_max. The other braking (boxed in, stand-on) stays inside
-        the saturation: beyond it, it made the rows worse. On the Table 5 scene it does not make the side rows safer
-        (results/table5/side/README.md, "Braking beyond the bounded correction"), so it is
-        off.
+        the saturation: beyond it, it made the rows worse. On the Table 5 scene it does not
+        make the side rows safer (results/table5/side/README.md, "Braking beyond the bounded
+        correction"), so it is off.
+    side_present : float
+        Influence radius [m] of a second repulsion of each active moving obstacle, the
+        article's potential (k_rd, psi) of the present relative position and the real disc
+        (0: off). The look-ahead potential acts at the relative position look_ahead seconds
+        ahead: once that point is past the obstacle's CPA, the present clearance is not what
+        it holds. On TUNE trials it cuts the violations but costs e_RMS beyond issue 18's
+        +10 % (results/table5/side/README.md, "The present clearance"), so it is off.
     """
 
     gamma: float = 1.0
@@ -323,6 +331,7 @@ class APFParams:
     side_lag: float = 0.0
     side_moved: bool = False
     side_stop: bool = False
+    side_present: float = 0.0
 
     def __post_init__(self):
         pos = dict(low=0.0, low_open=True)
@@ -366,6 +375,7 @@ class APFParams:
         check_range(self, "side_lag", low=0.0)
         check_bool(self, "side_moved")
         check_bool(self, "side_stop")
+        check_range(self, "side_present", low=0.0, high=self.rho0)
 
     def as_dict(self) -> dict:
         """The parameters as a JSON-able dict; without the passing-side fields when
@@ -386,11 +396,11 @@ class APFParams:
 #: The fields of the passing-side option (:attr:`APFParams.passing`).
 _PASSING_FIELDS = ("passing", "side_offset", "side_tie_band", "side_release", "brake_gain",
                    "side_renew", "side_give_way", "side_brake", "side_lag", "side_moved",
-                   "side_stop")
+                   "side_stop", "side_present")
 
 #: The passing side's safety options and their "off" values.
 _SAFETY_OFF = {"side_renew": False, "side_give_way": False, "side_brake": False, "side_lag": 0.0,
-               "side_moved": False, "side_stop": False}
+               "side_moved": False, "side_stop": False, "side_present": 0.0}
 
 
 # ---------------------------------------------------------------------- expressions
@@ -455,6 +465,17 @@ def potential_expr(q, v, p_t, P, V, r, R, on, n_b, prm: APFParams, off=None, ext
         base = (1.0 / rho - 1.0 / R[i]) ** 2
         u_i = ca.if_else(moving, 0.5 * prm.k_rd * base * psi, 0.5 * prm.k_r * base)
         U = U + on[i] * ca.if_else(rho <= R[i], u_i, 0.0)
+        if off is not None and prm.side_present > 0.0:
+            # A moving obstacle's present relative position repels too, with the influence
+            # radius side_present (the real disc): the look-ahead point is past its CPA
+            # when the present clearance is the smallest.
+            e_now = q - P[:, i]
+            d_now = _norm(e_now)
+            rho_now = _soft_rho(d_now - r[i] - prm.usv_radius - prm.inflation, prm.rho_min)
+            psi_now = ca.exp(-prm.gamma * ca.dot(e_now, v_rel) / (d_now * _norm(v_rel) + prm.eps))
+            u_now = 0.5 * prm.k_rd * (1.0 / rho_now - 1.0 / prm.side_present) ** 2 * psi_now
+            U = U + on[i] * ca.if_else(ca.logic_and(moving, rho_now <= prm.side_present), u_now,
+                                       0.0)
         psis.append(ca.if_else(moving, psi, 1.0))
     return U, ca.horzcat(*psis)
 
