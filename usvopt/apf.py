@@ -283,9 +283,9 @@ class APFParams:
         make the side rows safer (results/table5/side/README.md, "Braking beyond the bounded
         correction"), so it is off.
     side_present : float
-        Influence radius [m] of a second repulsion of each active moving obstacle, the
-        article's potential (k_rd, psi) of the present relative position and the real disc
-        (0: off). The look-ahead potential acts at the relative position look_ahead seconds
+        Influence radius [m] of a second repulsion of each active moving obstacle while it
+        closes (eta_rel . v_rel < 0 at the present relative position): the article's
+        potential (k_rd, psi) of the present relative position and the real disc (0: off). The look-ahead potential acts at the relative position look_ahead seconds
         ahead: once that point is past the obstacle's CPA, the present clearance is not what
         it holds. On TUNE trials it cuts the violations but costs e_RMS beyond issue 18's
         +10 % (results/table5/side/README.md, "The present clearance"), so it is off.
@@ -466,15 +466,17 @@ def potential_expr(q, v, p_t, P, V, r, R, on, n_b, prm: APFParams, off=None, ext
         u_i = ca.if_else(moving, 0.5 * prm.k_rd * base * psi, 0.5 * prm.k_r * base)
         U = U + on[i] * ca.if_else(rho <= R[i], u_i, 0.0)
         if off is not None and prm.side_present > 0.0:
-            # A moving obstacle's present relative position repels too, with the influence
-            # radius side_present (the real disc): the look-ahead point is past its CPA
-            # when the present clearance is the smallest.
+            # A moving obstacle's present relative position repels too while it closes, with
+            # the influence radius side_present (the real disc): the look-ahead point is past
+            # its CPA when the present clearance is the smallest; once it recedes, pushing
+            # on would herd the USV along its track.
             e_now = q - P[:, i]
             d_now = _norm(e_now)
             rho_now = _soft_rho(d_now - r[i] - prm.usv_radius - prm.inflation, prm.rho_min)
             psi_now = ca.exp(-prm.gamma * ca.dot(e_now, v_rel) / (d_now * _norm(v_rel) + prm.eps))
             u_now = 0.5 * prm.k_rd * (1.0 / rho_now - 1.0 / prm.side_present) ** 2 * psi_now
-            U = U + on[i] * ca.if_else(ca.logic_and(moving, rho_now <= prm.side_present), u_now,
+            near = ca.logic_and(moving, rho_now <= prm.side_present)
+            U = U + on[i] * ca.if_else(ca.logic_and(near, ca.dot(e_now, v_rel) < 0.0), u_now,
                                        0.0)
         psis.append(ca.if_else(moving, psi, 1.0))
     return U, ca.horzcat(*psis)

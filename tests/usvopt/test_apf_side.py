@@ -229,26 +229,27 @@ def test_side_rows_defaults_stay_clear_of_a_boat_crossing_from_starboard_at_027(
     assert clearance > 0.0
 
 
-def test_side_present_repels_a_close_moving_obstacle_whose_look_ahead_point_is_clear():
-    """A boat 0.1 m from the inflated disc, receding fast enough that its look-ahead point is
-    beyond every radius: the plain side layer's command is the attraction alone, side_present
-    adds a push away from the boat; a marker at the same place is left to the article's
-    potential (no second term), and 0 (off) builds the layer without it."""
-    def cmd(V, **kw):
+def test_side_present_repels_a_closing_boat_whose_look_ahead_point_is_clear():
+    """A boat 0.1 m from the inflated disc, on the starboard beam and running aft fast enough
+    that its look-ahead point is beyond every radius: the plain side layer's command is the
+    attraction alone, side_present adds a push to port; the same boat receding (running away
+    to starboard) and a marker at the same place get no second term, and 0 (off) builds the
+    layer without it."""
+    def z_after(P, V, **kw):
         layer = APFLayer(APFParams(max_obstacles=1, passing="colreg", **kw), 0.1)
-        prm = layer.params
-        D = 0.2 + prm.usv_radius + prm.inflation + 0.1
         x = np.array([0.0, 0.0, 0.0, 0.3, 0.0, 0.0])
         layer.step(x, np.zeros(3), np.array([0.3, 0.0, 0.0]), np.zeros(3),
-                   ObstacleSnapshot(np.array([[0.0, D]]), V, np.array([0.2])))
-        return layer._u[8:17].copy(), layer   # the filter state after the step
+                   ObstacleSnapshot(P, V, np.array([0.2])))
+        return layer._u[8:17].copy()     # the filter state after the step
 
-    boat = np.array([[0.0, 0.6]])        # moving away to starboard (+y), 0.6 m/s
-    z_off, _ = cmd(boat)
-    z_on, layer = cmd(boat, side_present=0.3)
-    assert z_on[3] < z_off[3] - 1e-6      # the correction velocity turns to port (-y)
-    marker = np.zeros((1, 2))
-    assert np.array_equal(cmd(marker)[0], cmd(marker, side_present=0.3)[0])
+    prm = APFParams()
+    D = 0.2 + prm.usv_radius + prm.inflation + 0.1
+    P = np.array([[0.3, D]])
+    aft = np.array([[-0.6, 0.0]])        # closing: relative velocity (0.9, 0) from (-0.3, -D)
+    z_off, z_on = z_after(P, aft), z_after(P, aft, side_present=0.3)
+    assert z_on[3] < z_off[3] - 1e-6     # the correction velocity turns to port (-y)
+    for V in (np.array([[0.0, 0.6]]), np.zeros((1, 2))):   # receding; a marker
+        assert np.array_equal(z_after(P, V), z_after(P, V, side_present=0.3))
     assert "side_present" not in APFParams(passing="colreg").as_dict()
     with pytest.raises(ValueError, match="side_present"):
         APFParams(passing="colreg", side_present=5.0)
