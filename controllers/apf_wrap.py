@@ -264,11 +264,12 @@ class APFSideWrapper(APFWrapper):
     path), which is how these rows collided.
     """
 
-    #: The passing side, and two safety defaults chosen on TUNE_SEED trials
+    #: The passing side, and three safety defaults chosen on TUNE_SEED trials
     #: (results/table5/side/README.md): the discs grow by the USV's lag towards them (up to
-    #: ``side_lag``), and a 5 cm buffer beyond d_safe in the inflation (the layer plans on the
-    #: reference; the USV follows it with a lag).
-    apf_defaults = {"passing": "colreg", "side_lag": 0.5, "inflation": 0.55}
+    #: ``side_lag``), a 5 cm buffer beyond d_safe in the inflation (the layer plans on the
+    #: reference; the USV follows it with a lag), and a closing boat's present clearance
+    #: repels as well as its look-ahead one (``side_present``).
+    apf_defaults = {"passing": "colreg", "side_lag": 0.5, "inflation": 0.55, "side_present": 0.15}
 
     def __init__(self, model: VesselModel, dt: float, *, tracker: dict | None = None,
                  apf: dict | None = None):

@@ -214,11 +214,13 @@ def _rows_defaults() -> dict:
 def test_side_rows_defaults_stay_clear_of_a_boat_crossing_from_port_at_027():
     """The side rows' layer (controllers.apf_wrap.APFSideWrapper.apf_defaults) against a boat
     from port at 0.27 m/s on a collision course, the USV on the corrected reference: it stands
-    on, brakes inside rho0, and the reference never touches the boat (its clearance stays
-    below d_safe though: results/table5/side/README.md, "Not done")."""
+    on, brakes inside rho0, and the reference keeps d_safe = 0.5 m from the boat (without
+    ``side_present`` it did not, though it never touched the boat)."""
     sides, brakes, clearance = _cross_run(700, from_port=True, **_rows_defaults())
     assert {v[3] for s in sides for v in s.values()} == {"stand-on"} and brakes.any()
-    assert clearance > 0.0
+    assert clearance > 0.5
+    _, _, without = _cross_run(700, from_port=True, **{**_rows_defaults(), "side_present": 0.0})
+    assert 0.0 < without < 0.5
 
 
 @pytest.mark.xfail(strict=True, reason="known limitation (results/table5/side/README.md, "
