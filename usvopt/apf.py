@@ -449,6 +449,14 @@ def potential_expr(q, v, p_t, P, V, r, R, on, n_b, prm: APFParams, off=None, ext
     n = P.shape[1]
     b = prm.starboard_bias
     psis = []
+
+    def clearance_psi(eta_rel, v_rel, radius, grow):
+        # The (softened) clearance of the disc radius + grow and psi(v_rel) at eta_rel.
+        dist = _norm(eta_rel)
+        rho = _soft_rho(dist - radius - grow - prm.usv_radius - prm.inflation, prm.rho_min)
+        psi = ca.exp(-prm.gamma * ca.dot(eta_rel, v_rel) / (dist * _norm(v_rel) + prm.eps))
+        return rho, psi
+
     for i in range(n):
         v_rel = v - V[:, i]
         # Look-ahead: the relative position look_ahead seconds ahead at constant relative
@@ -457,10 +465,8 @@ def potential_expr(q, v, p_t, P, V, r, R, on, n_b, prm: APFParams, off=None, ext
             eta_rel = q - (P[:, i] + b * n_b) + prm.look_ahead * v_rel
         else:
             eta_rel = q - (P[:, i] + off[:, i]) + prm.look_ahead * v_rel
-        dist = _norm(eta_rel)
         grow = b if off is None else ext[i]
-        rho = _soft_rho(dist - r[i] - grow - prm.usv_radius - prm.inflation, prm.rho_min)
-        psi = ca.exp(-prm.gamma * ca.dot(eta_rel, v_rel) / (dist * _norm(v_rel) + prm.eps))
+        rho, psi = clearance_psi(eta_rel, v_rel, r[i], grow)
         moving = _norm(V[:, i]) >= prm.v_dynamic
         base = (1.0 / rho - 1.0 / R[i]) ** 2
         u_i = ca.if_else(moving, 0.5 * prm.k_rd * base * psi, 0.5 * prm.k_r * base)
@@ -471,9 +477,7 @@ def potential_expr(q, v, p_t, P, V, r, R, on, n_b, prm: APFParams, off=None, ext
             # its CPA when the present clearance is the smallest; once it recedes, pushing
             # on would herd the USV along its track.
             e_now = q - P[:, i]
-            d_now = _norm(e_now)
-            rho_now = _soft_rho(d_now - r[i] - prm.usv_radius - prm.inflation, prm.rho_min)
-            psi_now = ca.exp(-prm.gamma * ca.dot(e_now, v_rel) / (d_now * _norm(v_rel) + prm.eps))
+            rho_now, psi_now = clearance_psi(e_now, v_rel, r[i], 0.0)
             u_now = 0.5 * prm.k_rd * (1.0 / rho_now - 1.0 / prm.side_present) ** 2 * psi_now
             near = ca.logic_and(moving, rho_now <= prm.side_present)
             U = U + on[i] * ca.if_else(ca.logic_and(near, ca.dot(e_now, v_rel) < 0.0), u_now,
