@@ -285,10 +285,11 @@ class APFParams:
     side_present : float
         Influence radius [m] of a second repulsion of each active moving obstacle while it
         closes (eta_rel . v_rel < 0 at the present relative position): the article's
-        potential (k_rd, psi) of the present relative position and the real disc (0: off). The look-ahead potential acts at the relative position look_ahead seconds
-        ahead: once that point is past the obstacle's CPA, the present clearance is not what
-        it holds. On TUNE trials it cuts the violations but costs e_RMS beyond issue 18's
-        +10 % (results/table5/side/README.md, "The present clearance"), so it is off.
+        potential (k_rd, psi) of the present relative position and the real disc (0: off).
+        The look-ahead potential acts at the relative position look_ahead seconds ahead: once
+        that point is past the obstacle's CPA, the present clearance is not what it holds.
+        A default of the side rows (controllers/apf_wrap.py), its radius chosen on TUNE trials
+        (results/table5/side/README.md, "The present clearance").
     """
 
     gamma: float = 1.0
