@@ -859,9 +859,9 @@ class APFLayer:
         (x0, x1) is the USV's position [m], (vx, vy) its measured NED velocity and (d0, d1)
         the nominal reference velocity [m/s], (q0, q1) the corrected reference point [m].
         Returns (brake flag: 0, 1 bounded, 2 beyond the bound with ``side_stop``; number of
-        extended threats). Plain floats (a handful of
-        obstacles: cheaper than NumPy), and the packed input is written only where it
-        changes: while no obstacle is within rho0_pred the step costs the clearances alone.
+        extended threats). Plain floats (a handful of obstacles: cheaper than NumPy), and the
+        packed input is written only where it changes: while no obstacle is within rho0_pred
+        the step costs the clearances alone.
 
         A caller that knows the USV's intended path sets ``side_path`` on the layer, a
         callable ``() -> (tau_s (k,), p (k, 2))`` like :meth:`usvopt.cbf.CBFFilter.filter`'s
