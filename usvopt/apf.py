@@ -541,22 +541,6 @@ def _filter_matrices(prm: APFParams, h: float) -> tuple[np.ndarray, np.ndarray]:
     return E[:9, :9], E[:9, 9:]
 
 
-def _max(values: list) -> float:
-    """max() of floats as NumPy's ``ndarray.max`` gives it (NaN if any is NaN)."""
-    total = sum(values)  # NaN if any is NaN (or +inf and -inf both present)
-    if total != total and any(v != v for v in values):
-        return math.nan
-    return max(values)
-
-
-def _min(values: list) -> float:
-    """min() of floats as NumPy's ``ndarray.min`` gives it (NaN if any is NaN)."""
-    total = sum(values)
-    if total != total and any(v != v for v in values):
-        return math.nan
-    return min(values)
-
-
 class APFOutput(NamedTuple):
     """Result of one :meth:`APFLayer.step`.
 
@@ -619,6 +603,11 @@ class APFLayer:
         self.step_function = self._build_step(N)
         self._step = FastFunction(compiler(self.step_function) if compiler else self.step_function)
         self._colreg = prm.passing == "colreg"
+        # The side logic's constants, read once (it runs every step).
+        self._side_consts = (N, prm.usv_radius, prm.inflation, prm.rho_detect + prm.side_release,
+                             prm.rho0_pred, prm.side_renew, prm.side_lag, prm.rho_detect,
+                             prm.side_moved, prm.v_dynamic, prm.rho0, prm.side_brake,
+                             prm.side_stop, prm.margin_clear)
         self._u = np.zeros(17 + 7 * N + (3 * N + 1 if self._colreg else 0))
         self._n_last = -1
         self._symbolic = None
@@ -630,8 +619,11 @@ class APFLayer:
 
         Input u = [p (2), v (2), p_d (2), v_d (2), z (9), mode_prev (N), P (2N), V (2N),
         r (N), mask (N)]; output y = [z_next (9), mode (N), w (2), F (2), theta (N), rho (N),
-        tcpa (N), dcpa (N), psi (N), active (1)] (matrices column-major, one obstacle per
-        column).
+        tcpa (N), dcpa (N), psi (N), stats (5), per (2N), active (1)] (matrices column-major,
+        one obstacle per column). stats are :meth:`step`'s reductions over the obstacles
+        present, [n_active, n_detected, max theta, max psi, min rho] (counts exact; the max
+        and min of NaN-free values exact too), and per interleaves [theta_i, mode_i]: the
+        telemetry comes out of one call, not out of Python loops.
         """
         prm = self.params
         colreg = prm.passing == "colreg"
@@ -704,7 +696,15 @@ class APFLayer:
             th_h = ca.SX(0.0)
         Ad, Bd = _filter_matrices(prm, self.period)
         z_next = ca.mtimes(ca.DM(Ad), z) + ca.mtimes(ca.DM(Bd), ca.vertcat(w, th_h))
-        y = ca.vertcat(z_next, mode.T, w, F, theta.T, rho.T, tcpa.T, dcpa.T, psi.T, active)
+        inf = ca.inf
+        stats = ca.vertcat(ca.sum2(ca.logic_and(present, mode > 0.5)),
+                           ca.sum2(ca.logic_and(present, rho <= prm.rho_detect)),
+                           ca.mmax(ca.if_else(present, theta, -inf)),
+                           ca.mmax(ca.if_else(present, psi, -inf)),
+                           ca.mmin(ca.if_else(present, rho, inf)))
+        per = ca.reshape(ca.vertcat(theta, mode), 2 * N, 1)
+        y = ca.vertcat(z_next, mode.T, w, F, theta.T, rho.T, tcpa.T, dcpa.T, psi.T, stats, per,
+                       active)
         return ca.Function("apf_step", [u], [ca.cse(y)], ["u"], ["y"])
 
     # ------------------------------------------------------------------ symbolic step
@@ -829,6 +829,8 @@ class APFLayer:
         self._side_put = [_NO_SIDE] * N   # (off_x, off_y, ext) as written into u
         self._side_n = 0
         self._side_rest = [False] * N     # decided while the obstacle was at rest
+        self._side_rad = None              # the radii the padded discs were summed for
+        self._side_D: list[float] = []
 
     @property
     def state(self) -> np.ndarray:
@@ -870,12 +872,12 @@ class APFLayer:
         the nominal velocity now decides the wrong side where a patrol's corner lies between
         the USV and the threat). Without it, the straight line.
         """
-        prm = self.params
-        N = prm.max_obstacles
+        (N, pad_u, pad_i, hold, reach, renew, lag, detect, moved, v_dyn, rho0, side_brake,
+         side_stop, margin_clear) = self._side_consts
         u = self._u
         oc = 17 + 7 * N
-        on, side, sb, code, put = (self._side_on, self._side, self._side_b, self._side_code,
-                                   self._side_put)
+        on, side, sb, code, put, rest = (self._side_on, self._side, self._side_b,
+                                         self._side_code, self._side_put, self._side_rest)
         for i in range(n, self._side_n):     # slots no longer present end their encounter
             on[i] = False
             if put[i] != _NO_SIDE:
@@ -884,34 +886,44 @@ class APFLayer:
         self._side_n = n
         P = obstacles.p.tolist()
         rad = obstacles.radius.tolist()
+        if rad != self._side_rad:     # the discs' radii, padded (the same sums as per step)
+            self._side_rad = rad
+            self._side_D = [r + pad_u + pad_i for r in rad]
+            # Squared centre distances beyond which an obstacle without an encounter or a
+            # growth has nothing to decide (c > reach, and c > detect with side_lag), with a
+            # relative margin far above hypot's rounding, so the screen never skips a slot
+            # the exact test below would act on.
+            far = max(reach, detect) if lag > 0.0 else reach
+            self._side_far2 = [((far + D) * (1.0 + 1e-9)) ** 2 for D in self._side_D]
+        Ds, far2 = self._side_D, self._side_far2
         V = None
-        pad_u, pad_i = prm.usv_radius, prm.inflation
-        hold = prm.rho_detect + prm.side_release
-        reach = prm.rho0_pred
-        renew, lag, detect = prm.side_renew, prm.side_lag, prm.rho_detect
-        moved, rest, v_dyn = prm.side_moved, self._side_rest, prm.v_dynamic
         hypot = math.hypot
         close = []
+        ext = []
+        n_sides = 0
         pred = None
         for i in range(n):
             px, py = P[i]
             rx, ry = x0 - px, x1 - py
-            D = rad[i] + pad_u + pad_i
+            oni = on[i]
+            if not oni and rx * rx + ry * ry > far2[i] and put[i] == _NO_SIDE:
+                continue
+            D = Ds[i]
             c = hypot(rx, ry) - D
-            if on[i] and not c <= hold:
-                on[i] = False
-            if moved and on[i] and rest[i]:
+            if oni and not c <= hold:
+                oni = False
+            if oni and moved and rest[i]:
                 if V is None:
                     V = obstacles.v.tolist()
                 if hypot(V[i][0], V[i][1]) >= v_dyn:
-                    on[i] = False     # it moves now: decided again below, as a moving one
+                    oni = False     # it moves now: decided again below, as a moving one
             if c > reach:
-                if on[i] and renew:
+                if oni and renew:
                     if V is None:
                         V = obstacles.v.tolist()
                     if rx * (vx - V[i][0]) + ry * (vy - V[i][1]) >= 0.0:
-                        on[i] = False     # receding outside the decision radius
-            elif not on[i]:
+                        oni = False     # receding outside the decision radius
+            elif not oni:
                 # Decide when the threat is close enough for the straight-line CPA to mean
                 # something on a curved patrol (the predicted activation's influence
                 # radius), hold until rho_detect + side_release.
@@ -923,23 +935,29 @@ class APFLayer:
                     if pred is None:
                         pred = path()
                     miss, vi = path_decision(pred[1], obstacles.p[i], obstacles.v[i], pred[0])
+                prm = self.params
                 sd = passing_side(rx, ry, vi[0], vi[1], V[i][0], V[i][1],
-                                  tie_band=prm.side_tie_band, v_dynamic=prm.v_dynamic, miss=miss,
+                                  tie_band=prm.side_tie_band, v_dynamic=v_dyn, miss=miss,
                                   give_way=prm.side_give_way)
-                on[i] = True
+                oni = True
                 if moved:
                     rest[i] = hypot(V[i][0], V[i][1]) < v_dyn
                 side[i] = (sd.ex, sd.ey)
                 sb[i] = extension(rx, ry, sd.ex, sd.ey, D, prm.side_offset)
                 code[i] = sd.code
-            if on[i] and c <= reach:
-                close.append((i, c, rx, ry))
+            on[i] = oni
             # The packed extension of slot i: the side's, and the growth by the USV's lag.
             g = 0.0
             if lag > 0.0 and c <= detect:
                 g = min(lag, max(hypot(q0 - px, q1 - py) - D - c, 0.0))
-            if on[i]:
+            if oni:
                 bi = sb[i]
+                if bi > 0.0:
+                    n_sides += 1
+                if c <= reach:
+                    close.append((i, c, rx, ry))
+                    if bi > 0.0:
+                        ext.append(side[i])
                 want = (side[i][0] * bi, side[i][1] * bi, bi + g)
             else:
                 want = (0.0, 0.0, g) if g > 0.0 else _NO_SIDE
@@ -952,29 +970,29 @@ class APFLayer:
         # crossed ahead of closing there.
         brake = 0.0
         if close:
-            ext = [side[i] for i, *_ in close if sb[i] > 0.0]
             for a in range(len(ext)):
+                ea = ext[a]
                 for b in range(a + 1, len(ext)):
-                    if ext[a][0] * ext[b][0] + ext[a][1] * ext[b][1] < -0.5:
+                    if ea[0] * ext[b][0] + ea[1] * ext[b][1] < -0.5:
                         brake = 1.0
-            if V is None:
-                V = obstacles.v.tolist()
             veto = stop = False
             for i, c, rx, ry in close:
                 k = code[i]
-                if k == STAND_ON and c <= prm.rho0 or prm.side_brake and (k == PASS_ASTERN
-                                                                         or k == CROSS_AHEAD):
+                if k == STAND_ON and c <= rho0 or side_brake and (k == PASS_ASTERN
+                                                                  or k == CROSS_AHEAD):
+                    if V is None:
+                        V = obstacles.v.tolist()
                     wx, wy = vx - V[i][0], vy - V[i][1]
                     rv = rx * wx + ry * wy
                     if rv < 0.0:
                         if k == CROSS_AHEAD:
                             veto = True
-                        elif k == PASS_ASTERN and prm.side_stop:
+                        elif k == PASS_ASTERN and side_stop:
                             # Braking beyond the bounded correction holds the reference:
                             # only while the straight-line CPA is inside the release margin.
                             tc = -rv / (wx * wx + wy * wy)
                             if hypot(rx + tc * wx, ry + tc * wy) - rad[i] - pad_u - pad_i \
-                                    < prm.margin_clear:
+                                    < margin_clear:
                                 stop = True
                         else:
                             brake = 1.0
@@ -983,10 +1001,6 @@ class APFLayer:
             elif stop:
                 brake = 2.0
         u[oc + 3 * N] = brake
-        n_sides = 0
-        for i in range(n):
-            if on[i] and sb[i] > 0.0:
-                n_sides += 1
         return brake, float(n_sides)
 
     def step(self, x: np.ndarray, eta_d: np.ndarray, eta_d_dot: np.ndarray,
@@ -1039,9 +1053,10 @@ class APFLayer:
         u[0:8] = (x0, x1, vx, vy, e0, e1, d0, d1)
         z = u[8:17].tolist()
         # The output is the state *before* this update: a function of the filter state only.
-        eta = np.array([e0 + z[0], e1 + z[1], wrap(e2 + z[6])])
-        eta_dot = np.array([d0 + z[2], d1 + z[3], d2 + z[7]])
-        eta_ddot = np.array([a0 + z[4], a1 + z[5], a2 + z[8]])
+        # One new array for the three (views of it): one allocation per step.
+        ref = np.array([e0 + z[0], e1 + z[1], wrap(e2 + z[6]), d0 + z[2], d1 + z[3], d2 + z[7],
+                        a0 + z[4], a1 + z[5], a2 + z[8]])
+        eta, eta_dot, eta_ddot = ref[0:3], ref[3:6], ref[6:9]
         corr_norm = math.hypot(z[0], z[1])
         corr_speed = math.hypot(z[2], z[3])
         if self._colreg:
@@ -1049,36 +1064,31 @@ class APFLayer:
                                                 obstacles, n)
         y = self._step(u)
         o = 9
-        mode = y[o:o + n].tolist()
         w0, w1 = y[o + N:o + N + 2].tolist()
-        o2 = o + N + 4
-        theta = y[o2:o2 + n].tolist()
-        rho = y[o2 + N:o2 + N + n].tolist()
-        psi = y[o2 + 4 * N:o2 + 4 * N + n].tolist()
+        n_active, n_detected, threat_max, psi_max, rho_min = y[self._o_stats].tolist()
         is_active = y[-1] > 0.5
         if is_active:
             self._engaged = True
-        elif self._engaged and corr_norm < prm.recover_tol and corr_speed * prm.recovery_time < prm.recover_tol:
+        elif (self._engaged and corr_norm < prm.recover_tol
+              and corr_speed * prm.recovery_time < prm.recover_tol):
             self._engaged = False
         info = {
             "apf_active": 1.0 if (is_active or self._engaged) else 0.0,
             "apf_mode": 2.0 if is_active else (1.0 if self._engaged else 0.0),
-            "apf_n_active": float(len([m for m in mode if m > 0.5])),
-            "apf_n_detected": float(len([r for r in rho if r <= prm.rho_detect])),
-            "apf_threat_max": _max(theta) if n else 0.0,
+            "apf_n_active": n_active,
+            "apf_n_detected": n_detected,
+            "apf_threat_max": threat_max if n else 0.0,
             "apf_corr_norm": corr_norm,
             "apf_corr_speed": corr_speed,
             "apf_cmd_norm": math.hypot(w0, w1),
-            "apf_psi_max": _max(psi) if n else 1.0,
-            "apf_rho_min": _min(rho) if n else math.inf,
+            "apf_psi_max": psi_max if n else 1.0,
+            "apf_rho_min": rho_min if n else math.inf,
             "apf_delta_x": z[0],
             "apf_delta_y": z[1],
             "apf_delta_psi": z[6],
         }
-        per = self._per_obstacle
-        per[0::2] = theta
-        per[1::2] = mode
-        info.update(zip(self._per_keys, per))
+        if n:
+            info.update(zip(self._per_keys, y[self._sl_per].tolist()))
         if self._colreg:
             info["apf_brake"] = brake
             info["apf_n_sides"] = n_sides
@@ -1097,5 +1107,7 @@ class APFLayer:
         self._sl_V = slice(o + 2 * N, o + 2 * N + 2 * n)
         self._sl_r = slice(o + 4 * N, o + 4 * N + n)
         self._per_keys = [k for i in range(n) for k in (f"apf_threat_{i}", f"apf_mode_{i}")]
-        self._per_obstacle = [0.0] * (2 * n)
+        o = 13 + 6 * N      # the step's output: the stats, then [theta_i, mode_i] per slot
+        self._o_stats = slice(o, o + 5)
+        self._sl_per = slice(o + 5, o + 5 + 2 * n)
         self._n_last = n
