@@ -608,7 +608,9 @@ class APFLayer:
                              prm.rho0_pred, prm.side_renew, prm.side_lag, prm.rho_detect,
                              prm.side_moved, prm.v_dynamic, prm.rho0, prm.side_brake,
                              prm.side_stop, prm.margin_clear)
-        self._u = np.zeros(17 + 7 * N + (3 * N + 1 if self._colreg else 0))
+        # The packed input is the compiled step's own input buffer: written in place, no copy.
+        self._u = self._step.inputs[0]
+        self._y = self._step.outputs[0]
         self._n_last = -1
         self._symbolic = None
         self.reset()
@@ -949,16 +951,19 @@ class APFLayer:
             # The packed extension of slot i: the side's, and the growth by the USV's lag.
             g = 0.0
             if lag > 0.0 and c <= detect:
-                g = min(lag, max(hypot(q0 - px, q1 - py) - D - c, 0.0))
+                h = hypot(q0 - px, q1 - py) - D - c    # min(lag, max(h, 0)) for finite h
+                if h > 0.0:
+                    g = h if h < lag else lag
             if oni:
                 bi = sb[i]
+                e = side[i]
                 if bi > 0.0:
                     n_sides += 1
                 if c <= reach:
                     close.append((i, c, rx, ry))
                     if bi > 0.0:
-                        ext.append(side[i])
-                want = (side[i][0] * bi, side[i][1] * bi, bi + g)
+                        ext.append(e)
+                want = (e[0] * bi, e[1] * bi, bi + g)
             else:
                 want = (0.0, 0.0, g) if g > 0.0 else _NO_SIDE
             if want != put[i]:
@@ -1062,7 +1067,8 @@ class APFLayer:
         if self._colreg:
             brake, n_sides = self._decide_sides(x0, x1, vx, vy, d0, d1, e0 + z[0], e1 + z[1],
                                                 obstacles, n)
-        y = self._step(u)
+        self._step.evaluate()
+        y = self._y
         o = 9
         w0, w1 = y[o + N:o + N + 2].tolist()
         n_active, n_detected, threat_max, psi_max, rho_min = y[self._o_stats].tolist()

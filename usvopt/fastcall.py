@@ -62,3 +62,18 @@ class FastFunction:
                 dst[...] = np.reshape(a, dst.shape)
         self._eval()
         return self._out[0] if self._single else tuple(self._out)
+
+    @property
+    def inputs(self) -> list[np.ndarray]:
+        """The input buffers (vectors flat): a caller that writes its input in place there
+        evaluates with :meth:`evaluate`, without the copy :meth:`__call__` makes."""
+        return self._flat
+
+    @property
+    def outputs(self) -> list[np.ndarray]:
+        """The output buffers (vectors flat), overwritten by every evaluation."""
+        return self._out
+
+    def evaluate(self) -> None:
+        """Evaluate on the input buffers as they are (:attr:`inputs`) into :attr:`outputs`."""
+        self._eval()

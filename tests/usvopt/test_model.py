@@ -255,6 +255,30 @@ def test_fastfunction_matches_casadi_call():
     np.testing.assert_allclose(a, Wv @ xv)
 
 
+def test_fastfunction_evaluates_inputs_written_in_place():
+    """The in-place path (inputs, evaluate, outputs) gives __call__'s outputs, and evaluates
+    what was written into the buffers, not a copy taken earlier."""
+    import casadi as ca
+
+    from usvopt.fastcall import FastFunction
+
+    x = ca.SX.sym("x", 4)
+    f = ca.Function("f", [x], [ca.vertcat(ca.sumsqr(x), x[0] * x[3])])
+    ff = FastFunction(f)
+    buf = ff.inputs[0]
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        xv = rng.normal(size=4)
+        buf[:] = xv
+        ff.evaluate()
+        got = ff.outputs[0].copy()
+        np.testing.assert_array_equal(got, ff(xv))
+        assert got[0] == pytest.approx(xv @ xv) and got[1] == pytest.approx(xv[0] * xv[3])
+    buf[0] = 2.0
+    ff.evaluate()
+    assert ff.outputs[0][1] == pytest.approx(2.0 * buf[3])
+
+
 def test_symbolic_model_takes_p_as_last_input_and_numeric_does_not():
     num, sym = VesselModel(), VesselModel(symbolic="SX")
     assert num.f.name_in() == ["x", "tau", "delta"] and num.p is None
