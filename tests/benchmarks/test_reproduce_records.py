@@ -1,10 +1,10 @@
 """The committed Table 5 and Table 4 records are reproduced bit for bit by today's code.
 
-Trials 0 and 1 of every Table 5 row (``results/table5/``) and of Table 4 points
-(``results/table4/``) are rerun through the harness's own trial function
-(:func:`benchmarks.harness.runner.run_trial`, with the task :func:`make_task` builds from the
-committed run's controller parameters, scenario and seed) and compared field by field with the
-committed record. The controller's parameter hash and the scenario's fingerprint are checked
+Trials 0 and 1 of every Table 5 row (``results/table5/``, and ``results/table5-article/``
+in the slow run) and of Table 4 points (``results/table4/``) are rerun through the harness's
+own trial function (:func:`benchmarks.harness.runner.run_trial`, with the task
+:func:`make_task` builds from the committed run's controller parameters, scenario and seed)
+and compared field by field with the committed record. The controller's parameter hash and the scenario's fingerprint are checked
 first: a change there would silently start a new set of records instead of resuming.
 
 Bit for bit holds only on a machine whose floating point gives the recording machine's last
@@ -157,6 +157,12 @@ def _table5_params():
     return out
 
 
+def _table5_article_params():
+    # All slow: the default suite reproduces the same rows' code in the realistic condition.
+    return [pytest.param(e, id=e["name"], marks=[pytest.mark.slow])
+            for e in _entries("table5-article")]
+
+
 def _table4_params():
     cfg, _ = _committed("table4")
     by_hash = {e["params_hash"]: e for e in cfg["controllers"]}
@@ -177,6 +183,12 @@ def _table4_params():
 @pytest.mark.parametrize("entry", _table5_params())
 def test_table5_records_reproduce(entry):
     _reproduce("table5", entry)
+
+
+@pytest.mark.parametrize("entry", _table5_article_params())
+def test_table5_article_records_reproduce(entry):
+    """The article's condition (``results/table5-article/``, no force limit in the plant)."""
+    _reproduce("table5-article", entry)
 
 
 @pytest.mark.parametrize("entry", _table4_params())
