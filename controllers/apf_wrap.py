@@ -87,6 +87,8 @@ class APFWrapper:
         self.layer = APFLayer(self.apf_params, dt * self.period_steps, compiler=compiler)
         self.dt = dt
         self._symbolic = None
+        # With the passing side, the look-ahead times of its decisions along the path [s].
+        self._look = look_ahead_times() if self.apf_params.passing == "colreg" else None
 
     @property
     def name(self) -> str:
@@ -99,7 +101,13 @@ class APFWrapper:
         self.layer.reset()
 
     def step(self, obs: Observation) -> Command:
-        """Correct the reference, then let the tracker track it."""
+        """Correct the reference, then let the tracker track it.
+
+        With the passing-side option the layer is handed the intended path of this step first
+        (its side decisions take the closest approach along the nominal reference path,
+        :class:`APFSideWrapper`)."""
+        if self._look is not None:
+            self.layer.side_path = path_predictor(obs, self._look)
         out = self.layer.step(obs.x, obs.eta_d, obs.eta_d_dot, obs.eta_d_ddot, obs.obstacles)
         # The corrected reference is new each step and, like the rest of obs, read-only.
         for a in out[:3]:
@@ -255,8 +263,9 @@ def path_predictor(obs: Observation, look: np.ndarray):
 class APFSideWrapper(APFWrapper):
     """The APF layer with its passing side (``passing = "colreg"``, :attr:`apf_defaults`).
 
-    The layer's side decisions take the miss vector and the course at the closest approach
-    along the nominal reference path (``APFLayer.side_path``), not along the straight line
+    As in any :class:`APFWrapper` with that option (``apf={"passing": "colreg"}``, e.g. the
+    layer in front of a CBF row), the layer's side decisions take the miss vector and the
+    course at the closest approach along the nominal reference path (``APFLayer.side_path``), not along the straight line
     of the reference velocity now: on the closed patrol a threat is often met just before a
     corner, where the straight line decides the wrong side (a floating barrier's segments
     extended towards each other, so the layer brakes as "boxed in"; a boat coming up the
@@ -270,16 +279,6 @@ class APFSideWrapper(APFWrapper):
     #: reference; the USV follows it with a lag), and a closing boat's present clearance
     #: repels as well as its look-ahead one (``side_present``).
     apf_defaults = {"passing": "colreg", "side_lag": 0.5, "inflation": 0.55, "side_present": 0.15}
-
-    def __init__(self, model: VesselModel, dt: float, *, tracker: dict | None = None,
-                 apf: dict | None = None):
-        super().__init__(model, dt, tracker=tracker, apf=apf)
-        self._look = look_ahead_times()
-
-    def step(self, obs: Observation) -> Command:
-        """Hand the layer the intended path of this step, then step as the plain wrapper."""
-        self.layer.side_path = path_predictor(obs, self._look)
-        return super().step(obs)
 
 
 class APTSMCAPFSide(APFSideWrapper):

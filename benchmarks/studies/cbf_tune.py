@@ -49,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="index of the first TUNE_SEED trial (default 0)")
     p.add_argument("--cbf", default=None, metavar="JSON",
                    help="CBFParams fields for the <t>-cbf rows (default: the registered ones)")
+    p.add_argument("--front-apf", default=None, metavar="JSON",
+                   help="APFParams fields of the layer in front of the <t>-cbf rows (default: "
+                        "the registered ones)")
     p.add_argument("--apf", default=None, metavar="JSON",
                    help="APFParams fields for the <t>-apf-side rows (default: the registered ones)")
     p.add_argument("--scenario", default="sports-boundary-v1",
@@ -78,11 +81,13 @@ def _json_object(parser, text: str | None, option: str, what: str) -> dict | Non
 
 
 def run_row(name: str, trials: int, cbf: dict | None = None, apf: dict | None = None,
-            first: int = 0, scenario: str = "sports-boundary-v1") -> dict:
+            first: int = 0, scenario: str = "sports-boundary-v1",
+            front: dict | None = None) -> dict:
     """Run one registered row on TUNE_SEED trials first..first+trials-1 of ``scenario``;
     metrics and timings (``cbf``: CBFParams fields of a ``-cbf`` row; ``apf``: APFParams
-    fields of an ``-apf-side`` row; the scenario's tuned defaults under both, as Table 5
-    gives them, :func:`benchmarks.harness.rows.tuned_params`)."""
+    fields of an ``-apf-side`` row; ``front``: APFParams fields of the layer in front of a
+    ``-cbf`` row; the scenario's tuned defaults under all three, as Table 5 gives them,
+    :func:`benchmarks.harness.rows.tuned_params`)."""
     import controllers
     from benchmarks.harness.rows import tuned_params
     from benchmarks.studies.collisions import time_calls
@@ -97,6 +102,8 @@ def run_row(name: str, trials: int, cbf: dict | None = None, apf: dict | None = 
            "active_pct": [], "fallback": []}
     for i in range(first, first + trials):
         kw = {"cbf": cbf} if cbf and name.endswith("-cbf") else {}
+        if front and name.endswith("-cbf"):
+            kw["tracker"] = {"apf": front}
         if apf and name.endswith("-apf-side"):
             kw = {"apf": apf}
         ctrl = controllers.make(name, VesselModel(), sc.dt, **tuned_params(name, scenario, kw))
@@ -142,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.exit(2, f"cbf_tune: unknown controller {n!r}\n")
     cbf = _json_object(parser, args.cbf, "--cbf", "CBFParams")
     apf = _json_object(parser, args.apf, "--apf", "APFParams")
+    front = _json_object(parser, args.front_apf, "--front-apf", "APFParams")
     from usvopt import scenarios
 
     if args.scenario not in scenarios.ids():
@@ -186,9 +194,11 @@ def main(argv: list[str] | None = None) -> int:
             rows = dict(zip(todo, pool.map(run_row, todo, [args.trials] * len(todo),
                                            [cbf] * len(todo), [apf] * len(todo),
                                            [args.first] * len(todo),
-                                           [args.scenario] * len(todo))))
+                                           [args.scenario] * len(todo),
+                                           [front] * len(todo))))
     else:
-        rows = {n: run_row(n, args.trials, cbf, apf, args.first, args.scenario) for n in todo}
+        rows = {n: run_row(n, args.trials, cbf, apf, args.first, args.scenario, front)
+                for n in todo}
     rows = {n: reused[n] if n in reused else rows[n] for n in names}
     head = ("| row | trials | collisions | violation [%] | e_RMS [m] | plain APF e_RMS [m] | ratio | "
             "d_min mean [m] | controller [ms/step] | CBF filter [ms/step] | filter active [%] | "
