@@ -265,12 +265,13 @@ class APFSideWrapper(APFWrapper):
 
     As in any :class:`APFWrapper` with that option (``apf={"passing": "colreg"}``, e.g. the
     layer in front of a CBF row), the layer's side decisions take the miss vector and the
-    course at the closest approach along the nominal reference path (``APFLayer.side_path``), not along the straight line
-    of the reference velocity now: on the closed patrol a threat is often met just before a
-    corner, where the straight line decides the wrong side (a floating barrier's segments
-    extended towards each other, so the layer brakes as "boxed in"; a boat coming up the
-    next leg taken for a crossing one and its domain extended ahead of it, into the USV's
-    path), which is how these rows collided.
+    course at the closest approach along the nominal reference path
+    (``APFLayer.side_path``), not along the straight line of the reference velocity now: on
+    the closed patrol a threat is often met just before a corner, where the straight line
+    decides the wrong side (a floating barrier's segments extended towards each other, so
+    the layer brakes as "boxed in"; a boat coming up the next leg taken for a crossing one
+    and its domain extended ahead of it, into the USV's path), which is how these rows
+    collided.
     """
 
     #: The passing side, and three safety defaults chosen on TUNE_SEED trials

@@ -4,8 +4,9 @@ Trials 0 and 1 of every Table 5 row (``results/table5/``, and ``results/table5-a
 in the slow run) and of Table 4 points (``results/table4/``) are rerun through the harness's
 own trial function (:func:`benchmarks.harness.runner.run_trial`, with the task
 :func:`make_task` builds from the committed run's controller parameters, scenario and seed)
-and compared field by field with the committed record. The controller's parameter hash and the scenario's fingerprint are checked
-first: a change there would silently start a new set of records instead of resuming.
+and compared field by field with the committed record. The controller's parameter hash and
+the scenario's fingerprint are checked first: a change there would silently start a new set
+of records instead of resuming.
 
 Bit for bit holds only on a machine whose floating point gives the recording machine's last
 bits: the same code builds the scenario's obstacle positions, and integrates every closed loop,
