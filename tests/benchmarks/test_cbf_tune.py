@@ -13,6 +13,7 @@ from benchmarks.studies import cbf_tune
                                         (["--first", "-1"], "--first"),
                                         (["--cbf", "[1]"], "--cbf"),
                                         (["--apf", "{"], "--apf"),
+                                        (["--front-apf", "3"], "--front-apf"),
                                         (["--scenario", "nowhere-v1"], "nowhere-v1")])
 def test_bad_arguments_exit_2_with_one_line(argv, word, capsys):
     with pytest.raises(SystemExit) as exc:

@@ -158,3 +158,30 @@ def test_ctpd_apf_does_not_collide_on_held_out_sports_boundary_trials():
         assert res.ok and plain["collision"] == 1.0
         assert ev["collision"] == 0.0, (i, ev["dmin"])
         assert np.isfinite(ev["ts"])  # the first activation comes after the transient
+
+
+def test_any_apf_row_with_the_passing_side_decides_along_the_path_as_the_side_rows():
+    """``apf={"passing": "colreg"}`` on a plain row (e.g. the layer in front of a CBF row) is
+    the side row's layer: the layer is handed the reference path every step, and with the
+    side rows' other defaults switched off the closed loop equals the side row's bit for
+    bit."""
+    sc = encounter()
+    m = VesselModel()
+    plain_side = controllers.make("asmc-apf", m, sc.dt, apf={"passing": "colreg"})
+    seen = []
+    step = plain_side.layer.step
+
+    def spy(*a, **k):
+        out = step(*a, **k)
+        seen.append((callable(getattr(plain_side.layer, "side_path", None)),
+                     len(plain_side.layer.sides())))
+        return out
+
+    plain_side.layer.step = spy
+    side_row = controllers.make("asmc-apf-side", m, sc.dt,
+                                apf={"side_lag": 0.0, "inflation": 0.5, "side_present": 0.0})
+    a, b = simulate(sc, plain_side), simulate(sc, side_row)
+    assert all(has_path for has_path, _ in seen)
+    assert max(n for _, n in seen) >= 1          # an encounter was decided
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.telemetry["apf_n_sides"], b.telemetry["apf_n_sides"])
