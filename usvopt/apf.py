@@ -791,7 +791,8 @@ class APFLayer:
             level.append(2.0 if is_active else (1.0 if engaged else 0.0))
 
         def per_row(a, empty):
-            # ndarray.max / .min propagate NaN as _max / _min do; equal otherwise.
+            # step()'s compiled max / min over the obstacles present, for NaN-free values
+            # (a NaN propagates here; CasADi's fmax / fmin there drop it).
             return a.max(axis=1) if n else np.full(m, empty)
 
         out = {
