@@ -833,7 +833,8 @@ class APFLayer:
         self._side_n = 0
         self._side_rest = [False] * N     # decided while the obstacle was at rest
         self._side_rad = None              # the radii the padded discs were summed for
-        self._side_D: list[float] = []
+        self._side_D: list[float] = []     # padded disc radii [m], per slot
+        self._side_far2: list[float] = []  # the idle screen's squared distances [m^2]
 
     @property
     def state(self) -> np.ndarray:
