@@ -285,8 +285,12 @@ class APFSideWrapper(APFWrapper):
 class APTSMCAPFSide(APFSideWrapper):
     """APTSMC behind the APF layer with its passing side (``aptsmc-apf-side``).
 
-    Without the side rows' safety defaults: on TUNE_SEED trials they did not help this
-    tracker, whose lag is the largest (results/table5/side/README.md).
+    Without the side rows' safety defaults: on TUNE_SEED trials of the realistic condition
+    they did not help this tracker, whose lag is the largest there. In the article's condition
+    (no actuator limits, the tracker follows its reference) it gets them from its entry
+    ``controllers/data/article/aptsmc-apf-side.json`` (read by
+    :func:`benchmarks.harness.rows.tuned_params`; results/table5/side/README.md, "APTSMC-side
+    in the article's condition").
     """
 
     tracker_name = "aptsmc"

@@ -78,9 +78,10 @@ def tuned_params(name: str, scenario_id: str, params: dict | None = None) -> dic
 
     A wrapper (a class with ``tracker_name``: the APF layer, the CBF filter) gets them in its
     ``tracker`` dict, recursively, from the file of its ``tuned_name`` if it has one (e.g.
-    ``aptsmc-tuned-apf``: ``aptsmc-tuned``) else of its tracker; a controller without a tuned
-    file in the condition (the MPC rows, RL) and a scenario without a condition get ``params``
-    unchanged. The user's values win key by key.
+    ``aptsmc-tuned-apf``: ``aptsmc-tuned``) else of its tracker, and its layers' fields from
+    its own file if the condition has one (e.g. ``aptsmc-apf-side``: ``{"apf": {...}}``); a
+    controller without a tuned file in the condition (the MPC rows, RL) and a scenario without
+    a condition get ``params`` unchanged. The user's values win key by key.
 
     Parameters
     ----------
@@ -113,4 +114,11 @@ def _with_tuned(name: str, tag: str, given: dict) -> dict:
     own = getattr(cls, "tuned_name", None)
     inner = ({**load_tuned(own, tag), **(inner or {})} if isinstance(own, str)
              else _with_tuned(tracker, tag, dict(inner or {})))
-    return {**given, "tracker": inner} if inner else given
+    out = {**given, "tracker": inner} if inner else dict(given)
+    # The wrapper's own entry in the condition: its layers' fields (e.g. {"apf": {...}}), under
+    # the user's key by key; a user value that is not a dict is left to the wrapper's error.
+    for key, value in load_tuned(name, tag).items():
+        user = out.get(key)
+        if user is None or isinstance(user, dict):
+            out[key] = {**value, **(user or {})}
+    return out

@@ -13,7 +13,7 @@ from benchmarks import table5
 from benchmarks.harness import rows
 from benchmarks.harness.runner import prepare
 from benchmarks.training import tune
-from controllers import smc
+from controllers import apf_wrap, smc
 from controllers.aptsmc import APTSMCParams
 from usvopt.model import VesselModel
 
@@ -167,7 +167,8 @@ def test_bound_note():
 def test_tuned_params_per_condition(monkeypatch):
     files = {("asmc", "article"): {"lam": 2.0, "k": 3.0},
              ("aptsmc-tuned", "article"): {"T1": 9.0},
-             ("aptsmc", "article"): {"b": 0.5}}
+             ("aptsmc", "article"): {"b": 0.5},
+             ("aptsmc-apf-side", "article"): {"apf": {"side_lag": 0.5, "inflation": 0.55}}}
     monkeypatch.setattr(smc, "load_tuned", lambda n, c="": dict(files.get((n, c), {})))
     # the realistic condition: the controllers' own defaults, nothing added
     assert rows.tuned_params("asmc-apf", "sports-boundary-v1", {"apf": {"gamma": 2.0}}) == {
@@ -182,6 +183,15 @@ def test_tuned_params_per_condition(monkeypatch):
     assert rows.tuned_params("aptsmc-apf", ARTICLE) == {"tracker": {"b": 0.5}}
     # the CBF rows wrap an APF row: nested
     assert rows.tuned_params("aptsmc-cbf", ARTICLE) == {"tracker": {"tracker": {"b": 0.5}}}
+    # a wrapper's own entry sets its layer's fields, under the user's key by key; a bad
+    # value is left to the wrapper's own error
+    assert rows.tuned_params("aptsmc-apf-side", ARTICLE) == {
+        "tracker": {"b": 0.5}, "apf": {"side_lag": 0.5, "inflation": 0.55}}
+    assert rows.tuned_params("aptsmc-apf-side", ARTICLE, {"apf": {"inflation": 0.6}}) == {
+        "tracker": {"b": 0.5}, "apf": {"side_lag": 0.5, "inflation": 0.6}}
+    assert rows.tuned_params("aptsmc-apf-side", ARTICLE, {"apf": 3}) == {
+        "tracker": {"b": 0.5}, "apf": 3}
+    assert rows.tuned_params("aptsmc-apf-side", "sports-boundary-v1") == {}
     # no tuned file (MPC, RL), a bad tracker value or an unknown name: unchanged
     assert rows.tuned_params("nmpc", ARTICLE, {"N": 5}) == {"N": 5}
     assert rows.tuned_params("rl-apf", ARTICLE) == {}
@@ -207,6 +217,17 @@ def test_rows_in_the_article_condition_run_on_its_tuned_defaults():
     t = smc.load_tuned("aptsmc-tuned", "article")
     assert all(tuned.used["tracker"][k] == v for k, v in t.items())
     assert table5.bound_note(tuned) == f" (T1 + 2 T2 = {t['T1'] + 2 * t['T2']:.3g} s)"
+    # APTSMC-side: the side rows' safety defaults in the article's condition only
+    # (controllers/data/article/aptsmc-apf-side.json), passing = "colreg" alone otherwise
+    side = {k: v for k, v in apf_wrap.APFSideWrapper.apf_defaults.items() if k != "passing"}
+    art_side = prepare("aptsmc-apf-side", rows.tuned_params("aptsmc-apf-side", ARTICLE), dt=0.01)
+    assert art_side.params["apf"] == side
+    assert all(art_side.used["apf"][k] == v for k, v in side.items())
+    assert art_side.used["apf"]["passing"] == "colreg"
+    real_side = prepare("aptsmc-apf-side", rows.tuned_params("aptsmc-apf-side",
+                                                             "sports-boundary-v1"), dt=0.01)
+    assert real_side.params == {} and real_side.used["apf"]["passing"] == "colreg"
+    assert real_side.used["apf"].get("side_lag", 0.0) == 0.0   # the off options are left out
 
 
 # ---------------------------------------------------------------------- determinism
