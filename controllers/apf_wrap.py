@@ -25,6 +25,7 @@ import os
 import shutil
 import subprocess
 from typing import Any, ClassVar
+from types import MappingProxyType
 
 import casadi as ca
 import numpy as np
@@ -309,13 +310,24 @@ class NFTSMCAPFSide(APFSideWrapper):
     tracker_name = "nftsmc"
 
 
+#: The side rows' defaults without the braking term (brake_gain 0): braking inside the bounded
+#: correction takes the lateral authority the avoidance needs where a static marker and a
+#: stand-on boat meet (results/table5/side/README.md, "The braking term").
+SIDE_NO_BRAKE: MappingProxyType[str, object] = MappingProxyType(
+    {**APFSideWrapper.apf_defaults, "brake_gain": 0.0})
+
+
 class FSMCAPFSide(APFSideWrapper):
-    """FSMC behind the APF layer with its passing side (``fsmc-apf-side``)."""
+    """FSMC behind the APF layer with its passing side (``fsmc-apf-side``), without the
+    braking term (:data:`SIDE_NO_BRAKE`, chosen on TUNE_SEED trials)."""
 
     tracker_name = "fsmc"
+    apf_defaults = dict(SIDE_NO_BRAKE)
 
 
 class RLAPFSide(APFSideWrapper):
-    """The RL policy behind the APF layer with its passing side (``rl-apf-side``)."""
+    """The RL policy behind the APF layer with its passing side (``rl-apf-side``), without the
+    braking term (:data:`SIDE_NO_BRAKE`, chosen on TUNE_SEED trials)."""
 
     tracker_name = "rl"
+    apf_defaults = dict(SIDE_NO_BRAKE)

@@ -223,6 +223,19 @@ def test_side_rows_defaults_stay_clear_of_a_boat_crossing_from_port_at_027():
     assert 0.0 < without < 0.5
 
 
+def test_side_rows_without_the_braking_term_stay_clear_of_the_same_boat():
+    """FSMC-side's and RL-side's layer (controllers.apf_wrap.SIDE_NO_BRAKE, brake_gain 0) in
+    the encounter above: the flag is still raised (it adds nothing to the command now), and
+    the reference keeps d_safe = 0.5 m all the same."""
+    from controllers.apf_wrap import SIDE_NO_BRAKE, APFSideWrapper, FSMCAPFSide, RLAPFSide
+
+    assert FSMCAPFSide.apf_defaults == RLAPFSide.apf_defaults == dict(SIDE_NO_BRAKE)
+    assert dict(SIDE_NO_BRAKE) == {**APFSideWrapper.apf_defaults, "brake_gain": 0.0}
+    kw = {k: v for k, v in SIDE_NO_BRAKE.items() if k != "passing"}
+    _, brakes, clearance = _cross_run(700, from_port=True, **kw)
+    assert brakes.any() and clearance > 0.5
+
+
 @pytest.mark.xfail(strict=True, reason="known limitation (results/table5/side/README.md, "
                    "'Not done'): passing astern of a 0.27 m/s boat from starboard on a "
                    "collision course needs more braking than the saturated correction gives")
