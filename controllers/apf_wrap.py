@@ -24,8 +24,8 @@ import dataclasses
 import os
 import shutil
 import subprocess
-from typing import Any, ClassVar
 from types import MappingProxyType
+from typing import Any, ClassVar
 
 import casadi as ca
 import numpy as np
@@ -40,7 +40,7 @@ __all__ = [
     "APFWrapper", "CTPDAPF", "APTSMCAPF", "APTSMCTunedAPF", "ASMCAPF", "NFTSMCAPF", "FSMCAPF",
     "RLAPF", "compiled",
     "APFSideWrapper", "PATH_HORIZON", "look_ahead_times", "path_predictor", "APTSMCAPFSide",
-    "ASMCAPFSide", "NFTSMCAPFSide", "FSMCAPFSide", "RLAPFSide",
+    "ASMCAPFSide", "NFTSMCAPFSide", "FSMCAPFSide", "RLAPFSide", "SIDE_NO_BRAKE",
 ]
 
 
