@@ -85,7 +85,9 @@ threat recedes, so a later approach is decided afresh; ``side_give_way`` passes 
 vessel crossing from port on a tie; ``side_brake`` brakes while giving way to a crossing vessel
 and never while crossing ahead of one; ``side_moved`` decides an encounter again once an
 obstacle decided at rest starts to move; ``side_present`` adds the repulsion of a moving
-obstacle's present relative position to the look-ahead one. Everything else (potentials,
+obstacle's present relative position to the look-ahead one; ``side_path_active`` activates a
+static obstacle the intended path passes within the margin from its side decision on, not
+only once the straight line along the reference velocity points at it. Everything else (potentials,
 psi(v_rel), the decision logic, the filters) is the plain layer's, and ``passing = "none"``
 builds exactly the plain layer's function (same outputs bit for bit, same parameter dict).
 
@@ -132,7 +134,7 @@ from .validation import check_bool, check_choice, check_int, check_range
 from .angles import wrap, wrap_expr_exact
 from .fastcall import FastFunction
 from .encounters import (CROSS_AHEAD, ENCOUNTER_NAMES, PASS_ASTERN, STAND_ON, extension, passing_side,
-                         path_decision)
+                         path_decision, path_miss)
 from .obstacles import ObstacleSnapshot, ObstacleTrajectories
 from .scenarios import USV_RADIUS
 
@@ -290,6 +292,14 @@ class APFParams:
         that point is past the obstacle's CPA, the present clearance is not what it holds.
         A default of the side rows (controllers/apf_wrap.py), its radius chosen on TUNE trials
         (results/table5/side/README.md, "The present clearance").
+    side_path_active : float
+        Influence radius [m] (0: off, else in [rho0, rho0_pred]) of a static obstacle
+        activated from the decision of its side while the intended path (``side_path``)
+        passes it within the margin, until the path's closest approach to it (a proximity
+        activation, held as such). The straight-line DCPA along the reference velocity
+        activates an obstacle met just after a corner late, with little of the bounded
+        correction's travel left to step across the path. Without ``side_path`` it does
+        nothing.
     """
 
     gamma: float = 1.0
@@ -333,6 +343,7 @@ class APFParams:
     side_moved: bool = False
     side_stop: bool = False
     side_present: float = 0.0
+    side_path_active: float = 0.0
 
     def __post_init__(self):
         pos = dict(low=0.0, low_open=True)
@@ -377,6 +388,8 @@ class APFParams:
         check_bool(self, "side_moved")
         check_bool(self, "side_stop")
         check_range(self, "side_present", low=0.0, high=self.rho0)
+        if self.side_path_active != 0.0:
+            check_range(self, "side_path_active", low=self.rho0, high=self.rho0_pred)
 
     def as_dict(self) -> dict:
         """The parameters as a JSON-able dict; without the passing-side fields when
@@ -397,11 +410,12 @@ class APFParams:
 #: The fields of the passing-side option (:attr:`APFParams.passing`).
 _PASSING_FIELDS = ("passing", "side_offset", "side_tie_band", "side_release", "brake_gain",
                    "side_renew", "side_give_way", "side_brake", "side_lag", "side_moved",
-                   "side_stop", "side_present")
+                   "side_stop", "side_present", "side_path_active")
 
 #: The passing side's safety options and their "off" values.
 _SAFETY_OFF = {"side_renew": False, "side_give_way": False, "side_brake": False, "side_lag": 0.0,
-               "side_moved": False, "side_stop": False, "side_present": 0.0}
+               "side_moved": False, "side_stop": False, "side_present": 0.0,
+               "side_path_active": 0.0}
 
 
 # ---------------------------------------------------------------------- expressions
@@ -629,7 +643,8 @@ class APFLayer:
         """
         prm = self.params
         colreg = prm.passing == "colreg"
-        u = ca.SX.sym("u", 17 + 7 * N + (3 * N + 1 if colreg else 0))
+        forced = colreg and prm.side_path_active > 0.0
+        u = ca.SX.sym("u", 17 + 7 * N + (3 * N + 1 if colreg else 0) + (N if forced else 0))
         p, v, p_d, v_d = u[0:2], u[2:4], u[4:6], u[6:8]  # USV measured, nominal reference (NED)
         z = u[8:17]
         o = 17
@@ -651,6 +666,11 @@ class APFLayer:
         predicted = ca.logic_and(detected, ca.logic_and(
             dcpa < prm.margin, ca.logic_and(tcpa > 0.0, tcpa <= prm.horizon)))
         proximity = ca.logic_and(detected, rho <= prm.rho0)
+        if forced:
+            # A threat of the intended path (side_path_active), flagged by the side logic.
+            of = 17 + 10 * N + 1
+            flagged = ca.logic_and(present, u[of:of + N].T > 0.5)
+            proximity = ca.logic_or(proximity, flagged)
         held = ca.logic_and(present, ca.logic_and(mode_prev > 0.5, rho <= prm.rho_clear))
         # A predicted threat stays one while its predicted (or, once past the CPA, current)
         # clearance is below the release margin: hysteresis on the margin.
@@ -660,6 +680,8 @@ class APFLayer:
                           ca.if_else(ca.logic_or(proximity, held), float(MODE_PROXIMITY), 0.0))
         on = mode > 0.5
         R = ca.if_else(mode > 1.5, prm.rho0_pred, prm.rho0)
+        if forced:
+            R = ca.if_else(ca.logic_and(flagged, mode < 1.5), prm.side_path_active, R)
         # The field: the same expressions as self.potential, differentiated by AD.
         qs = ca.SX.sym("qs", 2)
         n_b = ca.vertcat(-v_d[1], v_d[0]) / _norm(v_d)
@@ -832,6 +854,7 @@ class APFLayer:
         self._side_put = [_NO_SIDE] * N   # (off_x, off_y, ext) as written into u
         self._side_n = 0
         self._side_rest = [False] * N     # decided while the obstacle was at rest
+        self._side_force = [0] * N        # steps left of a path threat (side_path_active)
         self._side_rad = None              # the radii the padded discs were summed for
         self._side_D: list[float] = []     # padded disc radii [m], per slot
         self._side_far2: list[float] = []  # the idle screen's squared distances [m^2]
@@ -882,8 +905,13 @@ class APFLayer:
         oc = 17 + 7 * N
         on, side, sb, code, put, rest = (self._side_on, self._side, self._side_b,
                                          self._side_code, self._side_put, self._side_rest)
+        force = self._side_force if self.params.side_path_active > 0.0 else None
+        of = oc + 3 * N + 1
         for i in range(n, self._side_n):     # slots no longer present end their encounter
             on[i] = False
+            if force is not None and force[i]:
+                force[i] = 0
+                u[of + i] = 0.0
             if put[i] != _NO_SIDE:
                 put[i] = _NO_SIDE
                 u[oc + 2 * i] = u[oc + 2 * i + 1] = u[oc + 2 * N + i] = 0.0
@@ -946,10 +974,22 @@ class APFLayer:
                 oni = True
                 if moved:
                     rest[i] = hypot(V[i][0], V[i][1]) < v_dyn
+                if force is not None and path is not None and hypot(V[i][0], V[i][1]) < v_dyn:
+                    m, j = path_miss(pred[1], obstacles.p[i], obstacles.v[i], pred[0])
+                    if hypot(m[0], m[1]) - D < prm.margin:
+                        # Until the path's closest approach (then the proximity rule holds).
+                        force[i] = math.ceil(pred[0][j] / self.period)
                 side[i] = (sd.ex, sd.ey)
                 sb[i] = extension(rx, ry, sd.ex, sd.ey, D, prm.side_offset)
                 code[i] = sd.code
             on[i] = oni
+            if force is not None and (force[i] or u[of + i]):
+                if oni and force[i] > 0:
+                    u[of + i] = 1.0
+                    force[i] -= 1
+                else:
+                    force[i] = 0
+                    u[of + i] = 0.0
             # The packed extension of slot i: the side's, and the growth by the USV's lag.
             g = 0.0
             if lag > 0.0 and c <= detect:

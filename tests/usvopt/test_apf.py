@@ -382,7 +382,8 @@ def test_plain_layer_is_bit_identical_to_before_the_passing_option():
     d = APFParams(max_obstacles=4).as_dict()
     assert set(dataclasses.asdict(APFParams())) - set(d) == {
         "passing", "side_offset", "side_tie_band", "side_release", "brake_gain", "side_renew",
-        "side_give_way", "side_brake", "side_lag", "side_moved", "side_stop", "side_present"}
+        "side_give_way", "side_brake", "side_lag", "side_moved", "side_stop", "side_present",
+        "side_path_active"}
 
 
 def test_plain_rows_keep_their_parameter_hashes():

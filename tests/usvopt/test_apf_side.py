@@ -268,3 +268,63 @@ def test_side_present_repels_a_closing_boat_whose_look_ahead_point_is_clear():
     assert "side_present" not in APFParams(passing="colreg").as_dict()
     with pytest.raises(ValueError, match="side_present"):
         APFParams(passing="colreg", side_present=5.0)
+
+
+def _corner_run(mark, **kw):
+    """A 0.3 m/s reference east (+y), a quarter circle of 1.5 m radius to north (+x), then
+    straight on; a 0.1 m marker at ``mark``; the USV on the corrected
+    reference (perfect tracking) and the nominal path as ``side_path``. Returns the time the
+    marker is first activated [s], the smallest clearance of the corrected reference [m] and
+    the layer."""
+    R0, U, L1 = 1.5, 0.3, 4.0
+    T1 = L1 / U
+    T2 = T1 + 0.5 * np.pi * R0 / U
+
+    def nominal(t):
+        out = np.zeros((np.size(t), 4))
+        for k, s in enumerate(np.atleast_1d(t)):
+            a = (s - T1) * U / R0
+            out[k] = ((0.0, -L1 + U * s, 0.0, U) if s < T1 else
+                      (R0 - R0 * np.cos(a), R0 * np.sin(a), U * np.sin(a), U * np.cos(a))
+                      if s < T2 else (R0 + U * (s - T2), R0, U, 0.0))
+        return out
+
+    layer = APFLayer(APFParams(max_obstacles=1, passing="colreg", **kw), 0.1)
+    look = np.linspace(0.0, 30.0, 61)
+    P, V, r = np.array([mark]), np.zeros((1, 2)), np.array([0.1])
+    x = np.array([0.0, -L1, 0.5 * np.pi, U, 0.0, 0.0])
+    first, clear = None, []
+    for k in range(500):
+        t = k * 0.1
+        layer.side_path = lambda t=t: (look, nominal(t + look)[:, :2])
+        n = nominal(t)[0]
+        out = layer.step(x, np.r_[n[:2], np.arctan2(n[3], n[2])], np.r_[n[2:], 0.0],
+                         np.zeros(3), ObstacleSnapshot(P, V, r))
+        if first is None and layer.modes[0] > 0.5:
+            first = t
+        v = out.eta_d_dot
+        x = np.array([out.eta_d[0], out.eta_d[1], np.arctan2(v[1], v[0]), np.hypot(v[0], v[1]),
+                      0.0, 0.0])
+        clear.append(float(np.hypot(*(out.eta_d[:2] - P[0]))) - 0.1 - layer.params.usv_radius)
+    return first, min(clear), layer
+
+
+def test_side_path_active_steps_aside_in_time_for_a_marker_just_after_a_corner():
+    """A marker 0.45 m outside the line 1 m after a corner (FSMC-side's defaults): the
+    straight line along the reference velocity points at it late, and the reference breaks
+    d_safe = 0.5 m; activated from its side decision while the path passes it within the
+    margin, it is avoided earlier and the reference keeps d_safe. The flag ends with the
+    encounter's path CPA (the marker is idle at the end), and 0 builds the layer without it."""
+    from controllers.apf_wrap import SIDE_NO_BRAKE
+
+    kw = {k: v for k, v in SIDE_NO_BRAKE.items() if k not in ("passing", "side_path_active")}
+    mark = (2.5, 1.95)
+    t_off, c_off, _ = _corner_run(mark, **kw)
+    t_on, c_on, layer = _corner_run(mark, side_path_active=1.0, **kw)
+    assert t_on < t_off - 5.0
+    assert c_off < 0.5 < c_on
+    assert layer.modes[0] == 0.0 and layer._side_force == [0]
+    assert "side_path_active" not in APFParams(passing="colreg").as_dict()
+    for bad in (0.5, 3.5):     # outside [rho0, rho0_pred] = [1, 3]
+        with pytest.raises(ValueError, match=r"APFParams.side_path_active must be in \[1"):
+            APFParams(passing="colreg", side_path_active=bad)
