@@ -287,15 +287,18 @@ class APTSMCAPFSide(APFSideWrapper):
     """APTSMC behind the APF layer with its passing side (``aptsmc-apf-side``).
 
     Without the side rows' safety defaults: on TUNE_SEED trials of the realistic condition
-    they did not help this tracker, whose lag is the largest there. In the article's condition
-    (no actuator limits, the tracker follows its reference) it gets them from its entry
+    they did not help this tracker, whose lag is the largest there; with a static obstacle on
+    the intended path activated from its side decision (``side_path_active``, influence radius
+    rho0), which did (results/table5/side/README.md, "Activation along the path"). In the
+    article's condition (no actuator limits, the tracker follows its reference) it gets the
+    safety defaults and not the activation along the path from its entry
     ``controllers/data/article/aptsmc-apf-side.json`` (read by
     :func:`benchmarks.harness.rows.tuned_params`; results/table5/side/README.md, "APTSMC-side
     in the article's condition").
     """
 
     tracker_name = "aptsmc"
-    apf_defaults = {"passing": "colreg"}
+    apf_defaults = {"passing": "colreg", "side_path_active": 1.0}
 
 
 class ASMCAPFSide(APFSideWrapper):
@@ -319,10 +322,15 @@ SIDE_NO_BRAKE: MappingProxyType[str, object] = MappingProxyType(
 
 class FSMCAPFSide(APFSideWrapper):
     """FSMC behind the APF layer with its passing side (``fsmc-apf-side``), without the
-    braking term (:data:`SIDE_NO_BRAKE`, chosen on TUNE_SEED trials)."""
+    braking term (:data:`SIDE_NO_BRAKE`), and with a static obstacle on the intended path
+    activated from its side decision (``side_path_active``, influence radius rho0), both
+    chosen on TUNE_SEED trials (results/table5/side/README.md, "Activation along the
+    path"). In the article's condition without the latter (its entry
+    ``controllers/data/article/fsmc-apf-side.json``): there it cost more e_RMS than the
+    budget on the TUNE trials."""
 
     tracker_name = "fsmc"
-    apf_defaults = dict(SIDE_NO_BRAKE)
+    apf_defaults = {**SIDE_NO_BRAKE, "side_path_active": 1.0}
 
 
 class RLAPFSide(APFSideWrapper):

@@ -218,16 +218,24 @@ def test_rows_in_the_article_condition_run_on_its_tuned_defaults():
     assert all(tuned.used["tracker"][k] == v for k, v in t.items())
     assert table5.bound_note(tuned) == f" (T1 + 2 T2 = {t['T1'] + 2 * t['T2']:.3g} s)"
     # APTSMC-side: the side rows' safety defaults in the article's condition only
-    # (controllers/data/article/aptsmc-apf-side.json), passing = "colreg" alone otherwise
+    # (controllers/data/article/aptsmc-apf-side.json), passing = "colreg" and the activation
+    # along the path otherwise
     side = {k: v for k, v in apf_wrap.APFSideWrapper.apf_defaults.items() if k != "passing"}
     art_side = prepare("aptsmc-apf-side", rows.tuned_params("aptsmc-apf-side", ARTICLE), dt=0.01)
-    assert art_side.params["apf"] == side
+    assert art_side.params["apf"] == {**side, "side_path_active": 0.0}
     assert all(art_side.used["apf"][k] == v for k, v in side.items())
     assert art_side.used["apf"]["passing"] == "colreg"
+    assert "side_path_active" not in art_side.used["apf"]      # off: left out of the hash
     real_side = prepare("aptsmc-apf-side", rows.tuned_params("aptsmc-apf-side",
                                                              "sports-boundary-v1"), dt=0.01)
     assert real_side.params == {} and real_side.used["apf"]["passing"] == "colreg"
     assert real_side.used["apf"].get("side_lag", 0.0) == 0.0   # the off options are left out
+    assert real_side.used["apf"]["side_path_active"] == 1.0
+    # FSMC-side: the activation along the path in the realistic condition only
+    # (controllers/data/article/fsmc-apf-side.json turns it off)
+    for sc, want in ((ARTICLE, None), ("sports-boundary-v1", 1.0)):
+        used = prepare("fsmc-apf-side", rows.tuned_params("fsmc-apf-side", sc), dt=0.01).used
+        assert used["apf"].get("side_path_active") == want and used["apf"]["brake_gain"] == 0.0
 
 
 # ---------------------------------------------------------------------- determinism
