@@ -275,12 +275,15 @@ class APFSideWrapper(APFWrapper):
     collided.
     """
 
-    #: The passing side, and three safety defaults chosen on TUNE_SEED trials
+    #: The passing side, and four safety defaults chosen on TUNE_SEED trials
     #: (results/table5/side/README.md): the discs grow by the USV's lag towards them (up to
     #: ``side_lag``), a 5 cm buffer beyond d_safe in the inflation (the layer plans on the
-    #: reference; the USV follows it with a lag), and a closing boat's present clearance
-    #: repels as well as its look-ahead one (``side_present``).
-    apf_defaults = {"passing": "colreg", "side_lag": 0.5, "inflation": 0.55, "side_present": 0.15}
+    #: reference; the USV follows it with a lag), a closing boat's present clearance repels
+    #: as well as its look-ahead one (``side_present``), and a static obstacle on the intended
+    #: path is activated from its side decision (``side_path_active``, influence radius rho0;
+    #: off in the article's condition, by the rows' entries in controllers/data/article/).
+    apf_defaults = {"passing": "colreg", "side_lag": 0.5, "inflation": 0.55, "side_present": 0.15,
+                    "side_path_active": 1.0}
 
 
 class APTSMCAPFSide(APFSideWrapper):
@@ -322,20 +325,19 @@ SIDE_NO_BRAKE: MappingProxyType[str, object] = MappingProxyType(
 
 class FSMCAPFSide(APFSideWrapper):
     """FSMC behind the APF layer with its passing side (``fsmc-apf-side``), without the
-    braking term (:data:`SIDE_NO_BRAKE`), and with a static obstacle on the intended path
-    activated from its side decision (``side_path_active``, influence radius rho0), both
-    chosen on TUNE_SEED trials (results/table5/side/README.md, "Activation along the
-    path"). In the article's condition without the latter (its entry
+    braking term (:data:`SIDE_NO_BRAKE`, chosen on TUNE_SEED trials). In the article's
+    condition without the activation along the path (its entry
     ``controllers/data/article/fsmc-apf-side.json``): there it cost more e_RMS than the
-    budget on the TUNE trials."""
+    budget on the TUNE trials (results/table5/side/README.md, "Activation along the path")."""
 
     tracker_name = "fsmc"
-    apf_defaults = {**SIDE_NO_BRAKE, "side_path_active": 1.0}
+    apf_defaults = dict(SIDE_NO_BRAKE)
 
 
 class RLAPFSide(APFSideWrapper):
     """The RL policy behind the APF layer with its passing side (``rl-apf-side``), without the
-    braking term (:data:`SIDE_NO_BRAKE`, chosen on TUNE_SEED trials)."""
+    braking term (:data:`SIDE_NO_BRAKE`) and without the activation along the path (it brought
+    collisions), both chosen on TUNE_SEED trials (results/table5/side/README.md)."""
 
     tracker_name = "rl"
-    apf_defaults = dict(SIDE_NO_BRAKE)
+    apf_defaults = {**SIDE_NO_BRAKE, "side_path_active": 0.0}

@@ -220,7 +220,8 @@ def test_rows_in_the_article_condition_run_on_its_tuned_defaults():
     # APTSMC-side: the side rows' safety defaults in the article's condition only
     # (controllers/data/article/aptsmc-apf-side.json), passing = "colreg" and the activation
     # along the path otherwise
-    side = {k: v for k, v in apf_wrap.APFSideWrapper.apf_defaults.items() if k != "passing"}
+    side = {k: v for k, v in apf_wrap.APFSideWrapper.apf_defaults.items()
+            if k not in ("passing", "side_path_active")}
     art_side = prepare("aptsmc-apf-side", rows.tuned_params("aptsmc-apf-side", ARTICLE), dt=0.01)
     assert art_side.params["apf"] == {**side, "side_path_active": 0.0}
     assert all(art_side.used["apf"][k] == v for k, v in side.items())
@@ -231,11 +232,14 @@ def test_rows_in_the_article_condition_run_on_its_tuned_defaults():
     assert real_side.params == {} and real_side.used["apf"]["passing"] == "colreg"
     assert real_side.used["apf"].get("side_lag", 0.0) == 0.0   # the off options are left out
     assert real_side.used["apf"]["side_path_active"] == 1.0
-    # FSMC-side: the activation along the path in the realistic condition only
-    # (controllers/data/article/fsmc-apf-side.json turns it off)
-    for sc, want in ((ARTICLE, None), ("sports-boundary-v1", 1.0)):
-        used = prepare("fsmc-apf-side", rows.tuned_params("fsmc-apf-side", sc), dt=0.01).used
-        assert used["apf"].get("side_path_active") == want and used["apf"]["brake_gain"] == 0.0
+    # ASMC-, NFTSMC- and FSMC-side: the activation along the path in the realistic condition
+    # only (their entries controllers/data/article/<row>.json turn it off); RL-side never
+    for row, want in (("asmc-apf-side", 1.0), ("nftsmc-apf-side", 1.0), ("fsmc-apf-side", 1.0),
+                      ("rl-apf-side", None)):
+        for sc in (ARTICLE, "sports-boundary-v1"):
+            used = prepare(row, rows.tuned_params(row, sc), dt=0.01).used["apf"]
+            assert used.get("side_path_active") == (want if sc != ARTICLE else None), (row, sc)
+            assert used["brake_gain"] == (0.0 if row in ("fsmc-apf-side", "rl-apf-side") else 0.5)
 
 
 # ---------------------------------------------------------------------- determinism

@@ -229,8 +229,8 @@ def test_side_rows_without_the_braking_term_stay_clear_of_the_same_boat():
     the reference keeps d_safe = 0.5 m all the same."""
     from controllers.apf_wrap import SIDE_NO_BRAKE, APFSideWrapper, FSMCAPFSide, RLAPFSide
 
-    assert RLAPFSide.apf_defaults == dict(SIDE_NO_BRAKE)
-    assert FSMCAPFSide.apf_defaults == {**SIDE_NO_BRAKE, "side_path_active": 1.0}
+    assert FSMCAPFSide.apf_defaults == dict(SIDE_NO_BRAKE)
+    assert RLAPFSide.apf_defaults == {**SIDE_NO_BRAKE, "side_path_active": 0.0}
     assert dict(SIDE_NO_BRAKE) == {**APFSideWrapper.apf_defaults, "brake_gain": 0.0}
     kw = {k: v for k, v in SIDE_NO_BRAKE.items() if k != "passing"}
     _, brakes, clearance = _cross_run(700, from_port=True, **kw)
