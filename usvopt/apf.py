@@ -87,9 +87,10 @@ and never while crossing ahead of one; ``side_moved`` decides an encounter again
 obstacle decided at rest starts to move; ``side_present`` adds the repulsion of a moving
 obstacle's present relative position to the look-ahead one; ``side_path_active`` activates a
 static obstacle the intended path passes within the margin from its side decision on, not
-only once the straight line along the reference velocity points at it. Everything else (potentials,
-psi(v_rel), the decision logic, the filters) is the plain layer's, and ``passing = "none"``
-builds exactly the plain layer's function (same outputs bit for bit, same parameter dict).
+only once the straight line along the reference velocity points at it. Everything else
+(potentials, psi(v_rel), the decision logic, the filters) is the plain layer's, and
+``passing = "none"`` builds exactly the plain layer's function (same outputs bit for bit, same
+parameter dict).
 
 Correction dynamics (why eta_d_ddot exists and is continuous)
 -------------------------------------------------------------
@@ -634,7 +635,8 @@ class APFLayer:
         """One step as a single-input, single-output Function (one cheap call per step).
 
         Input u = [p (2), v (2), p_d (2), v_d (2), z (9), mode_prev (N), P (2N), V (2N),
-        r (N), mask (N)]; output y = [z_next (9), mode (N), w (2), F (2), theta (N), rho (N),
+        r (N), mask (N)], with ``passing = "colreg"`` then [off (2N), ext (N), brake (1)] and
+        with ``side_path_active`` the path-threat flags (N); output y = [z_next (9), mode (N), w (2), F (2), theta (N), rho (N),
         tcpa (N), dcpa (N), psi (N), stats (5), per (2N), active (1)] (matrices column-major,
         one obstacle per column). stats are :meth:`step`'s reductions over the obstacles
         present, [n_active, n_detected, max theta, max psi, min rho] (counts exact; the max
