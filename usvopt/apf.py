@@ -300,7 +300,8 @@ class APFParams:
         activation, held as such). The straight-line DCPA along the reference velocity
         activates an obstacle met just after a corner late, with little of the bounded
         correction's travel left to step across the path. Without ``side_path`` it does
-        nothing.
+        nothing. A default (1.0) of the side rows but RL-side in the realistic condition
+        (controllers/apf_wrap.py; results/table5/side/README.md, "Activation along the path").
     """
 
     gamma: float = 1.0
