@@ -179,7 +179,8 @@ def test_any_apf_row_with_the_passing_side_decides_along_the_path_as_the_side_ro
 
     plain_side.layer.step = spy
     side_row = controllers.make("asmc-apf-side", m, sc.dt,
-                                apf={"side_lag": 0.0, "inflation": 0.5, "side_present": 0.0})
+                                apf={"side_lag": 0.0, "inflation": 0.5, "side_present": 0.0,
+                                     "side_path_active": 0.0})
     a, b = simulate(sc, plain_side), simulate(sc, side_row)
     assert all(has_path for has_path, _ in seen)
     assert max(n for _, n in seen) >= 1          # an encounter was decided
